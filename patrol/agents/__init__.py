@@ -1,0 +1,1 @@
+"""The three agents (environment, reactive, deliberative) and what they share: mission, timing, plans."""

@@ -1,0 +1,123 @@
+"""``patrol bench ...``: the sub-commands that reproduce the paper's results and race OR-Tools."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _seconds(text: str) -> float:
+    from ..cli import _positive
+
+    return _positive(text)
+
+
+def add_bench_parser(sub) -> None:
+    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib")
+    bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
+    bsub.required = True
+
+    p = bsub.add_parser("table1", help="the paper's Table 1 on generated MAV{2,3,4}-{08,12,14,16} (+ MAV4-20)")
+    p.add_argument("--time-limit", type=_seconds, default=10.0, metavar="S",
+                   help="LNS budget per instance (default 10; the paper used 60)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--instances", nargs="+", help="instead of the paper's rows and MAV4-20")
+    p.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_table1)
+
+    p = bsub.add_parser("fig9", help="the paper's Figure 9 (convergence on MAV3-14 and MAV4-16) as a PNG")
+    p.add_argument("--time-limit", type=_seconds, default=10.0, metavar="S", help="LNS budget (default 10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--instances", nargs="+", default=["MAV3-14", "MAV4-16"])
+    p.add_argument("-o", "--output", default="bench-out/fig9.png")
+    p.add_argument("--jobs", type=int, default=2)
+    p.set_defaults(func=cmd_fig9)
+
+    p = bsub.add_parser("scale", help="5 x 50 and 10 x 100 against OR-Tools routing at the same budget")
+    p.add_argument("--time-limit", type=_seconds, default=30.0, metavar="S", help="per solver and instance (default 30)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_scale)
+
+    p = bsub.add_parser("mtsplib", help="min-max mTSP instances (mTSPLib, m = 2, 3, 5, 7) against OR-Tools")
+    p.add_argument("--time-limit", type=_seconds, default=60.0, metavar="S", help="per solver and instance (default 60)")
+    p.add_argument("--dir", type=Path, help="folder of .tsp files (default: shared/benchmarks/mtsplib)")
+    p.add_argument("--only", nargs="+", help="instances to run, e.g. eil51 or eil51-m2")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_mtsplib)
+
+
+def _jobs(args) -> int:
+    from ..cli import UsageError
+
+    if args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    return args.jobs
+
+
+def _report(figures: dict, as_json: bool) -> int:
+    if as_json:
+        print(json.dumps(figures, indent=2))
+    return 0
+
+
+def cmd_table1(args) -> int:
+    from ..cli import UsageError
+    from .instances import parse_name
+    from .table1 import BEYOND, PAPER, table1
+
+    names = args.instances or [*PAPER, *BEYOND]
+    for n in names:
+        try:
+            parse_name(n)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    out = sys.stderr if args.json else sys.stdout
+    return _report(table1(names, args.seeds, args.time_limit, _jobs(args), out=out), args.json)
+
+
+def cmd_fig9(args) -> int:
+    from ..cli import UsageError
+    from .instances import parse_name
+    from .table1 import fig9
+
+    for n in args.instances:
+        try:
+            parse_name(n)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    fig9(args.instances, args.seed, args.time_limit, Path(args.output), _jobs(args))
+    return 0
+
+
+def cmd_scale(args) -> int:
+    from .scale import scale_instances, versus
+
+    out = sys.stderr if args.json else sys.stdout
+    return _report(versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out), args.json)
+
+
+def cmd_mtsplib(args) -> int:
+    from ..cli import UsageError
+    from .runs import find_shared
+    from .scale import mtsplib_instances, versus
+
+    folder = args.dir or find_shared("benchmarks", "mtsplib")
+    if folder is None or not Path(folder).is_dir():
+        raise UsageError("no mTSPLib folder found: pass --dir (expected shared/benchmarks/mtsplib beside the checkout)")
+    try:
+        instances = mtsplib_instances(Path(folder), only=set(args.only) if args.only else None)
+    except (FileNotFoundError, ValueError) as e:
+        raise UsageError(str(e)) from None
+    if not instances:
+        raise UsageError(f"no instance matches {' '.join(args.only)}")
+    out = sys.stderr if args.json else sys.stdout
+    figures = versus(instances, args.time_limit, _jobs(args), out=out)
+    if args.json:
+        figures = {k: {"patrol": v["patrol"], "ortools": v["ortools"]} for k, v in figures.items()}
+    return _report(figures, args.json)

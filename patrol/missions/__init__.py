@@ -1,0 +1,1 @@
+"""Embedded missions (package data)."""

@@ -1,0 +1,140 @@
+import math
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from patrol.agents.geo import LocalFrame
+from patrol.agents.mission import (Kind, MissionError, Wind, default_mission, dumps_mission, load_mission,
+                                   loads_mission)
+
+GOOD = """
+lat0 = 43.539
+lon0 = 1.245
+[home]
+x = 0
+y = 0
+[wind]
+east = 2.0
+north = 0.0
+[[drones]]
+id = 1
+airspeed = 14.0
+endurance = 1800
+camera = true
+balls = 1
+[[targets]]
+id = "A"
+kind = "identify"
+x = 100
+y = 200
+[[targets]]
+id = "B"
+kind = "drop"
+x = -100
+y = 50
+[[targets]]
+id = "C"
+kind = "scan"
+sw = { x = 0, y = 0 }
+ne = { x = 100, y = 80 }
+"""
+
+
+def test_default_mission_is_the_papers_table2_mission():
+    m = default_mission()
+    kinds = [t.kind for t in m.targets]
+    assert kinds.count(Kind.SCAN) == 1 and kinds.count(Kind.DROP) == 2 and kinds.count(Kind.IDENTIFY) == 7
+    assert len(m.drones) == 3 and all(d.camera and d.balls == 1 and d.endurance == 1800 for d in m.drones)
+    assert 0 < m.wind.speed < min(d.airspeed for d in m.drones)
+    xs = [t.center.x for t in m.targets] + [m.home.x]
+    ys = [t.center.y for t in m.targets] + [m.home.y]
+    assert 800 < max(max(xs) - min(xs), max(ys) - min(ys)) < 2000  # a field of about 1 km
+
+
+def test_good_mission_loads():
+    m = loads_mission(GOOD)
+    assert [t.id for t in m.targets] == ["A", "B", "C"]
+    assert m.target("C").center.x == 50 and m.target("C").center.y == 40
+
+
+def test_latlon_positions_are_converted_in_the_utm_frame():
+    frame = LocalFrame(43.539, 1.245)
+    lat, lon = frame.to_latlon(300.0, -120.0)
+    m = loads_mission(GOOD.replace('x = 100\ny = 200', f'lat = {lat}\nlon = {lon}'))
+    p = m.target("A").position
+    assert abs(p.x - 300.0) < 1e-3 and abs(p.y + 120.0) < 1e-3
+    # The UTM frame is not an equirectangular one: 1 km east is not 1000 m * cos(lat) of longitude.
+    lat1, lon1 = frame.to_latlon(1000.0, 0.0)
+    assert abs(lat1 - 43.539) > 1e-5
+
+
+def test_dump_and_load_round_trip():
+    m = default_mission()
+    again = loads_mission(dumps_mission(m))
+    assert again.targets == m.targets and again.drones == m.drones and again.wind == m.wind
+
+
+def test_paparazzi_wind_convention():
+    w = Wind.from_paparazzi(270.0, 4.0)  # from the west: the air moves east
+    assert abs(w.east - 4.0) < 1e-9 and abs(w.north) < 1e-9
+    direction, speed = Wind(east=0.0, north=-3.0).to_paparazzi()  # moving south: from the north
+    assert abs(direction - 0.0) < 1e-9 or abs(direction - 360.0) < 1e-9
+    assert speed == 3.0
+
+
+BAD = [
+    ("unknown kind", ('kind = "identify"\nx = 100', 'kind = "idenfity"\nx = 100'), "targets[1] (A).kind", "unknown kind"),
+    ("duplicate target", ('id = "B"', 'id = "A"'), "targets[id=A].id", "duplicate target id"),
+    ("drop but no balls", ("balls = 1", "balls = 0"), "targets", "no drone carries a ball"),
+    ("scan but no camera", ("camera = true", "camera = false"), "targets", "no drone has a camera"),
+    ("wind too strong", ("east = 2.0", "east = 14.5"), "drones[id=1].airspeed", "not above the wind"),
+    ("negative endurance", ("endurance = 1800", "endurance = -5"), "drones[1].endurance", "positive"),
+    ("nan airspeed", ("airspeed = 14.0", "airspeed = nan"), "drones[1].airspeed", "finite"),
+    ("infinite position", ("x = -100", "x = inf"), "targets[2] (B).x", "finite"),
+    ("missing position", ("x = -100\ny = 50", ""), "targets[2] (B)", "needs a position"),
+    ("unknown field", ("balls = 1", "balls = 1\nairsped = 3"), "drones[1].airsped", "unknown field"),
+    ("string for a number", ("airspeed = 14.0", 'airspeed = "fast"'), "drones[1].airspeed", "must be a number"),
+    ("corners inverted", ("ne = { x = 100, y = 80 }", "ne = { x = -10, y = 80 }"), "targets[3] (C).ne", "north and east"),
+    ("bad ac_id", ("id = 1", "id = 300"), "drones[1].id", "ac_id"),
+    ("bad target id", ('id = "A"', 'id = "A B"'), "targets[1] (A B).id", "letters"),
+    ("both xy and latlon", ("x = 100\ny = 200", "x = 100\ny = 200\nlat = 43.5\nlon = 1.2"), "targets[1] (A)", "not both"),
+    ("no drones", ("[[drones]]", "[[nodrones]]"), "nodrones", "unknown field"),
+]
+
+
+@pytest.mark.parametrize("label,change,field,reason", BAD, ids=[b[0] for b in BAD])
+def test_each_bad_mission_gets_its_error(label, change, field, reason):
+    text = GOOD.replace(*change, 1)
+    assert text != GOOD
+    with pytest.raises(MissionError) as e:
+        loads_mission(text)
+    assert any(f == field and reason in r for f, r in e.value.problems), e.value.problems
+
+
+def test_every_problem_is_reported_at_once():
+    text = (GOOD.replace("airspeed = 14.0", "airspeed = -1").replace('kind = "drop"', 'kind = "bomb"')
+            .replace("endurance = 1800", "endurance = nan").replace('id = "C"', 'id = "A"'))
+    with pytest.raises(MissionError) as e:
+        loads_mission(text)
+    fields = [f for f, _ in e.value.problems]
+    assert "drones[1].airspeed" in fields and "drones[1].endurance" in fields
+    assert "targets[2] (B).kind" in fields and "targets[id=A].id" in fields
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    with pytest.raises(MissionError, match="not valid TOML"):
+        loads_mission("lat0 = = 3")
+    with pytest.raises(MissionError, match="cannot read"):
+        load_mission(tmp_path / "nope.toml")
+
+
+def test_cli_reports_bad_mission_with_exit_code_2_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(GOOD.replace('kind = "drop"', 'kind = "bomb"').replace("airspeed = 14.0", "airspeed = 0"))
+    run = subprocess.run([sys.executable, "-m", "patrol.cli", "solve", str(bad)], capture_output=True, text=True)
+    assert run.returncode == 2
+    assert "Traceback" not in run.stderr
+    assert "targets[2] (B).kind: unknown kind 'bomb'" in run.stderr
+    assert "drones[1].airspeed: must be positive" in run.stderr

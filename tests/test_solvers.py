@@ -1,0 +1,158 @@
+import itertools
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+from patrol.agents.deliberative import solve
+from patrol.agents.deliberative.exact import held_karp
+from patrol.agents.mission import default_mission
+from patrol.agents.plan import validate
+from patrol.agents.problem import Problem
+from patrol.agents.timing import time_table
+from patrol.bench.instances import generate
+
+from .strategies import problems
+
+
+def brute_force(table) -> float:
+    """Min over every assignment and every order of the max drone time (inf if none is valid)."""
+    n, m = table.n_targets, table.n_drones
+    best_order = {}
+
+    def drone_best(k, subset):
+        key = (k, subset)
+        if key not in best_order:
+            costs = [table.route_cost(k, list(p)) for p in itertools.permutations(subset)] or [float(table.empty[k])]
+            best_order[key] = min(costs)
+        return best_order[key]
+
+    best = math.inf
+    for assign in itertools.product(range(m), repeat=n):
+        worst = 0.0
+        for k in range(m):
+            subset = tuple(j for j in range(n) if assign[j] == k)
+            if not all(table.allowed[k, j] for j in subset) or sum(table.is_drop[list(subset)]) > table.balls[k]:
+                worst = math.inf
+                break
+            c = drone_best(k, subset)
+            if c > table.endurance[k] + 1e-9:
+                worst = math.inf
+                break
+            worst = max(worst, c)
+        best = min(best, worst)
+    return best
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problems(max_targets=6, max_drones=3))
+def test_exact_equals_brute_force_and_every_plan_is_valid(problem):
+    table = time_table(problem)
+    truth = brute_force(table)
+    exact = solve(table, "exact", time_limit=30)
+    if math.isinf(truth):
+        assert exact.plan is None
+        assert solve(table, "greedy").plan is None
+        return
+    assert exact.optimal and exact.plan is not None
+    assert exact.makespan == pytest.approx(truth, rel=1e-9, abs=1e-9)
+    assert exact.lower_bound == pytest.approx(truth, rel=1e-9, abs=1e-9)
+    assert validate(problem, exact.plan) == []
+    for method in ("greedy", "lns"):
+        r = solve(table, method, time_limit=0.2)
+        if r.plan is not None:
+            assert validate(problem, r.plan) == []
+            assert r.makespan >= truth - 1e-6
+            assert r.lower_bound <= truth + 1e-6
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problems(max_targets=12, max_drones=4))
+def test_solvers_and_validator_agree_on_bigger_problems(problem):
+    table = time_table(problem)
+    results = {m: solve(table, m, time_limit=0.3) for m in ("greedy", "exact", "lns")}
+    exact = results["exact"]
+    for method, r in results.items():
+        if r.plan is None:
+            continue
+        assert validate(problem, r.plan) == [], method
+        assert r.trace == sorted(r.trace, key=lambda x: x[0])
+        assert all(b[1] < a[1] for a, b in zip(r.trace, r.trace[1:]))  # each entry an improvement
+        assert r.trace[-1][1] == pytest.approx(r.makespan)
+        if exact.optimal and exact.plan is not None:
+            assert r.makespan >= exact.makespan - 1e-6
+    if results["greedy"].plan is not None:
+        assert exact.plan is not None and results["lns"].plan is not None
+        assert exact.makespan <= results["greedy"].makespan + 1e-9
+        assert results["lns"].makespan <= results["greedy"].makespan + 1e-9
+
+
+def test_held_karp_matches_permutations():
+    table = time_table(Problem.initial(generate("MAV2-07", 3)))
+    f = held_karp(table.start[0], table.arc[0], table.land[0], float(table.empty[0]))
+    for mask in (0b1, 0b1011, 0b1111111, 0b1010101):
+        subset = [j for j in range(7) if mask >> j & 1]
+        best = min(table.route_cost(0, list(p)) for p in itertools.permutations(subset))
+        assert f[mask] == pytest.approx(best, rel=1e-12)
+
+
+def test_lns_improves_over_time_and_reports_each_plan():
+    table = time_table(Problem.initial(generate("MAV4-30", 1)))
+    seen = []
+    r = solve(table, "lns", time_limit=2.0, on_improvement=lambda plan, bound: seen.append(plan.makespan))
+    assert len(seen) >= 2 and seen == sorted(seen, reverse=True)
+    assert seen[-1] == pytest.approx(r.makespan)
+    assert r.makespan < solve(table, "greedy").makespan
+    assert r.stats["steps"] > 100
+
+
+@pytest.mark.parametrize("method", ["exact", "lns"])
+def test_stop_signal_interrupts_with_the_best_plan_so_far(method):
+    problem = Problem.initial(generate("MAV4-20", 0))
+    stop = threading.Event()
+    got = []
+
+    def on_improvement(plan, bound):
+        got.append(plan)
+        stop.set()  # interrupt at the first plan
+
+    started = time.perf_counter()
+    r = solve(problem, method, time_limit=60.0, stop=stop, on_improvement=on_improvement)
+    assert time.perf_counter() - started < 5.0
+    assert r.plan is not None and not r.optimal
+    assert validate(problem, r.plan) == []
+    assert r.makespan <= got[0].makespan
+
+
+def test_time_limit_zero_still_gives_the_greedy_plan():
+    problem = Problem.initial(default_mission())
+    for method in ("exact", "lns"):
+        r = solve(problem, method, time_limit=0.0)
+        assert r.plan is not None and validate(problem, r.plan) == []
+
+
+def test_exact_proves_the_default_mission():
+    problem = Problem.initial(default_mission())
+    r = solve(problem, "exact", time_limit=30)
+    assert r.optimal and r.gap == 0.0 and r.lower_bound == pytest.approx(r.makespan)
+    assert r.makespan < solve(problem, "greedy").makespan
+
+
+def test_unknown_method_and_bad_time_limit():
+    problem = Problem.initial(default_mission())
+    with pytest.raises(ValueError, match="unknown method"):
+        solve(problem, "magic")
+    with pytest.raises(ValueError, match="time limit"):
+        solve(problem, "greedy", time_limit=float("nan"))
+
+
+def test_infeasible_problem_has_no_plan_and_says_why():
+    from dataclasses import replace
+
+    m = default_mission()
+    m = replace(m, drones=tuple(replace(d, endurance=200.0) for d in m.drones))
+    r = solve(Problem.initial(m), "exact", time_limit=10)
+    assert r.plan is None and "endurance" in r.message

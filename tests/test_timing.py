@@ -1,0 +1,158 @@
+import math
+
+import numpy as np
+import pytest
+
+from patrol.agents.mission import Drone, Kind, Mission, Point, Target, Wind, default_mission
+from patrol.agents.problem import DroneState, Problem
+from patrol.agents.timing import (EIGHT_RADIUS, Arc, Eight, Line, Survey, eight_of, ground_speed, into_wind,
+                                  landing_path, leg_time, takeoff_path, task_path, time_table)
+
+
+def test_ground_speed_formula():
+    w = Wind(3.0, 0.0)
+    assert ground_speed(14.0, Wind(), 1, 0) == pytest.approx(14.0)
+    assert ground_speed(14.0, w, 1, 0) == pytest.approx(17.0)   # tailwind
+    assert ground_speed(14.0, w, -1, 0) == pytest.approx(11.0)  # headwind
+    assert ground_speed(14.0, w, 0, 1) == pytest.approx(math.sqrt(14**2 - 9))  # crosswind, crabbing
+    assert ground_speed(2.0, w, -1, 0) == 0.0  # cannot make way against the wind
+
+
+def test_legs_are_asymmetric_in_wind():
+    w = Wind(4.0, 1.0)
+    p, q = Point(0, 0), Point(500, 200)
+    there, back = leg_time(13.0, w, p, q), leg_time(13.0, w, q, p)
+    assert there < back
+    assert leg_time(13.0, Wind(), p, q) == pytest.approx(math.hypot(500, 200) / 13.0)
+
+
+def _continuous(segments, tol=1e-6):
+    for a, b in zip(segments, segments[1:]):
+        assert math.dist((a.end.x, a.end.y), (b.start.x, b.start.y)) < tol
+
+
+def _heading(seg, at_end):
+    if isinstance(seg, Line):
+        return math.atan2(seg.end.y - seg.start.y, seg.end.x - seg.start.x)
+    angle = seg.start_angle + (seg.sweep if at_end else 0.0)
+    return angle + math.copysign(math.pi / 2, seg.sweep)
+
+
+def test_eight_is_a_smooth_closed_figure_through_its_centre():
+    eight = Eight(Point(10, 20), 40.0, (0.6, 0.8))
+    path = eight.path()
+    _continuous(path)
+    assert path[0].start == eight.center and path[-1].end == Point(10, 20) or \
+        math.dist((path[-1].end.x, path[-1].end.y), (10, 20)) < 1e-9
+    for a, b in zip(path, path[1:] + path[:1]):  # tangent everywhere, and closed with the same heading
+        d = (_heading(a, True) - _heading(b, False) + math.pi) % (2 * math.pi) - math.pi
+        assert abs(d) < 1e-9
+    length = sum(s.length for s in path)
+    assert length == pytest.approx((4 * math.sqrt(3) + 8 * math.pi / 3) * 40.0)
+    # Paparazzi's turn_around (first loop centre) 2 radius from the crossing point.
+    assert math.dist((eight.turn_around.x, eight.turn_around.y), (10, 20)) == pytest.approx(80.0)
+
+
+def test_eight_duration_in_no_wind_is_length_over_airspeed_and_longer_in_wind():
+    t = Target("A", Kind.IDENTIFY, position=Point(0, 0))
+    calm = task_path(t, Wind()).duration(12.0, Wind())
+    assert calm == pytest.approx((4 * math.sqrt(3) + 8 * math.pi / 3) * EIGHT_RADIUS / 12.0, rel=1e-9)
+    windy = Wind(4.0, 0.0)
+    assert task_path(t, windy).duration(12.0, windy) > calm  # a closed loop always loses in wind
+
+
+def test_arc_time_matches_a_fine_numerical_integral():
+    w = Wind(3.0, -2.0)
+    arc = Arc(Point(0, 0), 30.0, 0.3, -4.0)
+    angles = np.linspace(0.3, 0.3 - 4.0, 200001)
+    mid = (angles[:-1] + angles[1:]) / 2
+    ux, uy = np.sin(mid), -np.cos(mid)  # clockwise course
+    exact = np.sum(30.0 * 4.0 / 200000 / ground_speed(13.0, w, ux, uy))
+    assert arc.duration(13.0, w) == pytest.approx(exact, rel=1e-7)
+
+
+def test_survey_lawnmower():
+    s = Survey(Point(0, 0), Point(200, 100), 50.0)
+    assert s.sweeps == [25.0, 75.0, 125.0, 175.0]
+    path = s.path()
+    _continuous(path)
+    lines = [p for p in path if isinstance(p, Line)]
+    turns = [p for p in path if isinstance(p, Arc)]
+    assert len(lines) == 4 and len(turns) == 3 and all(abs(t.sweep) == pytest.approx(math.pi) for t in turns)
+    assert sum(p.length for p in path) == pytest.approx(400 + 3 * math.pi * 25)
+    assert s.start == Point(25.0, 0) and s.end == Point(175.0, 0)
+
+
+def test_drop_approaches_into_the_wind():
+    w = Wind(0.0, 5.0)  # air moving north: approach flying south
+    t = Target("D", Kind.DROP, position=Point(100, 100))
+    path = task_path(t, w)
+    assert into_wind(w) == pytest.approx((0.0, -1.0))
+    assert path.entry.y > 100 > path.exit.y
+    assert path.duration(14.0, w) == pytest.approx((path.entry.y - path.exit.y) / 9.0)
+
+
+def test_explicit_duration_wins_and_makes_a_point_task():
+    t = Target("S", Kind.SCAN, sw=Point(0, 0), ne=Point(100, 60), duration=42.0)
+    path = task_path(t, Wind(3, 3))
+    assert path.entry == path.exit == Point(50, 30)
+    assert path.duration(12.0, Wind(3, 3)) == 42.0
+
+
+def _mission(**kw):
+    d = dict(lat0=43.5, lon0=1.2, home=Point(0, 0), wind=Wind(2.0, 1.0),
+             drones=(Drone(1, 13.0, 1800, True, 1), Drone(2, 15.0, 1800, False, 2, takeoff=20.0, landing=30.0)),
+             targets=(Target("A", Kind.IDENTIFY, position=Point(300, 100)),
+                      Target("B", Kind.DROP, position=Point(-200, 250)),
+                      Target("C", Kind.SCAN, sw=Point(100, -300), ne=Point(250, -200))))
+    d.update(kw)
+    return Mission(**d)
+
+
+def test_time_table_is_leg_plus_duration():
+    m = _mission()
+    table = time_table(Problem.initial(m))
+    w = m.wind
+    a, b = task_path(m.target("A"), w), task_path(m.target("B"), w)
+    d1 = m.drone(1)
+    expected = leg_time(13.0, w, a.exit, b.entry) + b.duration(13.0, w)
+    assert table.arc[0, 0, 1] == pytest.approx(expected)
+    assert table.arc[0, 0, 1] != pytest.approx(table.arc[0, 1, 0])  # asymmetric
+    to = takeoff_path(m, d1, w)
+    assert table.start[0, 0] == pytest.approx(to.duration(13.0, w) + leg_time(13.0, w, to.exit, a.entry)
+                                              + a.duration(13.0, w))
+    assert to.duration(13.0, w) == pytest.approx(m.height / d1.climb_rate)
+    land = landing_path(m, d1, w)
+    assert table.land[0, 0] == pytest.approx(leg_time(13.0, w, a.exit, land.entry) + m.height / d1.descent_rate)
+    # explicit take-off and landing durations of drone 2
+    assert table.start[1, 1] == pytest.approx(20.0 + leg_time(15.0, w, m.home, b.entry) + b.duration(15.0, w))
+    assert table.land[1, 1] == pytest.approx(leg_time(15.0, w, b.exit, m.home) + 30.0)
+    assert table.allowed.tolist() == [[True, True, True], [False, True, False]]
+    assert table.empty.tolist() == [0.0, 0.0]
+
+
+def test_online_start_is_the_end_of_the_current_task():
+    m = _mission()
+    here = Point(500, 500)
+    p = Problem(m, (DroneState(1, here, balls=0, endurance=900.0, ready_in=35.0, airborne=True),), ("A", "C"))
+    table = time_table(p)
+    a = task_path(m.target("A"), m.wind)
+    assert table.start[0, 0] == pytest.approx(35.0 + leg_time(13.0, m.wind, here, a.entry) + a.duration(13.0, m.wind))
+    land = landing_path(m, m.drone(1), m.wind)
+    assert table.empty[0] == pytest.approx(35.0 + leg_time(13.0, m.wind, here, land.entry) + m.height / 1.5)
+    assert table.balls.tolist() == [0] and table.endurance.tolist() == [900.0]
+
+
+def test_problem_rejects_unknown_targets_and_drones():
+    m = _mission()
+    with pytest.raises(ValueError, match="not in the mission"):
+        Problem(m, (DroneState(9, Point(0, 0), 0, 10.0),), ("A",))
+    with pytest.raises(ValueError, match="not in the mission"):
+        Problem(m, (DroneState(1, Point(0, 0), 0, 10.0),), ("Z",))
+
+
+def test_changed_wind_changes_times():
+    m = default_mission()
+    calm = time_table(Problem(m, Problem.initial(m).drones, Problem.initial(m).pending, wind=Wind()))
+    windy = time_table(Problem.initial(m))
+    assert not np.allclose(calm.arc[0][np.isfinite(calm.arc[0])], windy.arc[0][np.isfinite(windy.arc[0])])
