@@ -88,8 +88,8 @@ class _Plans:
             self.routes[k][a:b] = self.routes[k][a:b][::-1]
             self.costs[k] = self.table.route_cost(k, self.routes[k])
 
-    def insert(self, t: int, reference: float, rng, blink: float) -> bool:
-        """Put target t where max(0, new drone time - reference) + its detour is least."""
+    def insert(self, t: int, rng, blink: float) -> bool:
+        """Put target t where :func:`_score` is least; False if it fits nowhere."""
         table, matrices = self.table, self.nodes
         n = table.n_targets
         lengths = np.array([len(r) + 1 for r in self.routes])
@@ -105,7 +105,7 @@ class _Plans:
             ok &= rng.random(len(ok)) >= blink
         if not ok.any():
             return False
-        score = np.where(ok, np.maximum(0.0, new - reference) + delta, np.inf)
+        score = np.where(ok, _score(new, delta), np.inf)
         best = int(np.argmin(score))
         k = int(drone[best])
         position = best - int(lengths[:k].sum())
@@ -113,6 +113,15 @@ class _Plans:
         self.costs[k] = new[best]
         self.drops[k] += int(table.is_drop[t])
         return True
+
+
+def _score(new, delta):
+    """Where a freed target goes: the drone whose new time is smallest, its detour breaking ties.
+
+    (Balancing on the new time, rather than on how far a drone would pass the makespan, lets idle
+    drones, take-off and landing included, take work from busy ones.)
+    """
+    return new + 0.1 * delta
 
 
 def lns(search: Search, seed: int = 0) -> dict:
@@ -164,7 +173,6 @@ def _better(a: _Plans, b: _Plans) -> bool:
 def _ruin_recreate(plans: _Plans, near: np.ndarray, rng) -> _Plans | None:
     """Free strings of targets around a seed in routes near it, then re-insert them."""
     new = plans.copy()
-    reference = plans.makespan
     where = {t: k for k, r in enumerate(new.routes) for t in r}
     critical = int(np.argmax(new.costs))
     if new.routes[critical] and rng.random() < 0.5:
@@ -197,7 +205,7 @@ def _ruin_recreate(plans: _Plans, near: np.ndarray, rng) -> _Plans | None:
         start = plans.table.start.min(axis=0)
         freed.sort(key=lambda t: -start[t] if order < 0.85 else start[t])
     for t in freed:
-        if not new.insert(t, reference, rng, blink=0.01):
+        if not new.insert(t, rng, blink=0.01):
             return None
     for k in {k for k, r in enumerate(new.routes) if set(r) & set(freed)}:
         new.two_opt(k)

@@ -1,0 +1,129 @@
+"""The Ivy shell: the one place that talks to ivy-python.
+
+Ivy calls back in one thread per peer; an :class:`IvyBus` only puts the received lines in a queue,
+and the agent's own loop takes them out (``lines()``), so the agent's logic runs in one thread.
+Paparazzi's conventions: the bus is ``-b addr:port`` or ``IVY_BUS``, default
+``127.255.255.255:2010``; subscriptions are anchored regexes with the sender token written out.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import re
+import socket
+import threading
+import time
+
+from ivy.ivy import IvyApplicationConnected, IvyApplicationDisconnected, IvyServer
+
+DEFAULT_BUS = "127.255.255.255:2010"
+log = logging.getLogger("patrol.bus")
+logging.getLogger("Ivy").setLevel(logging.WARNING)
+
+
+def default_bus() -> str:
+    """The bus Paparazzi's own tools would use: ``IVY_BUS`` or 127.255.255.255:2010."""
+    return os.environ.get("IVY_BUS") or DEFAULT_BUS
+
+
+def free_bus() -> str:
+    """A loopback bus on a free UDP port, for a patrol of its own that disturbs no ground station."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("", 0))
+        port = s.getsockname()[1]
+    return f"127.255.255.255:{port}"
+
+
+_BUS = re.compile(r"^(\d{1,3}(\.\d{1,3}){0,3}):(\d{1,5})$")
+
+
+def check_bus(bus: str) -> str:
+    """``addr:port`` as Ivy takes it, or a ValueError that says what is wrong."""
+    m = _BUS.match(bus or "")
+    if not m or not 0 < int(m.group(3)) < 65536 or any(int(p) > 255 for p in m.group(1).split(".")):
+        raise ValueError(f"bad Ivy bus {bus!r}: expected addr:port, e.g. 127.255.255.255:2010")
+    return bus
+
+
+class IvyBus:
+    """An agent on an Ivy bus: subscribe to anchored patterns, send lines, read what arrived."""
+
+    def __init__(self, name: str, bus: str | None = None, ready: str | None = None):
+        self.name = name
+        self.bus = check_bus(bus or default_bus())
+        self.inbox: queue.Queue[str] = queue.Queue()
+        self._peers: set[str] = set()
+        self._peers_changed = threading.Condition()
+        self._server = IvyServer(name, ready or "", app_callback=self._on_peer, usesDaemons=True)
+        self._started = False
+
+    def _on_peer(self, agent, event) -> None:
+        with self._peers_changed:
+            if event == IvyApplicationConnected:
+                self._peers.add(agent.agent_name)
+            elif event == IvyApplicationDisconnected:
+                self._peers.discard(agent.agent_name)
+            self._peers_changed.notify_all()
+
+    def subscribe(self, pattern: str) -> None:
+        """Receive every line matching ``pattern`` (anchored with ``^``; it should name the sender)."""
+        if not pattern.startswith("^"):
+            raise ValueError(f"Ivy patterns must be anchored with ^: {pattern!r}")
+        self._server.bind_msg(lambda agent, line, *groups: self.inbox.put(line), "^(" + pattern[1:] + ")")
+
+    def start(self) -> "IvyBus":
+        self._server.start(self.bus)
+        self._started = True
+        return self
+
+    def send(self, line: str) -> int:
+        """Send one line; returns how many subscriptions received it (0: nobody listening)."""
+        if "\n" in line or "\x02" in line or "\x03" in line:
+            raise ValueError("an Ivy message is one line without \\x02 or \\x03")
+        return self._server.send_msg(line)
+
+    @property
+    def peers(self) -> set[str]:
+        with self._peers_changed:
+            return set(self._peers)
+
+    def wait_for(self, *names: str, timeout: float = 10.0) -> bool:
+        """Block until every named agent is connected (Ivy drops what is sent before the handshake)."""
+        deadline = time.monotonic() + timeout
+        with self._peers_changed:
+            while not set(names) <= self._peers:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._peers_changed.wait(left)
+        return True
+
+    def lines(self, timeout: float | None = None):
+        """The lines received, in order; stops yielding when ``timeout`` passes with nothing new."""
+        while True:
+            try:
+                yield self.inbox.get(timeout=timeout)
+            except queue.Empty:
+                return
+
+    def get(self, timeout: float | None = None) -> str | None:
+        try:
+            return self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def stop(self) -> None:
+        if self._started:
+            self._started = False
+            try:
+                self._server.stop()
+            except Exception as e:  # already gone: nothing left to release
+                log.debug("stopping the Ivy server: %s", e)
+
+    def __enter__(self) -> "IvyBus":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
