@@ -44,6 +44,11 @@ def solve(problem: Problem | TimeTable, method: str = "auto", time_limit: float 
     if method == "auto":
         method = "exact" if table.n_targets <= AUTO_EXACT_TARGETS else "lns"
     search = Search(table, time_limit, stop, on_improvement)
+    if table.n_drones == 0:
+        if table.n_targets:
+            return search.result(method, message="no drone is left to do the pending targets")
+        search.offer([])
+        return search.result(method, optimal=True)
     search.bound(trivial_bound(table))
     try:
         if method == "greedy":
