@@ -22,11 +22,11 @@ def targets(draw, n):
             x, y = draw(coord), draw(coord)
             w, h = draw(st.floats(40, 200)), draw(st.floats(40, 150))
             out.append(Target(f"S{i}", kind, sw=Point(x, y), ne=Point(x + w, y + h), duration=duration,
-                              grid=draw(st.sampled_from([None, 30.0, 60.0]))))
+                              grid=draw(st.sampled_from([None, 70.0]))))
         else:
             out.append(Target(f"{kind.value[0].upper()}{i}", kind, position=Point(draw(coord), draw(coord)),
                               duration=duration,
-                              radius=draw(st.sampled_from([None, 25.0, 50.0])) if kind is Kind.IDENTIFY else None))
+                              radius=draw(st.sampled_from([None, 50.0])) if kind is Kind.IDENTIFY else None))
     return out
 
 

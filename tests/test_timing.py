@@ -5,8 +5,9 @@ import pytest
 
 from patrol.agents.mission import Drone, Kind, Mission, Point, Target, Wind, default_mission
 from patrol.agents.problem import DroneState, Problem
-from patrol.agents.timing import (EIGHT_RADIUS, Arc, Eight, Line, Survey, eight_of, ground_speed, into_wind,
-                                  landing_path, leg_time, takeoff_path, task_path, time_table)
+from patrol.agents.mission import EIGHT_RADIUS
+from patrol.agents.timing import (Arc, Eight, Line, Survey, dubins, ground_speed, into_wind, landing_path,
+                                  leg_duration, leg_path, leg_time, takeoff_path, task_path, time_table)
 
 
 def test_ground_speed_formula():
@@ -114,19 +115,22 @@ def test_time_table_is_leg_plus_duration():
     table = time_table(Problem.initial(m))
     w = m.wind
     a, b = task_path(m.target("A"), w), task_path(m.target("B"), w)
-    d1 = m.drone(1)
-    expected = leg_time(13.0, w, a.exit, b.entry) + b.duration(13.0, w)
-    assert table.arc[0, 0, 1] == pytest.approx(expected)
+    d1, d2 = m.drone(1), m.drone(2)
+    expected = leg_duration(d1, w, a.exit, a.exit_course, b.entry, b.entry_course) + b.duration(13.0, w)
+    assert table.arc[0, 0, 1] == pytest.approx(expected, rel=1e-9)
     assert table.arc[0, 0, 1] != pytest.approx(table.arc[0, 1, 0])  # asymmetric
     to = takeoff_path(m, d1, w)
-    assert table.start[0, 0] == pytest.approx(to.duration(13.0, w) + leg_time(13.0, w, to.exit, a.entry)
-                                              + a.duration(13.0, w))
+    assert table.start[0, 0] == pytest.approx(
+        to.duration(13.0, w) + leg_duration(d1, w, to.exit, to.exit_course, a.entry, a.entry_course)
+        + a.duration(13.0, w), rel=1e-9)
     assert to.duration(13.0, w) == pytest.approx(m.height / d1.climb_rate)
     land = landing_path(m, d1, w)
-    assert table.land[0, 0] == pytest.approx(leg_time(13.0, w, a.exit, land.entry) + m.height / d1.descent_rate)
-    # explicit take-off and landing durations of drone 2
-    assert table.start[1, 1] == pytest.approx(20.0 + leg_time(15.0, w, m.home, b.entry) + b.duration(15.0, w))
-    assert table.land[1, 1] == pytest.approx(leg_time(15.0, w, b.exit, m.home) + 30.0)
+    assert table.land[0, 0] == pytest.approx(
+        leg_duration(d1, w, a.exit, a.exit_course, land.entry, land.entry_course) + m.height / d1.descent_rate)
+    # explicit take-off and landing durations of drone 2: no course at HOME
+    assert table.start[1, 1] == pytest.approx(
+        20.0 + leg_duration(d2, w, m.home, None, b.entry, b.entry_course) + b.duration(15.0, w))
+    assert table.land[1, 1] == pytest.approx(leg_duration(d2, w, b.exit, b.exit_course, m.home, None) + 30.0)
     assert table.allowed.tolist() == [[True, True, True], [False, True, False]]
     assert table.empty.tolist() == [0.0, 0.0]
 
@@ -134,13 +138,58 @@ def test_time_table_is_leg_plus_duration():
 def test_online_start_is_the_end_of_the_current_task():
     m = _mission()
     here = Point(500, 500)
-    p = Problem(m, (DroneState(1, here, balls=0, endurance=900.0, ready_in=35.0, airborne=True),), ("A", "C"))
+    p = Problem(m, (DroneState(1, here, balls=0, endurance=900.0, ready_in=35.0, airborne=True, course=1.0),),
+                ("A", "C"))
     table = time_table(p)
     a = task_path(m.target("A"), m.wind)
-    assert table.start[0, 0] == pytest.approx(35.0 + leg_time(13.0, m.wind, here, a.entry) + a.duration(13.0, m.wind))
-    land = landing_path(m, m.drone(1), m.wind)
-    assert table.empty[0] == pytest.approx(35.0 + leg_time(13.0, m.wind, here, land.entry) + m.height / 1.5)
+    d1 = m.drone(1)
+    assert table.start[0, 0] == pytest.approx(
+        35.0 + leg_duration(d1, m.wind, here, 1.0, a.entry, a.entry_course) + a.duration(13.0, m.wind))
+    land = landing_path(m, d1, m.wind)
+    assert table.empty[0] == pytest.approx(
+        35.0 + leg_duration(d1, m.wind, here, 1.0, land.entry, land.entry_course) + m.height / 1.5)
     assert table.balls.tolist() == [0] and table.endurance.tolist() == [900.0]
+
+
+def _course_of(seg, at_end):
+    return _heading(seg, at_end)
+
+
+def _angle(a, b):
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+@pytest.mark.parametrize("c0,c1", [(0.3, 2.0), (0.0, math.pi), (-1.0, -1.0), (None, 1.2), (2.5, None), (None, None)])
+@pytest.mark.parametrize("q", [Point(400, 100), Point(-300, 250), Point(30, -10), Point(0, 60)])
+def test_leg_turn_straight_turn(c0, c1, q):
+    drone, w = Drone(1, 14.0, 1800, True, 0), Wind(3.0, -2.0)
+    p = Point(0, 0)
+    path = leg_path(drone, w, p, c0, q, c1)
+    if path:
+        _continuous(path)
+        assert math.dist((path[0].start.x, path[0].start.y), (0, 0)) < 1e-6
+        assert math.dist((path[-1].end.x, path[-1].end.y), (q.x, q.y)) < 1e-6
+        for a, b in zip(path, path[1:]):
+            assert _angle(_course_of(a, True), _course_of(b, False)) < 1e-6
+        if c0 is not None:
+            assert _angle(_course_of(path[0], False), c0) < 1e-6
+        if c1 is not None:
+            assert _angle(_course_of(path[-1], True), c1) < 1e-6
+        r = drone.turn_radius(w)
+        assert all(abs(s.radius - r) < 1e-9 for s in path if isinstance(s, Arc))
+    time = leg_duration(drone, w, p, c0, q, c1)
+    vectorised, _ = dubins(14.0, w, drone.turn_radius(w), 0.0, 0.0, math.nan if c0 is None else c0,
+                           q.x, q.y, math.nan if c1 is None else c1)
+    assert float(vectorised) == pytest.approx(time, rel=1e-9)
+    assert time >= leg_time(14.0, w, p, q) - 1e-9
+    if c0 is None and c1 is None:
+        assert time == pytest.approx(leg_time(14.0, w, p, q))
+
+
+def test_turn_radius_from_bank_and_wind():
+    d = Drone(1, 14.0, 1800, True, 0, max_bank=45.0)
+    assert d.turn_radius(Wind()) == pytest.approx(14.0**2 / 9.81)
+    assert d.turn_radius(Wind(3.0, 4.0)) == pytest.approx(19.0**2 / 9.81)
 
 
 def test_problem_rejects_unknown_targets_and_drones():

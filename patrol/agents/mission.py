@@ -17,6 +17,11 @@ from typing import Any, Iterable
 
 from .geo import LocalFrame
 
+EIGHT_RADIUS = 40.0
+"""Default radius of a figure-eight's loops, m."""
+SURVEY_GRID = 60.0
+"""Default distance between a survey's sweep lines, m (the turns between lines have half of it as radius)."""
+
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 """Target ids travel in bus messages, separated by spaces: letters, digits, ``_ . -`` only."""
 
@@ -120,6 +125,8 @@ class Drone:
     """Explicit landing duration (s); otherwise from the glide from cruise height."""
     climb_rate: float = 2.0
     descent_rate: float = 1.5
+    max_bank: float = 60.0
+    """Bank limit (deg): with airspeed and wind, it sets the drone's turn radius."""
     name: str = ""
 
     def __post_init__(self) -> None:
@@ -137,7 +144,15 @@ class Drone:
                 _finite(problems, name, getattr(self, name), nonnegative=True)
         _finite(problems, "climb_rate", self.climb_rate, positive=True)
         _finite(problems, "descent_rate", self.descent_rate, positive=True)
+        _finite(problems, "max_bank", self.max_bank, positive=True)
+        if isinstance(self.max_bank, (int, float)) and not 5 <= self.max_bank <= 80:
+            problems.append(("max_bank", f"must be between 5 and 80 degrees, got {self.max_bank!r}"))
         _raise_if(problems)
+
+    def turn_radius(self, wind: "Wind") -> float:
+        """The tightest ground-track circle it can hold all the way round in this wind: at the highest
+        ground speed (airspeed + wind) and its bank limit."""
+        return (self.airspeed + wind.speed) ** 2 / (9.81 * math.tan(math.radians(self.max_bank)))
 
     def can_do(self, target: "Target") -> bool:
         """Whether the payload allows the target at all (a drop still needs a ball left)."""
@@ -224,6 +239,16 @@ def _cross_check(drones: tuple[Drone, ...], targets: tuple[Target, ...], wind: W
         if t.id in seen:
             problems.append((f"targets[id={t.id}].id", f"duplicate target id {t.id!r}"))
         seen.add(t.id)
+    for t in targets:
+        tightest = (t.radius or EIGHT_RADIUS) if t.kind is Kind.IDENTIFY else (t.grid or SURVEY_GRID) / 2
+        what = "eight radius" if t.kind is Kind.IDENTIFY else "survey turns (grid / 2)"
+        if t.duration is None and t.kind.needs_camera:
+            for d in drones:
+                if d.camera and d.turn_radius(wind) > tightest + 1e-9:
+                    key = "radius" if t.kind is Kind.IDENTIFY else "grid"
+                    problems.append((f"targets[id={t.id}].{key}",
+                                     f"{what} {tightest:g} m is tighter than drone {d.id} can turn in this wind "
+                                     f"({d.turn_radius(wind):.1f} m at {d.max_bank:g} deg of bank)"))
     drops = sum(t.kind is Kind.DROP for t in targets)
     balls = sum(d.balls for d in drones)
     if drops and not balls:
@@ -286,7 +311,7 @@ class Mission:
 
 _TOP_KEYS = {"name", "lat0", "lon0", "ground_alt", "height", "home", "wind", "drones", "targets"}
 _DRONE_KEYS = {"id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-               "climb_rate", "descent_rate"}
+               "climb_rate", "descent_rate", "max_bank"}
 _TARGET_KEYS = {"id", "kind", "x", "y", "lat", "lon", "sw", "ne", "radius", "grid", "duration"}
 
 
@@ -417,7 +442,7 @@ def mission_from_dict(data: dict, source: str = "") -> Mission:
             camera=r.boolean("camera", False), balls=r.number("balls", 0, integer=True),
             takeoff=r.number("takeoff", None), landing=r.number("landing", None),
             climb_rate=r.number("climb_rate", 2.0), descent_rate=r.number("descent_rate", 1.5),
-            name=r.string("name", ""),
+            max_bank=r.number("max_bank", 60.0), name=r.string("name", ""),
         )
         optional = {"takeoff", "landing"}
         if any(v is None for k, v in values.items() if k not in optional) or any(
@@ -553,7 +578,7 @@ def dumps_mission(mission: Mission) -> str:
     for d in mission.drones:
         lines += ["", "[[drones]]"]
         for key in ("id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-                    "climb_rate", "descent_rate"):
+                    "climb_rate", "descent_rate", "max_bank"):
             v = getattr(d, key)
             if v is not None and v != "":
                 lines.append(f"{key} = {_toml_value(v)}")

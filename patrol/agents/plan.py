@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 
 from .mission import Kind
 from .problem import Problem
-from .timing import TimeTable, landing_path, leg_time, takeoff_path, task_path, time_table
+from .timing import TimeTable, landing_path, leg_duration, takeoff_path, task_path, time_table
 
 
 @dataclass(frozen=True)
@@ -76,17 +76,17 @@ def route_time(problem: Problem, drone_id: int, route: Sequence[str]) -> float:
     if not route and not state.airborne:
         return 0.0
     t = state.ready_in
-    here = state.position
+    here, course = state.position, state.course
     if not state.airborne:
         takeoff = takeoff_path(mission, drone, wind)
         t += takeoff.duration(va, wind)
-        here = takeoff.exit
+        here, course = takeoff.exit, takeoff.exit_course
     for target_id in route:
         path = task_path(mission.target(target_id), wind)
-        t += leg_time(va, wind, here, path.entry) + path.duration(va, wind)
-        here = path.exit
+        t += leg_duration(drone, wind, here, course, path.entry, path.entry_course) + path.duration(va, wind)
+        here, course = path.exit, path.exit_course
     landing = landing_path(mission, drone, wind)
-    return t + leg_time(va, wind, here, landing.entry) + landing.duration(va, wind)
+    return t + leg_duration(drone, wind, here, course, landing.entry, landing.entry_course) + landing.duration(va, wind)
 
 
 def validate(problem: Problem, plan: Plan, tol: float = 1e-6) -> list[str]:

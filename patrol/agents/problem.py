@@ -25,6 +25,8 @@ class DroneState:
     ready_in: float = 0.0
     """Seconds from now until the drone is free at ``position`` (the rest of its current task)."""
     airborne: bool = False
+    course: float | None = None
+    """Course (rad, counter-clockwise from east) it will be flying then; None: free to leave any way."""
 
     def __post_init__(self) -> None:
         problems = []

@@ -4,7 +4,14 @@ This is the TIME_{k,i,j} of the model (mission-model.md, section 6): the time fo
 from the point where task i ends to the point where task j starts, at its ground speed on that
 leg, plus the duration of task j for drone k. A task's duration is the time to fly its path (the
 figure-eight, the drop approach, the survey lawnmower, the climb, the glide), unless the mission
-gives it explicitly. The simulator flies these same paths, so planned and flown times agree.
+gives it explicitly.
+
+A fixed-wing cannot turn on the spot: a task ends with a course (the drop's heading into the wind,
+the last sweep's) and the next one starts with one. A leg is therefore the shortest path of the
+kind turn - straight - turn (a CSC Dubins path on the ground, the turns at the drone's turn radius
+in this wind), flown at the ground speed of each of its courses; it is a straight line when
+neither end has a course (point tasks, the mTSP mapping). The simulator flies these very paths, so
+planned and flown times agree.
 """
 
 from __future__ import annotations
@@ -15,12 +22,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from .mission import Drone, Kind, Mission, Point, Target, Wind
+from .mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
 
-EIGHT_RADIUS = 40.0
-"""Default radius of a figure-eight's loops, m."""
-SURVEY_GRID = 40.0
-"""Default distance between a survey's sweep lines, m (the turns between lines have half of it as radius)."""
+QUADRATURE = 16
+"""Gauss-Legendre nodes per arc: the time along an arc in wind is an integral of 1 / ground speed."""
 DROP_APPROACH = 120.0
 """Straight approach into the wind before the release point, m."""
 DROP_CLIMBOUT = 40.0
@@ -100,17 +105,22 @@ class Arc:
         return self.point(self.start_angle + self.sweep)
 
     def duration(self, airspeed: float, wind: Wind) -> float:
-        """Integral of ds / ground speed along the arc (Gauss-Legendre; the integrand is smooth)."""
-        n = max(8, math.ceil(48 * abs(self.sweep) / (2 * math.pi)))
-        nodes, weights = _gauss(n)
-        angles = self.start_angle + self.sweep * (nodes + 1.0) / 2.0
+        """Integral of ds / ground speed along the arc."""
         side = math.copysign(1.0, self.sweep)
         # Course along a counter-clockwise arc is angle + 90 deg; clockwise, angle - 90 deg.
-        ux, uy = -side * np.sin(angles), side * np.cos(angles)
-        gs = ground_speed(airspeed, wind, ux, uy)
-        if np.any(gs <= 0.0):
-            return math.inf
-        return float(np.sum(weights / gs) * self.length / 2.0)
+        return float(arc_times(airspeed, wind, self.radius, self.start_angle + side * math.pi / 2, self.sweep))
+
+
+def arc_times(airspeed: float, wind: Wind, radius, course, sweep):
+    """Time(s) along arcs of ``radius`` starting on ``course`` and turning by ``sweep`` (rad, > 0 left)."""
+    nodes, weights = _gauss(QUADRATURE)
+    course, sweep, radius = np.asarray(course, float), np.asarray(sweep, float), np.asarray(radius, float)
+    psi = course[..., None] + sweep[..., None] * (nodes + 1.0) / 2.0
+    gs = ground_speed(airspeed, wind, np.cos(psi), np.sin(psi))
+    with np.errstate(divide="ignore"):
+        inv = np.where(gs > 0, 1.0 / np.where(gs > 0, gs, 1.0), np.inf)
+    total = np.abs(sweep) * radius / 2.0 * np.sum(weights * inv, axis=-1)
+    return np.where((np.abs(sweep) * radius) > 0, total, 0.0)
 
 
 Segment = Line | Arc
@@ -120,13 +130,16 @@ Segment = Line | Arc
 class TaskPath:
     """Where a task starts and ends, and what is flown in between.
 
-    ``fixed`` is an explicit duration (a point task: entry = exit, no geometry).
+    ``fixed`` is an explicit duration (a point task: entry = exit, no geometry, no course).
     """
 
     entry: Point
     exit: Point
     segments: tuple[Segment, ...] = ()
     fixed: float | None = None
+    entry_course: float | None = None
+    """Course (rad, counter-clockwise from east) the task must be entered on; None: any."""
+    exit_course: float | None = None
 
     def duration(self, airspeed: float, wind: Wind) -> float:
         if self.fixed is not None:
@@ -279,18 +292,22 @@ def survey_of(target: Target) -> Survey:
 
 
 def task_path(target: Target, wind: Wind) -> TaskPath:
-    """The entry, exit and path of a target's task in this wind."""
+    """The entry, exit (with their courses) and path of a target's task in this wind."""
     if target.duration is not None:
         c = target.center
         return TaskPath(c, c, (), target.duration)
     if target.kind is Kind.IDENTIFY:
         eight = eight_of(target, wind)
-        return TaskPath(eight.center, eight.center, eight.path())
+        path = eight.path()
+        course = math.atan2(path[0].end.y - path[0].start.y, path[0].end.x - path[0].start.x)
+        return TaskPath(eight.center, eight.center, path, None, course, course)
     if target.kind is Kind.DROP:
         drop = drop_of(target, wind)
-        return TaskPath(drop.start, drop.end, drop.path())
+        course = math.atan2(drop.direction[1], drop.direction[0])
+        return TaskPath(drop.start, drop.end, drop.path(), None, course, course)
     survey = survey_of(target)
-    return TaskPath(survey.start, survey.end, survey.path())
+    last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
+    return TaskPath(survey.start, survey.end, survey.path(), None, math.pi / 2, last)
 
 
 def takeoff_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
@@ -302,7 +319,7 @@ def takeoff_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     climb_time = mission.height / drone.climb_rate
     dist = float(ground_speed(drone.airspeed, wind, ux, uy)) * climb_time
     end = Point(home.x + dist * ux, home.y + dist * uy)
-    return TaskPath(home, end, (Line(home, end),))
+    return TaskPath(home, end, (Line(home, end),), None, None, math.atan2(uy, ux))
 
 
 def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
@@ -314,7 +331,110 @@ def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     glide_time = mission.height / drone.descent_rate
     dist = float(ground_speed(drone.airspeed, wind, ux, uy)) * glide_time
     start = Point(home.x - dist * ux, home.y - dist * uy)
-    return TaskPath(start, home, (Line(start, home),))
+    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None)
+
+
+# ------------------------------------------------------------------------------------------------
+# Legs: turn, straight, turn.
+
+
+def turn_radius(drone: Drone, wind: Wind) -> float:
+    """The radius of every turn of a leg (see :meth:`Drone.turn_radius`)."""
+    return drone.turn_radius(wind)
+
+
+def _left(h):
+    return -np.sin(h), np.cos(h)
+
+
+def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
+    """Shortest turn-straight-turn path from (p, course h0) to (q, course h1) and its time in wind,
+    broadcasting arrays.
+
+    A course that is NaN is free: no turn at that end. Returns (time, geometry) where geometry holds
+    the signed radii ``r0``, ``r1`` (> 0: a left turn), the straight course ``gamma``, its length
+    ``line`` and the two turns ``sweep0``, ``sweep1`` (rad).
+    """
+    px, py, h0, qx, qy, h1 = np.broadcast_arrays(*(np.asarray(a, float) for a in (px, py, h0, qx, qy, h1)))
+    free0, free1 = np.isnan(h0), np.isnan(h1)
+    h0z, h1z = np.where(free0, 0.0, h0), np.where(free1, 0.0, h1)
+    l0x, l0y = _left(h0z)
+    l1x, l1y = _left(h1z)
+    best = np.full(px.shape, np.inf)
+    geo = {k: np.zeros(px.shape) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")}
+    two_pi = 2.0 * math.pi
+    words = [(1.0, 1.0)] if radius == 0.0 else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)]
+    for s0, s1 in words:
+        r0 = np.where(free0, 0.0, s0 * radius)
+        r1 = np.where(free1, 0.0, s1 * radius)
+        dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
+        dist = np.hypot(dx, dy)
+        beta = np.arctan2(dy, dx)
+        same = dist < 1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = np.where(same, 0.0, (r1 - r0) / np.where(same, 1.0, dist))
+        ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9))
+        xc = np.clip(x, -1.0, 1.0)
+        gamma = np.where(same, h1z, beta - np.arcsin(xc))
+        gamma = np.where(free0 & free1, beta, gamma)
+        line = np.where(same, 0.0, dist * np.sqrt(1.0 - xc * xc))
+        sweep0 = np.where(free0, 0.0, s0 * np.mod(s0 * (gamma - h0z), two_pi))
+        sweep1 = np.where(free1, 0.0, s1 * np.mod(s1 * (np.where(free1, gamma, h1z) - gamma), two_pi))
+        length = np.where(ok, np.abs(r0 * sweep0) + line + np.abs(r1 * sweep1), np.inf)
+        better = length < best
+        best = np.where(better, length, best)
+        for k, v in (("r0", r0), ("r1", r1), ("gamma", gamma), ("line", line), ("sweep0", sweep0),
+                     ("sweep1", sweep1)):
+            geo[k] = np.where(better, v, geo[k])
+    start = np.where(free0, geo["gamma"], h0z)
+    time = (arc_times(airspeed, wind, np.abs(geo["r0"]), start, geo["sweep0"])
+            + leg_course_time(airspeed, wind, geo["line"], geo["gamma"])
+            + arc_times(airspeed, wind, np.abs(geo["r1"]), geo["gamma"], geo["sweep1"]))
+    return time, geo
+
+
+def leg_course_time(airspeed: float, wind: Wind, length, course):
+    """Time(s) of straight lines of ``length`` flown on ``course``."""
+    gs = ground_speed(airspeed, wind, np.cos(course), np.sin(course))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(gs > 0, length / np.where(gs > 0, gs, 1.0), np.inf)
+    return np.where(np.asarray(length) > 0, t, 0.0)
+
+
+def _course(c: float | None) -> float:
+    return math.nan if c is None else c
+
+
+def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
+             course1: float | None) -> tuple[Segment, ...]:
+    """The leg from p (leaving on course0) to q (arriving on course1), as arcs and a line."""
+    radius = turn_radius(drone, wind)
+    _, g = dubins(drone.airspeed, wind, radius, p.x, p.y, _course(course0), q.x, q.y, _course(course1))
+    r0, r1, gamma, line, sw0, sw1 = (float(g[k]) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1"))
+    segments: list[Segment] = []
+    lx, ly = -math.sin(gamma), math.cos(gamma)
+    if r0 and sw0:
+        c0 = Point(p.x - r0 * math.sin(course0), p.y + r0 * math.cos(course0))
+        segments.append(Arc(c0, abs(r0), math.atan2(p.y - c0.y, p.x - c0.x), sw0))
+        a = Point(c0.x - r0 * lx, c0.y - r0 * ly)
+    else:
+        a = p
+    if r1 and sw1:
+        c1 = Point(q.x - r1 * math.sin(course1), q.y + r1 * math.cos(course1))
+        b = Point(c1.x - r1 * lx, c1.y - r1 * ly)
+    else:
+        b = q
+    if line > 0:
+        segments.append(Line(a, b))
+    if r1 and sw1:
+        segments.append(Arc(c1, abs(r1), math.atan2(b.y - c1.y, b.x - c1.x), sw1))
+    return tuple(segments)
+
+
+def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
+                 course1: float | None) -> float:
+    """Flight time of :func:`leg_path`, summed segment by segment."""
+    return sum(s.duration(drone.airspeed, wind) for s in leg_path(drone, wind, p, course0, q, course1))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -391,33 +511,41 @@ def time_table(problem) -> TimeTable:
     paths = [task_path(t, wind) for t in targets]
     n, m = len(targets), len(problem.drones)
     ex = np.array([p.entry.x for p in paths]); ey = np.array([p.entry.y for p in paths])
+    eh = np.array([_course(p.entry_course) for p in paths])
     xx = np.array([p.exit.x for p in paths]); xy = np.array([p.exit.y for p in paths])
+    xh = np.array([_course(p.exit_course) for p in paths])
     start = np.empty((m, n)); arc = np.empty((m, n, n)); land = np.empty((m, n)); empty = np.empty(m)
     allowed = np.zeros((m, n), bool)
     is_drop = np.array([t.kind is Kind.DROP for t in targets], bool)
     needs_camera = np.array([t.kind.needs_camera for t in targets], bool)
-    by_airspeed: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    shared: dict[tuple[float, float], tuple[float, np.ndarray, np.ndarray]] = {}
     for k, state in enumerate(problem.drones):
         drone = mission.drone(state.id)
         va = drone.airspeed
-        if va not in by_airspeed:
+        key = (va, drone.max_bank)
+        if key not in shared:
+            radius = turn_radius(drone, wind)
             durations = np.array([p.duration(va, wind) for p in paths])
-            legs = leg_times(va, wind, xx[:, None], xy[:, None], ex[None, :], ey[None, :])
+            legs, _ = dubins(va, wind, radius, xx[:, None], xy[:, None], xh[:, None],
+                             ex[None, :], ey[None, :], eh[None, :])
             between = legs + durations[None, :]
             np.fill_diagonal(between, np.inf)
-            by_airspeed[va] = durations, between
-        durations, arc[k] = by_airspeed[va]
+            shared[key] = radius, durations, between
+        radius, durations, arc[k] = shared[key]
         lp = landing_path(mission, drone, wind)
         landing = lp.duration(va, wind)
-        land[k] = leg_times(va, wind, xx, xy, lp.entry.x, lp.entry.y) + landing
+        lh = _course(lp.entry_course)
+        land[k] = dubins(va, wind, radius, xx, xy, xh, lp.entry.x, lp.entry.y, lh)[0] + landing
         if state.airborne:
-            origin, head = state.position, state.ready_in
-            empty[k] = head + leg_time(va, wind, origin, lp.entry) + landing
+            origin, course, head = state.position, _course(state.course), state.ready_in
+            empty[k] = head + float(dubins(va, wind, radius, origin.x, origin.y, course,
+                                           lp.entry.x, lp.entry.y, lh)[0]) + landing
         else:
             tp = takeoff_path(mission, drone, wind)
-            origin, head = tp.exit, state.ready_in + tp.duration(va, wind)
+            origin, course = tp.exit, _course(tp.exit_course)
+            head = state.ready_in + tp.duration(va, wind)
             empty[k] = 0.0
-        start[k] = head + leg_times(va, wind, origin.x, origin.y, ex, ey) + durations
+        start[k] = head + dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0] + durations
         allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
     return TimeTable(
         drone_ids=tuple(d.id for d in problem.drones),

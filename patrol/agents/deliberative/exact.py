@@ -10,10 +10,11 @@
    makes the zero test exact. A binary search over the values f can take finds the optimum; every
    "no" is a proved lower bound, every "yes" gives a plan (found back from suffix counts).
 
-Covering equals partitioning because a subset of a feasible set is feasible (``f`` is monotone when
-the triangle inequality holds, which straight legs in uniform wind guarantee); the code checks it,
-and if it ever fails, plans are taken from the monotone hull of ``f`` and the bound from ``f``
-itself, so that nothing claimed is wrong.
+Covering equals partitioning when a subset of a feasible set is feasible, that is when ``f`` is
+monotone: leaving a target out of a route never makes it longer (the triangle inequality). Straight
+legs in uniform wind guarantee it; turn-straight-turn legs almost always keep it, but not by
+construction, so the code checks it on every instance: if it fails, plans come from the monotone
+hull of ``f`` and no optimality is claimed.
 """
 
 from __future__ import annotations
