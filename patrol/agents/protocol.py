@@ -254,8 +254,10 @@ PLAN = Definition("PATROL_PLAN", (
     I("version"), F("makespan", "%.3f", "s"), F("lower_bound", "%.3f", "s"), I("optimal"), S("routes")),
     DELIBERATIVE, "a plan for the state of that version: routes id:T1,T2;id:;...")
 PLAN_STOP = Definition("PATROL_PLAN_STOP", (I("version"),), REACTIVE, "stop deliberating on that version")
+WIND_CHANGE = Definition("PATROL_WIND", (F("east", "%.3f", "m/s"), F("north", "%.3f", "m/s"), F("time", "%.3f", "s")),
+                         ENVIRONMENT, "the wind (moving to east / north) changed")
 
-OURS = (TASK_RESULT, EVENT, ORDER, STATE, PLAN_REQUEST, PLAN, PLAN_STOP)
+OURS = (TASK_RESULT, EVENT, ORDER, STATE, PLAN_REQUEST, PLAN, PLAN_STOP, WIND_CHANGE)
 
 
 def encode_list(items: Iterable[str]) -> str:
@@ -285,4 +287,35 @@ def decode_routes(text: str) -> dict[int, tuple[str, ...]]:
             out[int(d)] = tuple(t for t in targets.split(",") if t)
         except ValueError:
             raise BadMessage(f"route {part!r}: {d!r} is not a drone id") from None
+    return out
+
+
+def encode_drones(drones) -> str:
+    """Planning states (``DroneState``) as ``id:x:y:course:ready_in:balls:endurance:airborne;...``."""
+    parts = []
+    for d in drones:
+        course = "-" if d.course is None else f"{d.course:.5f}"
+        parts.append(f"{d.id}:{d.position.x:.2f}:{d.position.y:.2f}:{course}:{d.ready_in:.3f}:{d.balls}:"
+                     f"{d.endurance:.2f}:{int(d.airborne)}")
+    return ";".join(parts) or "-"
+
+
+def decode_drones(text: str) -> list[dict]:
+    """The fields of :func:`encode_drones`, checked (BadMessage on anything malformed)."""
+    if text == "-":
+        return []
+    out = []
+    for part in text.split(";"):
+        fields = part.split(":")
+        if len(fields) != 8:
+            raise BadMessage(f"drone state {part!r} needs 8 fields id:x:y:course:ready_in:balls:endurance:airborne")
+        try:
+            values = dict(id=int(fields[0]), x=float(fields[1]), y=float(fields[2]),
+                          course=None if fields[3] == "-" else float(fields[3]), ready_in=float(fields[4]),
+                          balls=int(fields[5]), endurance=float(fields[6]), airborne=fields[7] == "1")
+        except ValueError:
+            raise BadMessage(f"drone state {part!r}: not numbers where numbers belong") from None
+        if not all(math.isfinite(v) for v in (values["x"], values["y"], values["ready_in"], values["endurance"])):
+            raise BadMessage(f"drone state {part!r}: not finite")
+        out.append(values)
     return out

@@ -1,0 +1,115 @@
+"""The deliberative agent: answers each plan request with improving plans, tagged with its version.
+
+The core (:class:`Deliberative`) turns a request into a planning problem and a plan into a line;
+solving in-process is one synchronous call. On the bus, :class:`AnytimeWorker` runs the solver in a
+thread: every better plan is sent as it is found, and the work stops at the request's deadline, on
+``PATROL_PLAN_STOP`` or when a newer request arrives.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Callable
+
+from ..mission import Mission, MissionError, Point, Wind
+from ..plan import Plan
+from ..problem import DroneState, Problem
+from ..protocol import PLAN, PLAN_REQUEST, PLAN_STOP, BadMessage, decode_drones, decode_list, encode_routes
+from .solve import solve
+
+log = logging.getLogger("patrol.deliberative")
+
+
+class Deliberative:
+    """Plan requests in, plans out."""
+
+    subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern())
+
+    def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0):
+        self.mission, self.method, self.max_time = mission, method, max_time
+
+    def problem(self, line: str):
+        """(version, deadline, time, problem) of a request line; BadMessage if it does not fit."""
+        req = PLAN_REQUEST.parse(line)
+        drones = []
+        try:
+            for d in decode_drones(req.drones):
+                drones.append(DroneState(d["id"], Point(d["x"], d["y"]), balls=d["balls"], endurance=max(0.0, d["endurance"]),
+                                         ready_in=max(0.0, d["ready_in"]), airborne=d["airborne"], course=d["course"]))
+            problem = Problem(self.mission, tuple(drones), tuple(decode_list(req.pending)),
+                              Wind(req.wind_east, req.wind_north))
+        except MissionError as e:
+            raise BadMessage(f"plan request {req.version}: {e}") from None
+        return req.version, req.deadline, req.time, problem
+
+    @staticmethod
+    def plan_line(version: int, plan: Plan, bound: float, optimal: bool) -> str:
+        return PLAN.format(version, plan.makespan, min(bound, plan.makespan), int(optimal), encode_routes(plan.routes))
+
+    def handle(self, line: str, now: float) -> list[str]:
+        """In-process: solve at once (within ``max_time``) and answer with the best plan."""
+        if line.split()[1:2] != [PLAN_REQUEST.name]:
+            return []  # a stop: nothing runs in the background here
+        try:
+            version, _, _, problem = self.problem(line)
+        except BadMessage as e:
+            log.warning("ignored: %s", e)
+            return []
+        result = solve(problem, self.method, time_limit=self.max_time)
+        if result.plan is None:
+            log.warning("request %s: no plan (%s)", version, result.message)
+            return []
+        return [self.plan_line(version, result.plan, result.lower_bound, result.optimal)]
+
+
+class AnytimeWorker:
+    """Runs one deliberation at a time in a thread, sending each better plan through ``send``."""
+
+    def __init__(self, core: Deliberative, send: Callable[[str], object], speed: float = 1.0):
+        self.core, self.send, self.speed = core, send, speed
+        self._stop: threading.Event | None = None
+        self._thread: threading.Thread | None = None
+        self.version: int | None = None
+
+    def handle(self, line: str) -> None:
+        name = line.split()[1:2]
+        if name == [PLAN_STOP.name]:
+            try:
+                version = PLAN_STOP.parse(line).version
+            except BadMessage as e:
+                log.warning("ignored: %s", e)
+                return
+            if version == self.version:
+                self.interrupt()
+            return
+        try:
+            version, deadline, now, problem = self.core.problem(line)
+        except BadMessage as e:
+            log.warning("ignored: %s", e)
+            return
+        self.interrupt()
+        budget = min(self.core.max_time, max(0.05, (deadline - now) / self.speed))
+        stop = threading.Event()
+        self._stop, self.version = stop, version
+
+        def improved(plan: Plan, bound: float) -> None:
+            if not stop.is_set():
+                self.send(self.core.plan_line(version, plan, bound, False))
+
+        def work() -> None:
+            result = solve(problem, self.core.method, time_limit=budget, stop=stop, on_improvement=improved)
+            if result.plan is None:
+                log.warning("request %s: no plan (%s)", version, result.message)
+            elif result.optimal and not stop.is_set():
+                self.send(self.core.plan_line(version, result.plan, result.lower_bound, True))
+
+        self._thread = threading.Thread(target=work, name=f"deliberation-{version}", daemon=True)
+        self._thread.start()
+
+    def interrupt(self) -> None:
+        if self._stop is not None:
+            self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self._stop = self._thread = None

@@ -1,0 +1,336 @@
+"""The reactive agent's logic: pendings, the rule for every event, and never a drone without an order.
+
+A plain object: bus lines in, bus lines out (no I/O, no clock of its own), so the same code runs
+over the real Ivy bus and in the in-process simulation. The rules are the paper's (mission-model.md
+section 4):
+
+- READY: take off.
+- FLYING, SUCCESS: the deliberation's next target for the drone if a plan came in and still fits
+  the state, else the decision rule's; the target leaves pendings; the deliberation restarts.
+- FAIL: the target goes back to pendings; the decision rule chooses at once; the deliberation restarts.
+- LOST_AC: the drone leaves the patrol, its target goes back to pendings.
+- LANDED: the drone leaves the patrol.
+- Nothing left that a drone can do: it lands.
+
+Modes: ``online`` re-plans after every change; ``offline`` plans once before take-off and follows
+that plan while it can; ``reactive`` never plans.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+from ..geo import LocalFrame
+from ..mission import Kind, Mission, Point, Wind
+from ..problem import DroneState
+from ..protocol import (EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage, decode_routes,
+                        encode_drones, encode_list)
+from ..timing import landing_path, leg_duration, takeoff_path, task_path
+from .decision import soonest_target
+
+MODES = ("online", "offline", "reactive")
+ORDER_OF = {Kind.IDENTIFY: "EIGHT", Kind.DROP: "DROP", Kind.SCAN: "SCAN"}
+log = logging.getLogger("patrol.reactive")
+
+
+@dataclass
+class Drone:
+    """What the reactive agent knows of one drone."""
+
+    id: int
+    status: str = "waiting"
+    """waiting (for READY), taking_off, flying, landing, landed, lost."""
+    target: str | None = None
+    """The target of its current task; None while taking off, landing or between tasks."""
+    task_end: float = 0.0
+    """When its current task should end (mission s)."""
+    balls: int = 0
+    endurance: float = 0.0
+    """Flight time left at ``seen``."""
+    seen: float = 0.0
+    started: float | None = None
+    """When it was ordered to take off."""
+    finished: float | None = None
+    """When it landed or was lost."""
+
+    @property
+    def in_patrol(self) -> bool:
+        return self.status in ("waiting", "taking_off", "flying")
+
+
+@dataclass(frozen=True)
+class Plan:
+    version: int
+    routes: dict[int, tuple[str, ...]]
+    makespan: float
+
+
+class Reactive:
+    """Pendings, drones and the latest plan; ``handle`` applies the rule of each message."""
+
+    subscriptions = (EVENT.pattern(), STATE.pattern(), PLAN.pattern(), WIND_CHANGE.pattern())
+
+    def __init__(self, mission: Mission, mode: str = "online"):
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r} (expected one of {', '.join(MODES)})")
+        self.mission, self.mode = mission, mode
+        self.frame = LocalFrame(mission.lat0, mission.lon0)
+        self.wind: Wind = mission.wind
+        self.pending: set[str] = {t.id for t in mission.targets}
+        self.done: list[str] = []
+        self.drones = {d.id: Drone(d.id, balls=d.balls, endurance=d.endurance) for d in mission.drones}
+        self.version = 0
+        self.asked: int | None = None
+        self.plan: Plan | None = None
+        self.seq = 0
+        self.decisions = {"plan": 0, "rule": 0}
+        self._last_exit: dict[int, tuple[Point, float | None]] = {}
+        """Where and on which course each drone's last ordered task ends."""
+
+    # -- entry points ---------------------------------------------------------------------------
+
+    def start(self, now: float) -> list[str]:
+        """The first lines: in the planning modes, ask for a plan before take-off."""
+        return self._ask(now) if self.mode != "reactive" else []
+
+    def handle(self, line: str, now: float) -> list[str]:
+        """Apply one bus line; returns the lines to send. Malformed lines are logged and ignored."""
+        parts = line.split(maxsplit=2)
+        name = parts[1] if len(parts) > 1 else ""
+        try:
+            if name == EVENT.name:
+                return self._event(EVENT.parse(line))
+            if name == STATE.name:
+                self._state(STATE.parse(line))
+            elif name == PLAN.name:
+                self._plan(PLAN.parse(line))
+            elif name == WIND_CHANGE.name:
+                return self._wind(WIND_CHANGE.parse(line))
+            else:
+                raise BadMessage(f"not for the reactive agent: {line[:60]!r}")
+        except BadMessage as e:
+            log.warning("ignored: %s", e)
+        return []
+
+    @property
+    def finished(self) -> bool:
+        """Every drone has landed or is lost."""
+        return all(d.status in ("landed", "lost") for d in self.drones.values())
+
+    def mission_times(self) -> dict[int, float | None]:
+        """Per drone, take-off to landing (s); None for a lost drone or one that never flew."""
+        out: dict[int, float | None] = {}
+        for d in self.drones.values():
+            ok = d.status == "landed" and d.started is not None and d.finished is not None
+            out[d.id] = d.finished - d.started if ok else None
+        return out
+
+    # -- messages -------------------------------------------------------------------------------
+
+    def _event(self, e) -> list[str]:
+        drone = self.drones.get(e.ac_id)
+        if drone is None:
+            log.warning("event %s for drone %s, not in the mission: ignored", e.event, e.ac_id)
+            return []
+        now, kind = e.time, e.event
+        out: list[str] = []
+        if kind == "READY":
+            if drone.status != "waiting":
+                return []
+            self.version += 1
+            drone.status, drone.started = "taking_off", now
+            drone.task_end = now + self._takeoff_time(drone)
+            out.append(self._order(drone, "TOFF", None, now))
+        elif kind == "FLYING":
+            if drone.status != "taking_off":
+                return []
+            self.version += 1
+            drone.status = "flying"
+            out += self._next(drone, now, use_plan=True)
+        elif kind in ("SUCCESS", "FAIL"):
+            if drone.status != "flying" or drone.target is None:
+                log.warning("%s for drone %s, which has no task: ignored", kind, drone.id)
+                return []
+            if e.target not in ("-", drone.target):
+                log.warning("%s of %s from drone %s doing %s: taken as its own task", kind, e.target, drone.id,
+                            drone.target)
+            self.version += 1
+            target, drone.target = drone.target, None
+            if kind == "SUCCESS":
+                self.done.append(target)
+                if self.mission.target(target).kind is Kind.DROP:
+                    drone.balls = max(0, drone.balls - 1)
+                out += self._next(drone, now, use_plan=True)
+            else:
+                self.pending.add(target)
+                out += self._next(drone, now, use_plan=False)
+        elif kind == "LOST_AC":
+            if not drone.in_patrol and drone.status != "landing":
+                return []
+            self.version += 1
+            if drone.target is not None:
+                self.pending.add(drone.target)
+            drone.status, drone.target, drone.finished = "lost", None, now
+        elif kind == "LANDED":
+            if drone.status != "landing":
+                return []
+            self.version += 1
+            drone.status, drone.finished = "landed", now
+        else:
+            log.warning("unknown event %s: ignored", kind)
+            return []
+        if self.mode == "online" and kind != "LANDED":
+            out += self._ask(now)
+        return out
+
+    def _state(self, s) -> None:
+        drone = self.drones.get(s.ac_id)
+        if drone is None:
+            return
+        drone.endurance, drone.seen = s.endurance, s.time
+        if s.target == drone.target and drone.target is not None and s.task_end > 0:
+            drone.task_end = s.task_end
+
+    def _plan(self, p) -> None:
+        if self.mode == "reactive":
+            return
+        if self.plan is not None and p.version < self.plan.version:
+            return  # an older deliberation than the one we hold
+        self.plan = Plan(p.version, decode_routes(p.routes), p.makespan)
+
+    def _wind(self, w) -> list[str]:
+        self.wind = Wind(w.east, w.north)
+        self.version += 1
+        return self._ask(w.time) if self.mode == "online" else []
+
+    # -- decisions ------------------------------------------------------------------------------
+
+    def _next(self, drone: Drone, now: float, use_plan: bool) -> list[str]:
+        """The drone's next order: a target (the plan's if it fits, else the rule's) or LAND."""
+        target = self._from_plan(drone) if use_plan else None
+        if target is None:
+            target = self._from_rule(drone, now)
+            if target is not None:
+                self.decisions["rule"] += 1
+        else:
+            self.decisions["plan"] += 1
+        if target is None:
+            drone.status = "landing"
+            drone.task_end = now + self._landing_time(drone, now)
+            return [self._order(drone, "LAND", None, now)]
+        self.pending.discard(target)
+        here, course = self._end_of_task(drone, now)
+        path = task_path(self.mission.target(target), self.wind)
+        d = self.mission.drone(drone.id)
+        drone.task_end = now + leg_duration(d, self.wind, here, course, path.entry, path.entry_course) + \
+            path.duration(d.airspeed, self.wind)
+        drone.target = target
+        return [self._order(drone, ORDER_OF[self.mission.target(target).kind], target, now)]
+
+    def _from_plan(self, drone: Drone) -> str | None:
+        """The plan's next target for the drone, if a plan fits the state (else None)."""
+        plan = self.plan
+        if plan is None or self.mode == "reactive":
+            return None
+        planned = {t for r in plan.routes.values() for t in r}
+        if self.mode == "online" and not self._fits(plan, planned):
+            return None
+        for t in plan.routes.get(drone.id, ()):
+            if t in self.pending:
+                return t
+        return None
+
+    def _fits(self, plan: Plan, planned: set[str]) -> bool:
+        """A plan still fits if it covers every pending target and gives none to a drone that left."""
+        if not self.pending <= planned:
+            return False
+        for d, route in plan.routes.items():
+            drone = self.drones.get(d)
+            if any(t in self.pending for t in route) and (drone is None or not drone.in_patrol):
+                return False
+        return True
+
+    def _from_rule(self, drone: Drone, now: float) -> str | None:
+        candidates = set(self.pending)
+        if self.mode == "offline" and self.plan is not None:
+            # Offline, the rule only takes what the plan cannot give any more: failed targets and
+            # targets of drones that left.
+            kept = {t for d, r in self.plan.routes.items() if d in self.drones and self.drones[d].in_patrol
+                    and d != drone.id for t in r}
+            candidates -= kept
+        state = self._planning_state(drone, now)
+        return soonest_target(self.mission, self.wind, state, candidates)
+
+    # -- the state, as the planner sees it ------------------------------------------------------
+
+    def _end_of_task(self, drone: Drone, now: float) -> tuple[Point, float | None]:
+        """Where, and on which course, the drone's current task (or take-off) ends."""
+        d = self.mission.drone(drone.id)
+        if drone.target is not None:
+            path = task_path(self.mission.target(drone.target), self.wind)
+            return path.exit, path.exit_course
+        if drone.status in ("waiting", "taking_off"):
+            path = takeoff_path(self.mission, d, self.wind)
+            return path.exit, path.exit_course
+        # Between tasks (an order is being chosen right at the end of the last one): where it ended.
+        last = self._last_exit.get(drone.id)
+        if last is not None:
+            return last
+        path = takeoff_path(self.mission, d, self.wind)
+        return path.exit, path.exit_course
+
+    def _planning_state(self, drone: Drone, now: float) -> DroneState:
+        left = max(0.0, drone.task_end - now)
+        endurance = max(0.0, drone.endurance - (now - drone.seen))
+        if drone.status == "waiting":
+            return DroneState(drone.id, self.mission.home, balls=drone.balls, endurance=endurance)
+        here, course = self._end_of_task(drone, now)
+        balls = drone.balls
+        if drone.target is not None and self.mission.target(drone.target).kind is Kind.DROP:
+            balls = max(0, balls - 1)
+        return DroneState(drone.id, here, balls=balls, endurance=endurance, ready_in=left, airborne=True,
+                          course=course)
+
+    def _ask(self, now: float) -> list[str]:
+        """Stop the open deliberation and ask for one on the current state."""
+        out = []
+        if self.asked is not None:
+            out.append(PLAN_STOP.format(self.asked))
+            self.asked = None
+        drones = [d for d in self.drones.values() if d.status in ("waiting", "taking_off", "flying")]
+        if not drones or not self.pending:
+            return out
+        states = [self._planning_state(d, now) for d in drones]
+        busy = [d.task_end for d in drones if d.status in ("taking_off", "flying")]
+        deadline = min(busy) if busy else now + 10.0
+        self.asked = self.version
+        out.append(PLAN_REQUEST.format(self.version, max(deadline, now), now, self.wind.east, self.wind.north,
+                                       encode_list(sorted(self.pending)), encode_drones(states)))
+        return out
+
+    def _takeoff_time(self, drone: Drone) -> float:
+        d = self.mission.drone(drone.id)
+        return takeoff_path(self.mission, d, self.wind).duration(d.airspeed, self.wind)
+
+    def _landing_time(self, drone: Drone, now: float) -> float:
+        d = self.mission.drone(drone.id)
+        here, course = self._end_of_task(drone, now)
+        path = landing_path(self.mission, d, self.wind)
+        return leg_duration(d, self.wind, here, course, path.entry, path.entry_course) + path.duration(d.airspeed, self.wind)
+
+    def _order(self, drone: Drone, order: str, target: str | None, now: float) -> str:
+        self.seq += 1
+        lat1 = lon1 = lat2 = lon2 = param = 0.0
+        if target is not None:
+            t = self.mission.target(target)
+            if t.kind is Kind.SCAN:
+                lat1, lon1 = self.frame.to_latlon(t.sw.x, t.sw.y)
+                lat2, lon2 = self.frame.to_latlon(t.ne.x, t.ne.y)
+                param = t.grid or 0.0
+            else:
+                lat1, lon1 = self.frame.to_latlon(t.center.x, t.center.y)
+                param = t.radius or 0.0
+            path = task_path(t, self.wind)
+            self._last_exit[drone.id] = (path.exit, path.exit_course)
+        return ORDER.format(self.seq, drone.id, order, target or "-", lat1, lon1, lat2, lon2, param, now)

@@ -1,0 +1,122 @@
+"""The mission journal: every line the reactive agent takes in or sends out, in SQLite, first.
+
+An event, a plan or a state is written before the reactive agent acts on it, an order or a request
+before it is sent. The agent's logic is deterministic, so a reactive agent restarted mid-mission
+replays what it took in and is exactly where it was: the same pendings, the same targets under way,
+no target lost and none done twice. Lines it had decided but not yet sent when it stopped are sent
+on resume.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from pathlib import Path
+
+from ..mission import Mission
+from .core import Reactive
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS journal (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    wall REAL NOT NULL,         -- unix time when written
+    time REAL NOT NULL,         -- mission time
+    direction TEXT NOT NULL CHECK (direction IN ('in', 'out')),
+    name TEXT NOT NULL,         -- message name
+    line TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS journal_name ON journal (name);
+"""
+
+
+class JournalError(Exception):
+    """A journal that does not belong to this mission or cannot be read."""
+
+
+class Journal:
+    """A SQLite file of the lines in and out of one reactive agent."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.db = sqlite3.connect(str(self.path), isolation_level=None, check_same_thread=False)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.executescript(SCHEMA)
+
+    def meta(self, key: str) -> str | None:
+        row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return row[0] if row else None
+
+    def set_meta(self, **values: str) -> None:
+        with self.db:
+            self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", [(k, str(v)) for k, v in values.items()])
+
+    def write(self, direction: str, now: float, lines: list[str]) -> None:
+        if not lines:
+            return
+        rows = [(time.time(), now, direction, (line.split()[1:2] or ["?"])[0], line) for line in lines]
+        self.db.execute("BEGIN")
+        self.db.executemany("INSERT INTO journal (wall, time, direction, name, line) VALUES (?, ?, ?, ?, ?)", rows)
+        self.db.execute("COMMIT")
+
+    def rows(self, direction: str | None = None, name: str | None = None):
+        sql, args = "SELECT id, wall, time, direction, name, line FROM journal", []
+        where = []
+        if direction:
+            where.append("direction = ?")
+            args.append(direction)
+        if name:
+            where.append("name = ?")
+            args.append(name)
+        if where:
+            sql += " WHERE " + " AND ".join(where)
+        return self.db.execute(sql + " ORDER BY id", args).fetchall()
+
+    def close(self) -> None:
+        self.db.close()
+
+
+class JournaledReactive:
+    """A reactive agent whose every input and output goes through a journal first."""
+
+    def __init__(self, mission: Mission, mode: str, journal: Journal):
+        self.journal = journal
+        known = journal.meta("mode")
+        if known is not None and known != mode:
+            raise JournalError(f"{journal.path} is a journal of a mission run in {known} mode, not {mode}")
+        self.core = Reactive(mission, mode)
+        self.subscriptions = self.core.subscriptions
+        self.resumed = bool(journal.rows())
+        self.unsent: list[str] = []
+        if self.resumed:
+            self.unsent = self._replay()
+        else:
+            journal.set_meta(mode=mode, mission=mission.name, started=time.time())
+
+    def _replay(self) -> list[str]:
+        """Rebuild the state from the journal; returns what had been decided but not sent."""
+        rows = self.journal.rows()
+        sent = [r[5] for r in rows if r[3] == "out"]
+        decided = self.core.start(rows[0][2])
+        for _, _, now, direction, _, line in rows:
+            if direction == "in":
+                decided += self.core.handle(line, now)
+        if decided[: len(sent)] != sent:
+            raise JournalError(f"{self.journal.path}: replaying it does not give the orders it holds; "
+                               "was it written by another version or for another mission?")
+        return decided[len(sent):]
+
+    def start(self, now: float) -> list[str]:
+        if self.resumed:
+            out, self.unsent = self.unsent, []
+        else:
+            out = self.core.start(now)
+        self.journal.write("out", now, out)
+        return out
+
+    def handle(self, line: str, now: float) -> list[str]:
+        self.journal.write("in", now, [line])
+        out = self.core.handle(line, now)
+        self.journal.write("out", now, out)
+        return out
