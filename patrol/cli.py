@@ -86,6 +86,113 @@ def cmd_solve(args) -> int:
     return 0 if result.plan is not None else 1
 
 
+def _bus(text: str) -> str:
+    from .agents.bus import check_bus
+
+    try:
+        return check_bus(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a speed factor, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"the speed factor must be > 0, got {text!r}")
+    return value
+
+
+def _logging(verbose: bool) -> None:
+    import logging
+
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def cmd_environment(args) -> int:
+    from .agents.bus import default_bus
+    from .agents.environment.main import serve
+
+    _logging(True)
+    serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after)
+    return 0
+
+
+def cmd_reactive(args) -> int:
+    from .agents.bus import default_bus
+    from .agents.reactive.journal import JournalError
+    from .agents.reactive.main import serve
+
+    _logging(True)
+    try:
+        serve(load(args.mission), args.bus or default_bus(), args.mode, Path(args.journal), speed=args.speed)
+    except JournalError as e:
+        raise UsageError(str(e)) from None
+    return 0
+
+
+def cmd_deliberative(args) -> int:
+    from .agents.bus import default_bus
+    from .agents.deliberative.main import serve
+
+    _logging(True)
+    serve(load(args.mission), args.bus or default_bus(), speed=args.speed, method=args.method,
+          max_time=args.max_time)
+    return 0
+
+
+def cmd_run(args) -> int:
+    import time as _time
+
+    from .agents.bus import free_bus
+    from .launch import launch
+    from .report import make_report
+    from .sim import SERVER_NAME, load_scenario
+
+    mission = load(args.mission)
+    try:
+        scenario = load_scenario(args.scenario, mission)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    bus = args.bus or free_bus()
+    stamp = _time.strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{args.mode}"
+    try:
+        result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir, SERVER_NAME)
+    except RuntimeError as e:
+        raise UsageError(str(e)) from None
+    report = make_report(run_dir)
+    print()
+    print(report.table())
+    print(f"\nrun folder {run_dir}: journal.sqlite, map.png, gantt.png, agent logs")
+    return 0 if result.finished else 1
+
+
+def cmd_report(args) -> int:
+    from .report import ReportError, make_report
+
+    try:
+        report = make_report(Path(args.run_dir))
+    except ReportError as e:
+        raise UsageError(str(e)) from None
+    print(report.table())
+    print(f"\nwrote {report.map_png} and {report.gantt_png}")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from .experiment import table2
+
+    figures = table2(bus=args.bus, speed=args.speed, out_png=Path(args.output),
+                     out=sys.stderr if args.json else sys.stdout)
+    if args.json:
+        _out(json.dumps(figures, indent=2))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="patrol", description=__doc__.split("\n")[0] if __doc__ else None)
     parser.add_argument("--version", action="version", version=f"patrol {__import__('patrol').__version__}")
@@ -106,6 +213,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=cmd_solve)
+
+    from .agents.reactive import MODES
+
+    p = sub.add_parser("run", help="fly a mission: simulator and the three agents as processes on an Ivy bus")
+    p.add_argument("--mission", help="mission file (default: the embedded default mission)")
+    p.add_argument("--scenario", default="scenario0", help="scenario file or name, scenario0..scenario5 (default 0)")
+    p.add_argument("--mode", choices=MODES, default="online")
+    p.add_argument("--speed", type=_speed, default=20.0, help="simulation speed factor (default 20)")
+    p.add_argument("-b", "--bus", type=_bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
+    p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
+    p.set_defaults(func=cmd_run)
+
+    for name, func, what in (("environment", cmd_environment, "the environment agent"),
+                             ("reactive", cmd_reactive, "the reactive agent"),
+                             ("deliberative", cmd_deliberative, "the deliberative agent")):
+        p = sub.add_parser(name, help=f"run {what} alone on a bus (e.g. a real ground station's)")
+        p.add_argument("--mission", help="mission file (default: the embedded default mission)")
+        p.add_argument("-b", "--bus", type=_bus, help="Ivy bus addr:port (default: IVY_BUS or 127.255.255.255:2010)")
+        p.add_argument("--speed", type=_speed, default=1.0, help="how much faster than real time the patrol flies (1)")
+        p.set_defaults(func=func)
+        if name == "environment":
+            p.add_argument("--lost-after", type=_positive, default=10.0, metavar="S",
+                           help="no telemetry for this long (mission s): the aircraft is lost (default 10)")
+        elif name == "reactive":
+            p.add_argument("--mode", choices=MODES, default="online")
+            p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")
+        else:
+            p.add_argument("--method", choices=("greedy", "exact", "lns", "auto"), default="auto")
+            p.add_argument("--max-time", type=_positive, default=10.0, metavar="S",
+                           help="most wall seconds per plan request (default 10)")
+
+    p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder")
+    p.add_argument("run_dir")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("experiment", help="the paper's experiments: table2")
+    esub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT")
+    esub.required = True
+    e = esub.add_parser("table2", help="six scenarios x three modes on the default mission")
+    e.add_argument("--json", action="store_true", help="print {scenario: {mode: [times or null]}}")
+    e.add_argument("--bus", action="store_true", help="over the real Ivy bus (processes) instead of in-process")
+    e.add_argument("--speed", type=_speed, default=40.0, help="with --bus: simulation speed (default 40)")
+    e.add_argument("-o", "--output", default="bench-out/table2.png", help="bar chart PNG")
+    e.set_defaults(func=cmd_experiment)
 
     from .bench.cli import add_bench_parser
 

@@ -30,3 +30,95 @@ def convergence(curves: dict, path: Path, budget: float) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+KIND_COLOURS = {"EIGHT": "tab:blue", "DROP": "tab:red", "SCAN": "tab:green", "TOFF": "0.6", "LAND": "0.3"}
+
+
+def mission_map(mission, planned: dict, flown: dict, path: Path, title: str = "") -> None:
+    """Targets, each drone's planned route (dashed: legs and task paths) and flown track (solid)."""
+    from matplotlib.patches import Rectangle
+
+    from .agents.mission import Kind
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for t in mission.targets:
+        c = t.center
+        if t.kind is Kind.SCAN:
+            ax.add_patch(Rectangle((t.sw.x, t.sw.y), t.ne.x - t.sw.x, t.ne.y - t.sw.y, fill=False,
+                                   edgecolor="tab:green", linewidth=1.5))
+        marker = {"identify": "o", "drop": "v", "scan": "s"}[t.kind.value]
+        ax.plot(c.x, c.y, marker, color="k", markersize=6)
+        ax.annotate(t.id, (c.x, c.y), textcoords="offset points", xytext=(5, 5), fontsize=8)
+    ax.plot(mission.home.x, mission.home.y, "*", color="gold", markersize=16, markeredgecolor="k", label="HOME")
+    for i, drone in enumerate(sorted(set(planned) | set(flown))):
+        colour = colours[i % len(colours)]
+        for seg_x, seg_y in planned.get(drone, []):
+            ax.plot(seg_x, seg_y, "--", color=colour, linewidth=0.9, alpha=0.8)
+        xs, ys = flown.get(drone, ([], []))
+        if len(xs):
+            ax.plot(xs, ys, "-", color=colour, linewidth=1.6, label=f"drone {drone}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m east)")
+    ax.set_ylabel("y (m north)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title or "targets, planned routes (dashed) and flown tracks")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def gantt(rows: dict, path: Path, title: str = "") -> None:
+    """One row per drone; ``rows[drone]`` = [(start, end, label, kind, failed)]."""
+    from matplotlib.patches import Patch
+
+    drones = sorted(rows)
+    fig, ax = plt.subplots(figsize=(10, 1.0 + 0.6 * len(drones)))
+    for y, drone in enumerate(drones):
+        for start, end, label, kind, failed in rows[drone]:
+            ax.barh(y, end - start, left=start, height=0.6, color=KIND_COLOURS.get(kind, "0.8"),
+                    hatch="//" if failed else None, edgecolor="k", linewidth=0.5)
+            if label and end - start > 15:
+                ax.text((start + end) / 2, y, label, ha="center", va="center", fontsize=7, color="w")
+    ax.set_yticks(range(len(drones)), [f"drone {d}" for d in drones])
+    ax.set_xlabel("mission time (s)")
+    ax.invert_yaxis()
+    ax.grid(True, axis="x", alpha=0.3)
+    handles = [Patch(color=c, label=k) for k, c in KIND_COLOURS.items()] + [
+        Patch(facecolor="w", edgecolor="k", hatch="//", label="failed")]
+    ax.legend(handles=handles, loc="upper right", fontsize=7, ncol=6)
+    ax.set_title(title or "tasks per drone (a task's bar runs from its order to its outcome)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def table2_bars(results: dict, paper: dict, path: Path) -> None:
+    """Makespan per scenario and mode, ours beside the paper's."""
+    import numpy as np
+
+    scenarios = sorted(results)
+    modes = ["reactive", "offline", "online"]
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    width = 0.13
+    x = np.arange(len(scenarios))
+    for i, mode in enumerate(modes):
+        ours = [results[s][mode] for s in scenarios]
+        theirs = [paper[s][mode] for s in scenarios]
+        ax.bar(x + (2 * i - 2.5) * width, [max([t for t in o if t is not None], default=0) for o in ours], width,
+               label=f"{mode} (patrol)")
+        ax.bar(x + (2 * i - 1.5) * width, [max([t for t in p if t is not None], default=0) for p in theirs], width,
+               label=f"{mode} (paper)", alpha=0.45)
+    ax.set_xticks(x, [f"scenario {s}" for s in scenarios])
+    ax.set_ylabel("makespan (s)")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.set_title("Table 2: mission time of the last drone, per scenario and approach")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+from contextlib import contextmanager
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -63,9 +64,20 @@ def run_ortools(mission: Mission, time_limit: float) -> Run:
     return Run(plan.makespan, float("nan"), float("nan"), runtime)
 
 
-def pool(jobs: int) -> ProcessPoolExecutor:
-    """Worker processes (spawned: OR-Tools keeps threads a fork would not carry over)."""
-    return ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=multiprocessing.get_context("spawn"))
+@contextmanager
+def pool(jobs: int):
+    """Worker processes (spawned: OR-Tools keeps threads a fork would not carry over), all stopped on
+    the way out, also when the bench is interrupted."""
+    executor = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=multiprocessing.get_context("spawn"))
+    try:
+        yield executor
+    except BaseException:
+        workers = list(getattr(executor, "_processes", {}).values())
+        executor.shutdown(wait=False, cancel_futures=True)
+        for w in workers:
+            w.terminate()
+        raise
+    executor.shutdown()
 
 
 def find_shared(*parts: str) -> Path | None:

@@ -26,14 +26,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-from ..flightplan import FlightPlan, FlightPlanError, load_flight_plan
+from ..flightplan import FlightPlan, FlightPlanError, read_flight_plan
 from ..geo import LocalFrame
 from ..mission import Kind, Mission, Point, Target, Wind
 from ..protocol import (AIRCRAFT_DIE, AIRCRAFTS, AIRCRAFTS_REQ, AP_STATUS, CONFIG, CONFIG_REQ, ENGINE_STATUS,
                         ENVIRONMENT, EVENT, FLIGHT_PARAM, NAV_STATUS, NEW_AIRCRAFT, ORDER, STATE, TASK_RESULT,
-                        WIND, WIND_CHANGE, BadMessage, answer_pattern, format_request, parse_answer)
+                        WIND, WIND_CHANGE, BadMessage, format_request, parse_answer)
 from ..timing import landing_path, leg_duration, takeoff_path, task_path
-from .orders import OrderBlocks, commands
+from .orders import PATROL_NAMES, OrderNames, commands
 
 log = logging.getLogger("patrol.environment")
 KINDS = {"EIGHT": Kind.IDENTIFY, "DROP": Kind.DROP, "SCAN": Kind.SCAN}
@@ -71,11 +71,11 @@ class Aircraft:
 class Environment:
     """Ground messages and orders in; events, states and ground commands out."""
 
-    def __init__(self, mission: Mission, blocks: OrderBlocks | None = None, lost_after: float = 10.0,
+    def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
                  state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0):
         self.mission = mission
         self.frame = LocalFrame(mission.lat0, mission.lon0)
-        self.blocks = blocks or OrderBlocks()
+        self.names = names
         self.lost_after, self.state_period, self.outcome_grace = lost_after, state_period, outcome_grace
         self.wind: Wind = mission.wind
         self.aircraft: dict[int, Aircraft] = {}
@@ -85,6 +85,9 @@ class Environment:
         self.seq = 0
         self.prefix = request_prefix or str(os.getpid())
         self.requests = 0
+        self.listed = False
+        """Whether the server answered AIRCRAFTS_REQ (until then, ask again every second)."""
+        self.asked_at = -math.inf
         self.subscriptions = (
             FLIGHT_PARAM.pattern(), NAV_STATUS.pattern(), AP_STATUS.pattern(), ENGINE_STATUS.pattern(),
             WIND.pattern(), NEW_AIRCRAFT.pattern(), AIRCRAFT_DIE.pattern(), TASK_RESULT.pattern(), ORDER.pattern(),
@@ -94,6 +97,7 @@ class Environment:
 
     def start(self, now: float = 0.0) -> list[str]:
         """Ask the server which aircraft there are."""
+        self.asked_at = now
         return [self._request(AIRCRAFTS_REQ)]
 
     def handle(self, line: str, now: float = 0.0) -> list[str]:
@@ -114,6 +118,8 @@ class Environment:
         """Time passes: lost aircraft, overdue tasks, periodic states. ``now`` is mission time."""
         self.clock = max(self.clock, now)
         out: list[str] = []
+        if not self.listed and now - self.asked_at >= 1.0:
+            out += self.start(now)  # the server was not there yet
         for ac in self.aircraft.values():
             if ac.phase in ("lost", "landed", "unknown"):
                 continue
@@ -162,11 +168,11 @@ class Environment:
         ac = self._ac(m.ac_id)
         if ac is None or ac.flight_plan is None:
             return []
-        try:
-            ac.block = ac.flight_plan.block_name(m.cur_block)
-        except (KeyError, IndexError):
+        blocks = ac.flight_plan.blocks
+        if not 0 <= m.cur_block < len(blocks):
             log.warning("aircraft %s in block %s, not in its flight plan", ac.id, m.cur_block)
             return []
+        ac.block = blocks[m.cur_block].name
         return self._progress(ac)
 
     def _ap_status(self, line: str) -> list[str]:
@@ -227,7 +233,7 @@ class Environment:
         target = self._target_of(o)
         try:
             out = commands(o.order, ac.id, self.mission, self.wind, drone, ac.flight_plan, target,
-                           blocks=self.blocks, sender=ENVIRONMENT)
+                           sender=ENVIRONMENT, names=self.names)
         except (KeyError, ValueError) as e:
             raise BadMessage(f"order {o.order} for aircraft {ac.id}: {e}") from None
         here = ac.position
@@ -281,6 +287,7 @@ class Environment:
     def _answer(self, line: str, name: str) -> list[str]:
         if name == AIRCRAFTS.name:
             _, m = parse_answer(line, AIRCRAFTS)
+            self.listed = True
             out = []
             for ac_id in (a for a in m.ac_list.split(",") if a):
                 ac = self._ac(ac_id)
@@ -300,8 +307,8 @@ class Environment:
                 log.error("aircraft %s: cannot read flight plan %s (only file:// URLs)", ac.id, m.flight_plan)
                 return []
             try:
-                ac.flight_plan = load_flight_plan(path)
-                self.blocks.check(ac.flight_plan)
+                ac.flight_plan = read_flight_plan(path)
+                self._check(ac.flight_plan)
             except (FlightPlanError, OSError, KeyError) as e:
                 log.error("aircraft %s: flight plan %s unusable: %s", ac.id, path, e)
                 ac.flight_plan = None
@@ -310,13 +317,22 @@ class Environment:
             return self._progress(ac)
         return []
 
+    def _check(self, fp: FlightPlan) -> None:
+        """KeyError unless the plan has every block and waypoint the orders need."""
+        n = self.names
+        for block in (n.holding, n.takeoff, n.standby, n.identify, n.drop, n.scan, n.land, n.landed):
+            fp.block_id(block)
+        for wp in (n.home, n.standby_wp, n.climb, n.eight_center, n.eight_turn, n.drop_start, n.drop_target,
+                   n.drop_end, n.survey_sw, n.survey_ne, n.approach, n.touchdown):
+            fp.waypoint_id(wp)
+
     # -- what the aircraft does -----------------------------------------------------------------
 
     def _progress(self, ac: Aircraft) -> list[str]:
         """Events that the latest telemetry shows."""
         if ac.flight_plan is None or ac.block is None or ac.seen is None:
             return []
-        b = self.blocks
+        b = self.names
         if ac.phase == "unknown" and ac.block == b.holding and ac.ap_mode == "AUTO2" and not ac.killed:
             ac.phase = "ready"
             return self._event(ac, "READY", None)
@@ -363,5 +379,3 @@ class Environment:
         AIRCRAFT_DIE.name: _aircraft_die, TASK_RESULT.name: _task_result, ORDER.name: _order,
     }
 
-
-__all__ = ["Environment", "Aircraft", "answer_pattern"]

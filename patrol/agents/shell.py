@@ -1,0 +1,86 @@
+"""The imperative shell around an agent's core on a real Ivy bus.
+
+One loop per process: lines from the bus inbox go to ``core.handle(line, now)``, what it returns is
+sent; ``core.tick(now)`` runs a few times a second. ``now`` is mission time, which the cores read
+from the messages themselves (telemetry carries simulated time); the shell only extrapolates it
+between messages at the given ``speed``, for timers.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+
+from .bus import IvyBus
+
+log = logging.getLogger("patrol.shell")
+
+
+class MissionClock:
+    """Mission time: the latest time seen in a message, moved on by wall time x speed since then."""
+
+    def __init__(self, speed: float = 1.0):
+        self.speed = speed
+        self.seen = 0.0
+        self.wall = time.monotonic()
+
+    def observe(self, mission_time: float) -> None:
+        if mission_time >= self.seen:
+            self.seen, self.wall = mission_time, time.monotonic()
+
+    def now(self) -> float:
+        return self.seen + (time.monotonic() - self.wall) * self.speed
+
+
+def stop_on_signals(stop: threading.Event) -> None:
+    """SIGTERM and SIGINT end the loop cleanly (the launcher stops agents with SIGTERM)."""
+    def handler(signum, frame):
+        stop.set()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, handler)
+
+
+def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: float = 0.2,
+        wait_for: tuple[str, ...] = (), on_line=None) -> None:
+    """Serve ``core`` on ``bus`` until ``stop`` is set.
+
+    ``wait_for``: agents that must be on the bus before the core's first lines are sent (Ivy drops
+    what is sent before the handshake). A core with a ``clock`` (mission time it read from the
+    messages) sets the shell's clock.
+    """
+    for pattern in core.subscriptions:
+        bus.subscribe(pattern)
+    bus.start()
+    try:
+        if wait_for and not bus.wait_for(*wait_for, timeout=30.0):
+            log.warning("%s: still waiting for %s; going on", bus.name, ", ".join(sorted(set(wait_for) - bus.peers)))
+        if hasattr(core, "start"):
+            _send(bus, core.start(clock.now()))
+        next_tick = time.monotonic()
+        while not stop.is_set():
+            line = bus.get(timeout=max(0.0, min(tick, next_tick - time.monotonic())))
+            if line is not None:
+                if on_line is not None:
+                    on_line(line)
+                try:
+                    _send(bus, core.handle(line, clock.now()))
+                except Exception:  # a bug must not take the agent down: log it with the line
+                    log.exception("%s: failed on %r", bus.name, line[:120])
+                if hasattr(core, "clock"):
+                    clock.observe(core.clock)
+            if hasattr(core, "tick") and time.monotonic() >= next_tick:
+                next_tick = time.monotonic() + tick
+                try:
+                    _send(bus, core.tick(clock.now()))
+                except Exception:
+                    log.exception("%s: tick failed", bus.name)
+    finally:
+        bus.stop()
+
+
+def _send(bus: IvyBus, lines) -> None:
+    for line in lines:
+        if bus.send(line) == 0:
+            log.debug("nobody listens to %s", line[:60])

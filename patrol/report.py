@@ -1,0 +1,136 @@
+"""``patrol report RUN_DIR``: what a run's journal says: per-drone times, a map and a Gantt chart."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .agents.mission import Mission, load_mission
+from .agents.protocol import EVENT, ORDER, PLAN, STATE, decode_routes
+from .agents.reactive.journal import Journal, JournalError, JournaledReactive
+from .agents.timing import landing_path, leg_path, takeoff_path, task_path
+
+
+class ReportError(Exception):
+    """A run folder without what a report needs."""
+
+
+@dataclass
+class Report:
+    mode: str
+    drone_times: dict[int, float | None]
+    done: list[str]
+    left: list[str]
+    map_png: Path
+    gantt_png: Path
+
+    @property
+    def makespan(self) -> float | None:
+        times = [t for t in self.drone_times.values() if t is not None]
+        return max(times) if times else None
+
+    def table(self) -> str:
+        from .tables import table
+
+        rows = [(d, "—" if t is None else f"{t:.1f}") for d, t in sorted(self.drone_times.items())]
+        text = table(("drone", "mission time (s)"), rows, "rr")
+        makespan = self.makespan
+        text += f"\n\nmakespan {makespan:.1f} s" if makespan is not None else "\n\nno drone landed"
+        text += f"   targets done {len(self.done)}, left {len(self.left)}" + (f" ({' '.join(self.left)})" if self.left else "")
+        return text
+
+
+def _polyline(segments, step: float = 5.0):
+    xs, ys = [], []
+    for seg in segments:
+        if hasattr(seg, "sweep"):
+            n = max(2, int(abs(seg.sweep) * seg.radius / step))
+            for i in range(n + 1):
+                p = seg.point(seg.start_angle + seg.sweep * i / n)
+                xs.append(p.x)
+                ys.append(p.y)
+        else:
+            xs += [seg.start.x, seg.end.x]
+            ys += [seg.start.y, seg.end.y]
+    return xs, ys
+
+
+def planned_tracks(mission: Mission, routes: dict[int, tuple[str, ...]]) -> dict[int, list]:
+    """For each drone, the polylines of its planned flight: take-off, legs, tasks, landing."""
+    wind = mission.wind
+    out: dict[int, list] = {}
+    for drone_id, route in routes.items():
+        drone = mission.drone(drone_id)
+        tp = takeoff_path(mission, drone, wind)
+        pieces = [_polyline(tp.segments)]
+        here, course = tp.exit, tp.exit_course
+        for tid in route:
+            path = task_path(mission.target(tid), wind)
+            pieces.append(_polyline(leg_path(drone, wind, here, course, path.entry, path.entry_course)))
+            pieces.append(_polyline(path.segments))
+            here, course = path.exit, path.exit_course
+        lp = landing_path(mission, drone, wind)
+        pieces.append(_polyline(leg_path(drone, wind, here, course, lp.entry, lp.entry_course)))
+        pieces.append(_polyline(lp.segments))
+        out[drone_id] = pieces
+    return out
+
+
+def make_report(run_dir: Path) -> Report:
+    """Read ``run_dir`` (mission.toml, journal.sqlite) and write map.png and gantt.png into it."""
+    from .plots import gantt, mission_map
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "journal.sqlite").is_file() or not (run_dir / "mission.toml").is_file():
+        raise ReportError(f"{run_dir} is not a run folder (it needs mission.toml and journal.sqlite)")
+    mission = load_mission(run_dir / "mission.toml")
+    journal = Journal(run_dir / "journal.sqlite")
+    try:
+        mode = journal.meta("mode")
+        if mode is None:
+            raise ReportError(f"{run_dir / 'journal.sqlite'} is empty")
+        try:
+            core = JournaledReactive(mission, mode, journal).core
+        except JournalError as e:
+            raise ReportError(str(e)) from None
+        rows = journal.rows()
+    finally:
+        journal.close()
+    frame = mission.frame
+    flown: dict[int, tuple[list, list]] = {}
+    first_plan = None
+    orders: dict[int, list] = {}
+    events: dict[int, list] = {}
+    for _, _, now, direction, name, line in rows:
+        if name == STATE.name:
+            s = STATE.parse(line)
+            if s.lat or s.lon:
+                x, y = frame.to_xy(s.lat, s.lon)
+                xs, ys = flown.setdefault(s.ac_id, ([], []))
+                xs.append(x)
+                ys.append(y)
+        elif name == PLAN.name and first_plan is None:
+            first_plan = decode_routes(PLAN.parse(line).routes)
+        elif name == ORDER.name:
+            o = ORDER.parse(line)
+            orders.setdefault(o.ac_id, []).append((o.time, o.order, o.target))
+        elif name == EVENT.name:
+            e = EVENT.parse(line)
+            events.setdefault(e.ac_id, []).append((e.time, e.event))
+    if first_plan is None:  # purely reactive: the targets in the order they were given
+        first_plan = {d: tuple(t for _, o, t in orders.get(d, []) if t != "-") for d in (x.id for x in mission.drones)}
+    bars: dict[int, list] = {}
+    for drone, given in orders.items():
+        ends = sorted(events.get(drone, []))
+        for t0, order, target in given:
+            after = [(t, ev) for t, ev in ends if t >= t0 and ev != "READY"]
+            t1, ev = after[0] if after else (t0, "")
+            bars.setdefault(drone, []).append((t0, max(t1, t0 + 1e-6), target if target != "-" else "",
+                                               order, ev == "FAIL"))
+    map_png, gantt_png = run_dir / "map.png", run_dir / "gantt.png"
+    title = f"{mission.name}: {mode}"
+    mission_map(mission, planned_tracks(mission, first_plan), flown, map_png, title + " (planned dashed, flown solid)")
+    gantt(bars or {d.id: [] for d in mission.drones}, gantt_png, title)
+    left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
+    return Report(mode, core.mission_times(), list(core.done), left, map_png, gantt_png)
+

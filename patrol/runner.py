@@ -1,0 +1,135 @@
+"""The in-process run: simulator and the three agents' cores wired together on a discrete-event clock.
+
+No bus and no threads, but the same lines: every line goes to the parts whose subscriptions match
+it, with Ivy's own rule (an anchored ``re.match``, never back to its sender), so the agents' code is
+exactly what runs on the real bus. Deterministic, and hundreds of times faster than real time.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .agents.deliberative.agent import Deliberative
+from .agents.environment.core import Environment
+from .agents.flightplan import write_flight_plan
+from .agents.mission import Mission, dumps_mission
+from .agents.protocol import EVENT
+from .agents.reactive.journal import Journal, JournaledReactive
+from .sim import Scenario, Simulator
+
+STEP = 0.5
+"""Seconds of mission time between two turns of the clock (the telemetry period)."""
+
+
+@dataclass
+class RunResult:
+    """How a mission went: per-drone mission times (None: lost), the makespan, what was done."""
+
+    mode: str
+    scenario: str
+    drone_times: dict[int, float | None]
+    done: list[str]
+    left: list[str]
+    events: list[tuple[float, int, str, str]]
+    decisions: dict[str, int]
+    duration: float
+    """Mission time at the end."""
+    wall: float
+    run_dir: Path | None = None
+    finished: bool = True
+
+    @property
+    def makespan(self) -> float | None:
+        times = [t for t in self.drone_times.values() if t is not None]
+        return max(times) if times else None
+
+    def to_json(self) -> dict:
+        return {"mode": self.mode, "scenario": self.scenario, "makespan": self.makespan,
+                "drone_times": {str(k): v for k, v in self.drone_times.items()}, "done": self.done,
+                "left": self.left, "finished": self.finished, "decisions": self.decisions}
+
+
+class _Part:
+    def __init__(self, name: str, core, patterns):
+        self.name, self.core = name, core
+        self.patterns = [re.compile(p) for p in patterns]
+
+    def wants(self, line: str) -> bool:
+        return any(p.match(line) for p in self.patterns)
+
+
+class InProcessBus:
+    """Delivers lines among parts the way Ivy would, in order, until nothing is left to deliver."""
+
+    def __init__(self, parts: list[_Part]):
+        self.parts = parts
+        self.seen: list[tuple[float, str]] = []
+
+    def publish(self, lines, now: float, source: _Part | None) -> None:
+        queue = deque((line, source) for line in lines)
+        while queue:
+            line, sender = queue.popleft()
+            self.seen.append((now, line))
+            for part in self.parts:
+                if part is not sender and part.wants(line):
+                    queue.extend((out, part) for out in part.core.handle(line, now))
+
+
+class _SimPart:
+    """The simulator seen as a part of the bus: commands in, immediate answers out."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def handle(self, line: str, now: float) -> list[str]:
+        return self.sim.handle(line)
+
+
+def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
+                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> RunResult:
+    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory)."""
+    started = time.perf_counter()
+    scenario = scenario or Scenario.nominal()
+    if run_dir is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "mission.toml").write_text(dumps_mission(mission))
+        plan_path = write_flight_plan(mission, run_dir / "flight_plan.xml")
+        journal = Journal(run_dir / "journal.sqlite")
+    else:
+        import tempfile
+
+        tmp = Path(tempfile.mkdtemp(prefix="patrol-"))
+        plan_path = write_flight_plan(mission, tmp / "flight_plan.xml")
+        journal = Journal(":memory:")
+    sim = Simulator(mission, scenario, plan_path)
+    env = Environment(mission, request_prefix="env")
+    reactive = JournaledReactive(mission, mode, journal)
+    planner = Deliberative(mission, method="auto", max_time=planning_time)
+    sim_part = _Part("sim", _SimPart(sim), sim.subscriptions)
+    env_part = _Part("environment", env, env.subscriptions)
+    reactive_part = _Part("reactive", reactive, reactive.subscriptions)
+    parts = [sim_part, env_part, reactive_part, _Part("deliberative", planner, planner.subscriptions)]
+    bus = InProcessBus(parts)
+    bus.publish(env.start(0.0), 0.0, env_part)
+    bus.publish(reactive.start(0.0), 0.0, reactive_part)
+    now = 0.0
+    while now < max_time and not reactive.core.finished:
+        now += STEP
+        for t, line in sim.advance(now):
+            bus.publish([line], t, sim_part)
+        bus.publish(env.tick(now), now, env_part)
+    events = []
+    for _, line in bus.seen:
+        if line.split()[1:2] == [EVENT.name]:
+            e = EVENT.parse(line)
+            events.append((e.time, e.ac_id, e.event, e.target))
+    core = reactive.core
+    left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
+    result = RunResult(mode, scenario.name, core.mission_times(), list(core.done), left, events,
+                       dict(core.decisions), now, time.perf_counter() - started, run_dir, core.finished)
+    journal.close()
+    return result
