@@ -44,8 +44,11 @@ def _command(*args: str) -> list[str]:
 
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-           sim_name: str, out=sys.stdout, timeout: float | None = None) -> Launched:
-    """Fly the mission with real processes on ``bus``; returns what the journal says happened."""
+           sim_name: str, out=sys.stdout, timeout: float | None = None, observer=None) -> Launched:
+    """Fly the mission with real processes on ``bus``; returns what the journal says happened.
+
+    ``observer(line, wall)`` sees every event and order as the launcher receives it (benchmarks).
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
     mission_file = run_dir / "mission.toml"
     mission_file.write_text(dumps_mission(mission))
@@ -89,6 +92,8 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
             line = monitor.get(timeout=0.5)
             if line is None:
                 continue
+            if observer is not None:
+                observer(line, time.monotonic())
             kind = line.split()[1]
             if kind == EVENT.name:
                 e = EVENT.parse(line)

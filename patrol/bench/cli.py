@@ -51,6 +51,28 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_mtsplib)
 
+    _add_latency(bsub)
+
+
+def _add_latency(bsub) -> None:
+    p = bsub.add_parser("latency", help="event-to-order latency with 20 drones over the real Ivy bus")
+    p.add_argument("--drones", type=int, default=20)
+    p.add_argument("--targets", type=int, default=60)
+    p.add_argument("--speed", type=float, default=5.0, help="simulation speed (default 5)")
+    p.add_argument("--mode", choices=("online", "offline", "reactive"), default="online")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_latency)
+
+
+def cmd_latency(args) -> int:
+    from ..cli import UsageError
+    from .latency import measure
+
+    if not 1 <= args.drones <= 50 or args.targets < 1 or args.speed <= 0:
+        raise UsageError("--drones 1..50, --targets >= 1 and --speed > 0, please")
+    out = sys.stderr if args.json else sys.stdout
+    return _report(measure(args.drones, args.targets, args.speed, args.mode, out=out), args.json)
+
 
 def _jobs(args) -> int:
     from ..cli import UsageError
