@@ -166,7 +166,7 @@ def cmd_run(args) -> int:
         raise UsageError(str(e)) from None
     report = make_report(run_dir)
     print()
-    print(report.table())
+    print(report.outcome.table())
     print(f"\nrun folder {run_dir}: journal.sqlite, map.png, gantt.png, agent logs")
     return 0 if result.finished else 1
 
@@ -178,7 +178,7 @@ def cmd_report(args) -> int:
         report = make_report(Path(args.run_dir))
     except ReportError as e:
         raise UsageError(str(e)) from None
-    print(report.table())
+    print(report.outcome.table())
     print(f"\nwrote {report.map_png} and {report.gantt_png}")
     return 0
 

@@ -12,7 +12,6 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from .agents.bus import IvyBus
@@ -20,23 +19,9 @@ from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission, dumps_mission
 from .agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, REACTIVE
 from .agents.reactive.journal import Journal, JournaledReactive
+from .outcome import Outcome
 
 AGENTS = ("sim", "deliberative", "reactive", "environment")
-
-
-@dataclass
-class Launched:
-    drone_times: dict[int, float | None]
-    done: list[str]
-    left: list[str]
-    finished: bool
-    run_dir: Path
-    wall: float
-
-    @property
-    def makespan(self) -> float | None:
-        times = [t for t in self.drone_times.values() if t is not None]
-        return max(times) if times else None
 
 
 def _command(*args: str) -> list[str]:
@@ -44,7 +29,7 @@ def _command(*args: str) -> list[str]:
 
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-           sim_name: str, out=sys.stdout, timeout: float | None = None, observer=None) -> Launched:
+           sim_name: str, out=sys.stdout, timeout: float | None = None, observer=None) -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, wall)`` sees every event and order as the launcher receives it (benchmarks).
@@ -111,9 +96,12 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     finally:
         monitor.stop()
         stop_all(procs)
-    core = JournaledReactive(mission, mode, Journal(journal)).core
-    left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
-    return Launched(core.mission_times(), list(core.done), left, finished, run_dir, time.monotonic() - started)
+    log = Journal(journal)
+    try:
+        core = JournaledReactive(mission, mode, log).core
+    finally:
+        log.close()
+    return Outcome.of(core, scenario, wall=time.monotonic() - started, run_dir=run_dir)
 
 
 def stop_all(procs: dict[str, subprocess.Popen], grace: float = 5.0) -> None:

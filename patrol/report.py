@@ -9,6 +9,7 @@ from .agents.mission import Mission, load_mission
 from .agents.protocol import EVENT, ORDER, PLAN, STATE, decode_routes
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
 from .agents.timing import landing_path, leg_path, takeoff_path, task_path
+from .outcome import Outcome
 
 
 class ReportError(Exception):
@@ -17,27 +18,9 @@ class ReportError(Exception):
 
 @dataclass
 class Report:
-    mode: str
-    drone_times: dict[int, float | None]
-    done: list[str]
-    left: list[str]
+    outcome: Outcome
     map_png: Path
     gantt_png: Path
-
-    @property
-    def makespan(self) -> float | None:
-        times = [t for t in self.drone_times.values() if t is not None]
-        return max(times) if times else None
-
-    def table(self) -> str:
-        from .tables import table
-
-        rows = [(d, "—" if t is None else f"{t:.1f}") for d, t in sorted(self.drone_times.items())]
-        text = table(("drone", "mission time (s)"), rows, "rr")
-        makespan = self.makespan
-        text += f"\n\nmakespan {makespan:.1f} s" if makespan is not None else "\n\nno drone landed"
-        text += f"   targets done {len(self.done)}, left {len(self.left)}" + (f" ({' '.join(self.left)})" if self.left else "")
-        return text
 
 
 def _polyline(segments, step: float = 5.0):
@@ -131,6 +114,5 @@ def make_report(run_dir: Path) -> Report:
     title = f"{mission.name}: {mode}"
     mission_map(mission, planned_tracks(mission, first_plan), flown, map_png, title + " (planned dashed, flown solid)")
     gantt(bars or {d.id: [] for d in mission.drones}, gantt_png, title)
-    left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
-    return Report(mode, core.mission_times(), list(core.done), left, map_png, gantt_png)
+    return Report(Outcome.of(core, run_dir=run_dir), map_png, gantt_png)
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import re
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from .agents.deliberative.agent import Deliberative
@@ -19,38 +18,11 @@ from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission, dumps_mission
 from .agents.protocol import EVENT
 from .agents.reactive.journal import Journal, JournaledReactive
+from .outcome import Outcome
 from .sim import Scenario, Simulator
 
 STEP = 0.5
 """Seconds of mission time between two turns of the clock (the telemetry period)."""
-
-
-@dataclass
-class RunResult:
-    """How a mission went: per-drone mission times (None: lost), the makespan, what was done."""
-
-    mode: str
-    scenario: str
-    drone_times: dict[int, float | None]
-    done: list[str]
-    left: list[str]
-    events: list[tuple[float, int, str, str]]
-    decisions: dict[str, int]
-    duration: float
-    """Mission time at the end."""
-    wall: float
-    run_dir: Path | None = None
-    finished: bool = True
-
-    @property
-    def makespan(self) -> float | None:
-        times = [t for t in self.drone_times.values() if t is not None]
-        return max(times) if times else None
-
-    def to_json(self) -> dict:
-        return {"mode": self.mode, "scenario": self.scenario, "makespan": self.makespan,
-                "drone_times": {str(k): v for k, v in self.drone_times.items()}, "done": self.done,
-                "left": self.left, "finished": self.finished, "decisions": self.decisions}
 
 
 class _Part:
@@ -90,7 +62,7 @@ class _SimPart:
 
 
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
-                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> RunResult:
+                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> Outcome:
     """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory)."""
     started = time.perf_counter()
     scenario = scenario or Scenario.nominal()
@@ -127,9 +99,6 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
         if line.split()[1:2] == [EVENT.name]:
             e = EVENT.parse(line)
             events.append((e.time, e.ac_id, e.event, e.target))
-    core = reactive.core
-    left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
-    result = RunResult(mode, scenario.name, core.mission_times(), list(core.done), left, events,
-                       dict(core.decisions), now, time.perf_counter() - started, run_dir, core.finished)
     journal.close()
-    return result
+    return Outcome.of(reactive.core, scenario.name, events=events, wall=time.perf_counter() - started,
+                      run_dir=run_dir)

@@ -1,0 +1,50 @@
+"""How a mission went, whichever way it was flown (in-process, over the bus, read back from a journal)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .agents.reactive.core import Reactive
+
+
+@dataclass
+class Outcome:
+    """Per-drone mission times (take-off to landing; None for a lost drone), what was done and left."""
+
+    mode: str
+    scenario: str
+    drone_times: dict[int, float | None]
+    done: list[str]
+    left: list[str]
+    finished: bool
+    decisions: dict[str, int] = field(default_factory=dict)
+    """How many targets were given from a plan and how many by the decision rule."""
+    events: list[tuple[float, int, str, str]] = field(default_factory=list)
+    wall: float = 0.0
+    run_dir: Path | None = None
+
+    @classmethod
+    def of(cls, core: Reactive, scenario: str = "", **more) -> "Outcome":
+        left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
+        return cls(core.mode, scenario, core.mission_times(), list(core.done), left, core.finished,
+                   dict(core.decisions), **more)
+
+    @property
+    def makespan(self) -> float | None:
+        times = [t for t in self.drone_times.values() if t is not None]
+        return max(times) if times else None
+
+    def table(self) -> str:
+        from .tables import table
+
+        rows = [(d, "—" if t is None else f"{t:.1f}") for d, t in sorted(self.drone_times.items())]
+        text = table(("drone", "mission time (s)"), rows, "rr")
+        text += f"\n\nmakespan {self.makespan:.1f} s" if self.makespan is not None else "\n\nno drone landed"
+        text += f"   targets done {len(self.done)}, left {len(self.left)}"
+        return text + (f" ({' '.join(self.left)})" if self.left else "")
+
+    def to_json(self) -> dict:
+        return {"mode": self.mode, "scenario": self.scenario, "makespan": self.makespan,
+                "drone_times": {str(k): v for k, v in self.drone_times.items()}, "done": self.done,
+                "left": self.left, "finished": self.finished, "decisions": self.decisions}
