@@ -150,7 +150,8 @@ def cmd_run(args) -> int:
     from .agents.bus import free_bus
     from .launch import launch
     from .report import make_report
-    from .sim import SERVER_NAME, load_scenario
+    from .sim.scenario import load_scenario
+    from .sim.shell import AGENT_NAME as SERVER_NAME
 
     mission = load(args.mission)
     try:

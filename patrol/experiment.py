@@ -32,7 +32,8 @@ def _fmt(times) -> str:
 def table2(bus: bool = False, speed: float = 40.0, out_png: Path | None = None, out=sys.stdout) -> dict:
     """Run the 18 combinations; print the table and the verdicts; returns {scenario: {mode: times}}."""
     from .plots import table2_bars
-    from .sim import SERVER_NAME, load_scenario
+    from .sim.scenario import load_scenario
+    from .sim.shell import AGENT_NAME as SERVER_NAME
     from .tables import table
 
     mission = default_mission()

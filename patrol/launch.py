@@ -45,7 +45,7 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
         "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(journal), "--speed", str(speed)),
         "environment": _command("environment", *common, "--speed", str(speed)),
         "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--flight-plan",
-                        str(plan_file), "--quiet"),
+                        str(plan_file), "--status", "0"),
     }
     monitor = IvyBus("patrol_run", bus)
     monitor.subscribe(EVENT.pattern())

@@ -19,7 +19,9 @@ from .agents.mission import Mission, dumps_mission
 from .agents.protocol import EVENT
 from .agents.reactive.journal import Journal, JournaledReactive
 from .outcome import Outcome
-from .sim import Scenario, Simulator
+from .sim.scenario import Scenario
+from .sim.shell import SUBSCRIPTIONS as SIM_SUBSCRIPTIONS
+from .sim.simulator import Simulator
 
 STEP = 0.5
 """Seconds of mission time between two turns of the clock (the telemetry period)."""
@@ -65,7 +67,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
                 run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> Outcome:
     """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory)."""
     started = time.perf_counter()
-    scenario = scenario or Scenario.nominal()
+    scenario = scenario or Scenario()
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "mission.toml").write_text(dumps_mission(mission))
@@ -81,7 +83,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     env = Environment(mission, request_prefix="env")
     reactive = JournaledReactive(mission, mode, journal)
     planner = Deliberative(mission, method="auto", max_time=planning_time)
-    sim_part = _Part("sim", _SimPart(sim), sim.subscriptions)
+    sim_part = _Part("sim", _SimPart(sim), SIM_SUBSCRIPTIONS)
     env_part = _Part("environment", env, env.subscriptions)
     reactive_part = _Part("reactive", reactive, reactive.subscriptions)
     parts = [sim_part, env_part, reactive_part, _Part("deliberative", planner, planner.subscriptions)]

@@ -23,7 +23,7 @@ CALLS_FOR_AN_ORDER = ("READY", "FLYING", "SUCCESS", "FAIL")
 def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str = "online", seed: int = 0,
             out=sys.stdout) -> dict:
     from ..launch import launch
-    from ..sim import SERVER_NAME
+    from ..sim.shell import AGENT_NAME as SERVER_NAME
 
     mission = generate(f"MAV{drones}-{targets}", seed)
     waiting: dict[int, float] = {}
