@@ -1,0 +1,533 @@
+"""Paparazzi flight plans: block and waypoint ids by name, the stages of each block, and the
+mission-specific copy of the patrol's own plan.
+
+One reader serves the simulator (which flies the plan) and the environment agent (which moves its
+waypoints and jumps to its blocks), so both number things as Paparazzi's generator does
+(paparazzi-protocol.md section 4): waypoints from 1 in file order (0 is the generated dummy),
+blocks from 0 in file order with a ``HOME`` safety block appended, stages from 0 in each block
+(``eight``, ``oval`` and ``survey_rectangle`` take two numbers, the first being their init).
+An expanded plan (the generator's dump, blocks carrying ``no="..."``) is read as it stands.
+
+Real plans of the 2000s carry raw ``&&``, ``<`` and ``>`` inside attribute values, which strict XML
+rejects; the reader escapes them first, keeping line numbers. Whatever it cannot make sense of is a
+:class:`FlightPlanError` naming the file, the line and the element.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Iterator, Mapping
+from xml.parsers import expat
+
+from .geo import LocalFrame
+
+if TYPE_CHECKING:
+    from .mission import Mission
+
+PATROL_PLAN = "patrol.xml"
+HOME = "HOME"
+
+
+class FlightPlanError(ValueError):
+    """A flight plan that cannot be read or interpreted; says where (file, line, element) and why."""
+
+    def __init__(self, reason: str, path: str = "", line: int | None = None, element: str = ""):
+        self.reason, self.path, self.line, self.element = reason, path, line, element
+        where = ":".join(str(p) for p in (path, line) if p not in ("", None))
+        super().__init__(" ".join(p for p in (where + ":" if where else "", f"<{element}>:" if element else "",
+                                                reason) if p))
+
+
+# ------------------------------------------------------------------------------------------------
+# XML with line numbers, after escaping what old plans leave raw inside attribute values.
+
+_ENTITY = re.compile(r"&(#[0-9]+|#x[0-9a-fA-F]+|[A-Za-z_][\w.-]*);")
+
+
+def _escape_value(text: str) -> str:
+    out, i = [], 0
+    for m in _ENTITY.finditer(text):
+        out.append(text[i:m.start()].replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;"))
+        out.append(m.group(0))
+        i = m.end()
+    out.append(text[i:].replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;"))
+    return "".join(out)
+
+
+def escape_raw(text: str) -> str:
+    """The same document with raw ``&``, ``<``, ``>`` escaped inside attribute values and in the
+    C ``<header>``; newlines are kept, so line numbers still point at the original file."""
+    out: list[str] = []
+    i, n = 0, len(text)
+    while i < n:
+        if text.startswith("<!--", i):
+            j = text.find("-->", i)
+            j = n if j < 0 else j + 3
+        elif text.startswith("<![CDATA[", i):
+            j = text.find("]]>", i)
+            j = n if j < 0 else j + 3
+        elif text.startswith("<?", i) or text.startswith("<!", i):
+            j = text.find(">", i)
+            j = n if j < 0 else j + 1
+        elif text[i] == "<":
+            j, quote, start = i + 1, "", i
+            parts = []
+            while j < n and (quote or text[j] != ">"):
+                if quote and text[j] == quote:
+                    parts.append(_escape_value(text[start:j]) + quote)
+                    start, quote = j + 1, ""
+                elif not quote and text[j] in "\"'":
+                    parts.append(text[start:j + 1])
+                    start, quote = j + 1, text[j]
+                j += 1
+            parts.append(text[start:j + 1])
+            out.append("".join(parts))
+            i = j + 1
+            if re.match(r"<header\b[^>]*[^/]>$|<header>$", out[-1]):
+                end = text.find("</header>", i)
+                end = n if end < 0 else end
+                out.append(_escape_value(text[i:end]))
+                i = end
+            continue
+        else:
+            j = text.find("<", i)
+            j = n if j < 0 else j
+            out.append(_escape_value(text[i:j]))
+            i = j
+            continue
+        out.append(text[i:j])
+        i = j
+    return "".join(out)
+
+
+@dataclass
+class Node:
+    """An XML element with the line it starts on (``tag`` is ``#comment`` for a comment)."""
+
+    tag: str
+    attrs: dict[str, str]
+    line: int
+    children: list["Node"] = field(default_factory=list)
+    text: str = ""
+
+    def elements(self) -> Iterator["Node"]:
+        return (c for c in self.children if c.tag != "#comment")
+
+    def child(self, tag: str) -> "Node | None":
+        return next((c for c in self.children if c.tag == tag), None)
+
+
+def parse_xml(text: str, path: str = "") -> Node:
+    """The element tree of a document (raw ``&&``/``<``/``>`` in attributes accepted)."""
+    parser = expat.ParserCreate()
+    root: list[Node] = []
+    stack: list[Node] = []
+
+    def start(tag, attrs):
+        node = Node(tag, dict(attrs), parser.CurrentLineNumber)
+        (stack[-1].children if stack else root).append(node)
+        stack.append(node)
+
+    def end(tag):
+        stack.pop()
+
+    def chars(data):
+        if stack:
+            stack[-1].text += data
+
+    def comment(data):
+        if stack:
+            stack[-1].children.append(Node("#comment", {}, parser.CurrentLineNumber, text=data))
+
+    parser.StartElementHandler, parser.EndElementHandler = start, end
+    parser.CharacterDataHandler, parser.CommentHandler = chars, comment
+    try:
+        parser.Parse(escape_raw(text), True)
+    except expat.ExpatError as e:
+        raise FlightPlanError(f"not well-formed XML: {expat.ErrorString(e.code)} (column {e.offset + 1})",
+                              path, e.lineno) from None
+    return root[0]
+
+
+def _quote(value: str) -> str:
+    return value.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+
+
+def to_xml(node: Node, indent: str = "") -> str:
+    """The element as strict XML text (what Paparazzi's generator and any XML parser accept)."""
+    if node.tag == "#comment":
+        return f"{indent}<!--{node.text}-->\n"
+    attrs = "".join(f' {k}="{_quote(v)}"' for k, v in node.attrs.items())
+    children = [c for c in node.children]
+    text = node.text.strip()
+    if not children and not text:
+        return f"{indent}<{node.tag}{attrs}/>\n"
+    if not children:
+        return f"{indent}<{node.tag}{attrs}>{_quote(node.text)}</{node.tag}>\n"
+    inner = "".join(to_xml(c, indent + "  ") for c in children)
+    return f"{indent}<{node.tag}{attrs}>\n{inner}{indent}</{node.tag}>\n"
+
+
+# ------------------------------------------------------------------------------------------------
+# The plan as Paparazzi numbers it.
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """A waypoint: its id (from 1), metres east/north of lat0/lon0 (UTM frame), altitude MSL."""
+
+    id: int
+    name: str
+    x: float
+    y: float
+    alt: float
+    line: int = 0
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a block: the element (``go``, ``circle``, ``eight``...) and its attributes as
+    written (C expressions are left to whoever flies them); ``no`` is Paparazzi's stage number."""
+
+    kind: str
+    attrs: Mapping[str, str]
+    no: int
+    line: int = 0
+    children: tuple["Stage", ...] = ()
+    """The stages inside a ``while`` or ``for``."""
+
+    def get(self, name: str, default: str | None = None) -> str | None:
+        return self.attrs.get(name, default)
+
+
+@dataclass(frozen=True)
+class PlanException:
+    """``<exception cond=... deroute=...>``: jump to ``deroute`` when ``cond`` holds (C expression)."""
+
+    cond: str
+    deroute: str
+    line: int = 0
+    exec: str | None = None
+
+
+@dataclass(frozen=True)
+class Block:
+    id: int
+    name: str
+    stages: tuple[Stage, ...]
+    exceptions: tuple[PlanException, ...] = ()
+    line: int = 0
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A flight-plan variable; ``setting`` when it has min/max/step, i.e. it can be set by DL_SETTING."""
+
+    name: str
+    init: str
+    setting: bool
+    line: int = 0
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    name: str
+    lat0: float
+    lon0: float
+    alt: float
+    ground_alt: float
+    security_height: float
+    max_dist_from_home: float
+    waypoints: tuple[Waypoint, ...]
+    blocks: tuple[Block, ...]
+    exceptions: tuple[PlanException, ...] = ()
+    variables: tuple[Variable, ...] = ()
+    path: str = ""
+
+    @property
+    def frame(self) -> LocalFrame:
+        return LocalFrame(self.lat0, self.lon0)
+
+    def waypoint(self, name: str) -> Waypoint:
+        for w in self.waypoints:
+            if w.name == name:
+                return w
+        raise KeyError(f"no waypoint {name!r} in flight plan {self.name!r}")
+
+    def waypoint_id(self, name: str) -> int:
+        return self.waypoint(name).id
+
+    def block(self, name: str) -> Block:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise KeyError(f"no block {name!r} in flight plan {self.name!r}")
+
+    def block_id(self, name: str) -> int:
+        return self.block(name).id
+
+    @property
+    def settings(self) -> tuple[str, ...]:
+        """The variables DL_SETTING can change, in index order."""
+        return tuple(v.name for v in self.variables if v.setting)
+
+    def setting_index(self, name: str) -> int:
+        try:
+            return self.settings.index(name)
+        except ValueError:
+            raise KeyError(f"no setting {name!r} in flight plan {self.name!r}") from None
+
+
+_ROOT_NUMBERS = ("lat0", "lon0", "alt", "ground_alt", "security_height", "max_dist_from_home")
+_TOP = {"header", "waypoints", "sectors", "variables", "modules", "includes", "exceptions", "blocks"}
+_SIMPLE = {"return", "goto", "deroute", "exit_block", "follow", "call", "call_once", "home", "heading",
+           "attitude", "go", "stay", "xyz", "set", "circle", "guided"}
+_DOUBLE = {"survey_rectangle", "eight", "oval"}
+_LOOPS = {"while", "for"}
+_REQUIRED = {
+    "go": ("wp",), "circle": ("wp", "radius"), "eight": ("center", "turn_around", "radius"),
+    "oval": ("p1", "p2", "radius"), "survey_rectangle": ("wp1", "wp2", "grid"), "set": ("var", "value"),
+    "call": ("fun",), "call_once": ("fun",), "deroute": ("block",), "stay": ("wp",), "attitude": ("roll",),
+    "heading": ("course",), "follow": ("ac_id", "distance", "height"), "for": ("var", "from", "to"),
+}
+_WAYPOINT_ATTRS = {"go": ("wp", "from"), "circle": ("wp",), "eight": ("center", "turn_around"),
+                   "oval": ("p1", "p2"), "survey_rectangle": ("wp1", "wp2"), "stay": ("wp",)}
+
+
+def _number(node: Node, key: str, path: str, default: float | None = None) -> float:
+    text = node.attrs.get(key)
+    if text is None:
+        if default is not None:
+            return default
+        raise FlightPlanError(f"missing attribute {key!r}", path, node.line, node.tag)
+    try:
+        value = float(text)
+    except ValueError:
+        raise FlightPlanError(f"{key}={text!r} is not a number", path, node.line, node.tag) from None
+    if not math.isfinite(value):
+        raise FlightPlanError(f"{key}={text!r} is not a finite number", path, node.line, node.tag)
+    return value
+
+
+def read_flight_plan(path: str | Path) -> FlightPlan:
+    """Read a Paparazzi flight plan file (or the generator's expanded dump)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as e:
+        raise FlightPlanError(f"cannot read the flight plan: {e.strerror or e}", str(path)) from None
+    return parse_flight_plan(text, str(path))
+
+
+def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
+    """A :class:`FlightPlan` from XML text; :class:`FlightPlanError` for anything it cannot interpret."""
+    root = parse_xml(text, path)
+    if root.tag == "dump":  # gen_flight_plan -dump: <dump><flight_plan .../><stages/></dump>
+        inner = root.child("flight_plan")
+        if inner is None:
+            raise FlightPlanError("a dump without a <flight_plan>", path, root.line, "dump")
+        root = inner
+    if root.tag != "flight_plan":
+        raise FlightPlanError(f"the root element is <{root.tag}>, expected <flight_plan>", path, root.line, root.tag)
+    numbers = {k: _number(root, k, path) for k in _ROOT_NUMBERS}
+    try:
+        frame = LocalFrame(numbers["lat0"], numbers["lon0"])
+    except ValueError as e:
+        raise FlightPlanError(str(e), path, root.line, "flight_plan") from None
+    for node in root.elements():
+        if node.tag not in _TOP:
+            raise FlightPlanError("unknown element (expected one of " + ", ".join(sorted(_TOP)) + ")",
+                                  path, node.line, node.tag)
+    includes = root.child("includes")
+    if includes is not None and any(True for _ in includes.elements()):
+        raise FlightPlanError("<include> procedures are not expanded here: read the plan Paparazzi dumps "
+                              "(var/aircrafts/<AC>/flight_plan.xml)", path, includes.line, "includes")
+
+    waypoints = _waypoints(root, path, frame, numbers)
+    names = {w.name for w in waypoints}
+    variables = _variables(root, path)
+    blocks_node = root.child("blocks")
+    if blocks_node is None or not any(True for _ in blocks_node.elements()):
+        raise FlightPlanError("no <blocks>", path, root.line, "flight_plan")
+    raw_blocks = [b for b in blocks_node.elements()]
+    numbered = ["no" in b.attrs for b in raw_blocks]
+    if any(numbered) and not all(numbered):
+        b = raw_blocks[numbered.index(False)]
+        raise FlightPlanError("some blocks carry no=\"...\" and this one does not", path, b.line, "block")
+    blocks: list[Block] = []
+    for i, b in enumerate(raw_blocks):
+        if b.tag != "block":
+            raise FlightPlanError("only <block> elements belong in <blocks>", path, b.line, b.tag)
+        name = b.attrs.get("name")
+        if not name:
+            raise FlightPlanError("a block needs a name", path, b.line, "block")
+        if any(x.name == name for x in blocks):
+            raise FlightPlanError(f"block {name!r} defined twice", path, b.line, "block")
+        block_id = int(_number(b, "no", path)) if all(numbered) else i
+        if block_id != i:
+            raise FlightPlanError(f"block {name!r} has no={block_id} but is number {i} in the file", path, b.line, "block")
+        counter = [-1]
+        stages, exceptions = [], []
+        for s in b.elements():
+            if s.tag == "exception":
+                exceptions.append(_exception(s, path))
+            else:
+                stages.append(_stage(s, path, counter))
+        blocks.append(Block(block_id, name, tuple(stages), tuple(exceptions), b.line))
+    if not all(numbered):
+        blocks.append(Block(len(blocks), HOME, (Stage("home", {}, 0),)))
+    exc_node = root.child("exceptions")
+    plan_exceptions = tuple(_exception(e, path) for e in exc_node.elements()) if exc_node is not None else ()
+
+    block_names = {b.name for b in blocks}
+    for exc in plan_exceptions + tuple(e for b in blocks for e in b.exceptions):
+        if exc.deroute not in block_names:
+            raise FlightPlanError(f"deroute to unknown block {exc.deroute!r}", path, exc.line, "exception")
+    for b in blocks:
+        for s in _walk(b.stages):
+            if s.kind == "deroute" and s.attrs["block"] not in block_names:
+                raise FlightPlanError(f"deroute to unknown block {s.attrs['block']!r}", path, s.line, "deroute")
+            for key in _WAYPOINT_ATTRS.get(s.kind, ()):
+                if key in s.attrs and s.attrs[key] not in names:
+                    raise FlightPlanError(f"{key}={s.attrs[key]!r} is not a waypoint of the plan", path, s.line, s.kind)
+    return FlightPlan(name=root.attrs.get("name", ""), waypoints=waypoints, blocks=tuple(blocks),
+                      exceptions=plan_exceptions, variables=variables, path=path, **numbers)
+
+
+def _walk(stages: tuple[Stage, ...]) -> Iterator[Stage]:
+    for s in stages:
+        yield s
+        yield from _walk(s.children)
+
+
+def _waypoints(root: Node, path: str, frame: LocalFrame, numbers: dict) -> tuple[Waypoint, ...]:
+    node = root.child("waypoints")
+    if node is None:
+        raise FlightPlanError("no <waypoints>", path, root.line, "flight_plan")
+    out: list[Waypoint] = []
+    for i, w in enumerate(node.elements(), 1):
+        if w.tag != "waypoint":
+            raise FlightPlanError("only <waypoint> elements belong in <waypoints>", path, w.line, w.tag)
+        name = w.attrs.get("name")
+        if not name:
+            raise FlightPlanError("a waypoint needs a name", path, w.line, "waypoint")
+        if any(x.name == name for x in out):
+            raise FlightPlanError(f"waypoint {name!r} defined twice", path, w.line, "waypoint")
+        if "lat" in w.attrs or "lon" in w.attrs:
+            x, y = frame.to_xy(_number(w, "lat", path), _number(w, "lon", path))
+        else:
+            x, y = _number(w, "x", path), _number(w, "y", path)
+        if "alt" in w.attrs:
+            alt = _number(w, "alt", path)
+        elif "height" in w.attrs:
+            alt = numbers["ground_alt"] + _number(w, "height", path)
+        else:
+            alt = numbers["alt"]
+        out.append(Waypoint(i, name, x, y, alt, w.line))
+    if not any(w.name == HOME for w in out):
+        raise FlightPlanError("a waypoint named HOME is required", path, node.line, "waypoints")
+    return tuple(out)
+
+
+def _variables(root: Node, path: str) -> tuple[Variable, ...]:
+    node = root.child("variables")
+    if node is None:
+        return ()
+    out = []
+    for v in node.elements():
+        if v.tag == "abi_binding":
+            continue
+        if v.tag != "variable" or not v.attrs.get("var"):
+            raise FlightPlanError("expected <variable var=...>", path, v.line, v.tag)
+        setting = all(k in v.attrs for k in ("min", "max", "step"))
+        out.append(Variable(v.attrs["var"], v.attrs.get("init", "0"), setting, v.line))
+    return tuple(out)
+
+
+def _exception(node: Node, path: str) -> PlanException:
+    if node.tag != "exception":
+        raise FlightPlanError("only <exception> elements belong here", path, node.line, node.tag)
+    for key in ("cond", "deroute"):
+        if not node.attrs.get(key):
+            raise FlightPlanError(f"missing attribute {key!r}", path, node.line, "exception")
+    return PlanException(node.attrs["cond"], node.attrs["deroute"], node.line, node.attrs.get("exec"))
+
+
+def _stage(node: Node, path: str, counter: list[int]) -> Stage:
+    kind = node.tag
+    if kind not in _SIMPLE | _DOUBLE | _LOOPS:
+        hint = " (Paparazzi's preprocessor expands it)" if kind == "path" else ""
+        raise FlightPlanError(f"unknown stage{hint}", path, node.line, kind)
+    for key in _REQUIRED.get(kind, ()):
+        if key not in node.attrs:
+            raise FlightPlanError(f"missing attribute {key!r}", path, node.line, kind)
+    if kind == "survey_rectangle" and node.attrs.get("orientation", "NS") not in ("NS", "WE"):
+        raise FlightPlanError(f"orientation must be NS or WE, got {node.attrs['orientation']!r}", path, node.line, kind)
+    attrs = {k: v for k, v in node.attrs.items() if k != "no"}
+    if kind in _LOOPS:
+        counter[0] += 2 if kind == "for" else 1
+        no = counter[0]
+        children = tuple(_stage(c, path, counter) for c in node.elements() if c.tag != "exception")
+        counter[0] += 1
+        return Stage(kind, attrs, no, node.line, children)
+    counter[0] += 2 if kind in _DOUBLE else 1
+    if any(True for _ in node.elements()):
+        raise FlightPlanError("this stage takes no child elements", path, node.line, kind)
+    return Stage(kind, attrs, counter[0], node.line)
+
+
+# ------------------------------------------------------------------------------------------------
+# The patrol's own plan, and its copy placed on a mission's field.
+
+
+def patrol_plan_path() -> Path:
+    """The patrol's flight plan shipped with the package (MAV07 field)."""
+    return Path(str(resources.files("patrol.flight_plans").joinpath(PATROL_PLAN)))
+
+
+def mission_flight_plan(mission: "Mission", source: str | Path | None = None) -> str:
+    """The text of ``source`` (default: the patrol's plan) placed on the mission's field: lat0/lon0,
+    ground_alt, cruise altitude (``alt``) and HOME from the mission, every other waypoint moved with
+    HOME so the plan keeps its shape."""
+    source = Path(source) if source else patrol_plan_path()
+    text = source.read_text(encoding="utf-8")
+    parse_flight_plan(text, str(source))  # any problem is reported against the source file
+    root = parse_xml(text, str(source))
+    plan_root = root.child("flight_plan") if root.tag == "dump" else root
+    assert plan_root is not None
+    wps = plan_root.child("waypoints")
+    assert wps is not None
+    home = next(w for w in wps.elements() if w.attrs.get("name") == HOME)
+    frame = LocalFrame(float(plan_root.attrs["lat0"]), float(plan_root.attrs["lon0"]))
+    hx, hy = _node_xy(home, frame)
+    dx, dy = mission.home.x - hx, mission.home.y - hy
+    for w in wps.elements():
+        x, y = _node_xy(w, frame)
+        for k in ("lat", "lon"):
+            w.attrs.pop(k, None)
+        w.attrs["x"], w.attrs["y"] = f"{x + dx:.1f}", f"{y + dy:.1f}"
+        if w is home:
+            w.attrs["x"], w.attrs["y"] = f"{mission.home.x:.2f}", f"{mission.home.y:.2f}"
+    plan_root.attrs.update(lat0=f"{mission.lat0:.7f}", lon0=f"{mission.lon0:.7f}",
+                           ground_alt=f"{mission.ground_alt:g}", alt=f"{mission.ground_alt + mission.height:g}")
+    title = (mission.name or "mission").replace("--", "-")
+    header = f'<!DOCTYPE flight_plan SYSTEM "flight_plan.dtd">\n\n<!-- {title}: {source.name} placed on the ' \
+             "mission's field by patrol -->\n"
+    return header + to_xml(plan_root)
+
+
+def write_flight_plan(mission: "Mission", path: str | Path, source: str | Path | None = None) -> Path:
+    """Write :func:`mission_flight_plan` to ``path`` (the file CONFIG names in a run)."""
+    path = Path(path)
+    path.write_text(mission_flight_plan(mission, source), encoding="utf-8")
+    return path
+
+
+def _node_xy(node: Node, frame: LocalFrame) -> tuple[float, float]:
+    if "lat" in node.attrs and "lon" in node.attrs:
+        return frame.to_xy(float(node.attrs["lat"]), float(node.attrs["lon"]))
+    return float(node.attrs["x"]), float(node.attrs["y"])
