@@ -30,6 +30,9 @@ DROP_APPROACH = 120.0
 """Straight approach into the wind before the release point, m."""
 DROP_CLIMBOUT = 40.0
 """Straight climb-out after the release point, m."""
+SWEEP_SLACK = 0.05
+"""m: a rectangle this little wider than whole sweeps needs no extra sweep (corners that went
+through degrees on the bus come back a few millimetres off)."""
 
 
 def ground_speed(airspeed: float, wind: Wind, ux, uy):
@@ -259,7 +262,7 @@ class Survey:
     @property
     def sweeps(self) -> list[float]:
         width = self.ne.x - self.sw.x
-        n = max(1, math.ceil(width / self.grid - 1e-9))
+        n = max(1, math.ceil((width - SWEEP_SLACK) / self.grid))
         return [self.sw.x + self.grid * (i + 0.5) for i in range(n)]
 
     def path(self) -> tuple[Segment, ...]:
