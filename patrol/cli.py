@@ -108,7 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_solve)
 
     from .bench.cli import add_bench_parser
+    from .sim.cli import add_parsers as add_sim_parsers
 
+    add_sim_parsers(sub)
     add_bench_parser(sub)
     return parser
 

@@ -15,7 +15,7 @@ def _seconds(text: str) -> float:
 
 
 def add_bench_parser(sub) -> None:
-    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib")
+    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib, fidelity, sim-lag")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True
 
@@ -50,6 +50,18 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_mtsplib)
+
+    p = bsub.add_parser("fidelity", help="the default mission flown in the simulator: each take-off, leg, task and "
+                                         "landing against the timing model")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_fidelity)
+
+    p = bsub.add_parser("sim-lag", help="20 aircraft at 20x over a real Ivy bus: how far the simulator falls behind")
+    p.add_argument("--aircraft", type=int, default=20)
+    p.add_argument("--speed", type=float, default=20.0)
+    p.add_argument("--seconds", type=_seconds, default=30.0, metavar="S", help="wall seconds to run (default 30)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_sim_lag)
 
 
 def _jobs(args) -> int:
@@ -121,3 +133,21 @@ def cmd_mtsplib(args) -> int:
     if args.json:
         figures = {k: {"patrol": v["patrol"], "ortools": v["ortools"]} for k, v in figures.items()}
     return _report(figures, args.json)
+
+
+def cmd_fidelity(args) -> int:
+    from .fidelity import bench_fidelity
+
+    return _report(bench_fidelity(out=sys.stderr if args.json else sys.stdout), args.json)
+
+
+def cmd_sim_lag(args) -> int:
+    from ..cli import UsageError
+    from .simlag import bench_sim_lag
+
+    if args.aircraft < 1 or args.aircraft > 255:
+        raise UsageError("--aircraft must be in 1..255")
+    if not args.speed > 0:
+        raise UsageError("--speed must be positive")
+    out = sys.stderr if args.json else sys.stdout
+    return _report(bench_sim_lag(args.aircraft, args.speed, args.seconds, out=out), args.json)

@@ -147,7 +147,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "") -> Scenario:
     """A :class:`Scenario` from parsed TOML, every problem reported at once."""
     problems: list[tuple[str, str]] = []
     _unknown(problems, "", data, _TOP)
-    name = data.get("name", source or "scenario")
+    name = data.get("name", Path(source).stem if source else "scenario")
     description = data.get("description", "")
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
@@ -222,7 +222,7 @@ def load_scenario(name_or_path: str | Path | None, mission: Mission | None = Non
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise ScenarioError([("", f"not valid TOML: {e}")], source) from None
-        scenario = scenario_from_dict(data, source=Path(source).stem)
+        scenario = scenario_from_dict(data, source=source)
     if mission is not None:
         problems = scenario.check(mission)
         if problems:

@@ -113,8 +113,9 @@ class Simulator:
     def handle(self, line: str) -> list[str]:
         """React to one bus line at sim time ``now``; returns the answers and echoes to publish."""
         parts = line.split()
-        if len(parts) >= 3 and parts[2] in ("AIRCRAFTS_REQ", "CONFIG_REQ"):
-            return self._request(line, parts[2])
+        request = next((p for p in parts[1:3] if p in ("AIRCRAFTS_REQ", "CONFIG_REQ")), None)
+        if request:
+            return self._request(line, request)
         if len(parts) < 2 or parts[1] not in ("JUMP_TO_BLOCK", "MOVE_WAYPOINT", "DL_SETTING"):
             return []
         definition = {"JUMP_TO_BLOCK": P.JUMP_TO_BLOCK, "MOVE_WAYPOINT": P.MOVE_WAYPOINT,
@@ -182,6 +183,12 @@ class Simulator:
 
     # -- the clock ------------------------------------------------------------------------------
 
+    @property
+    def next_output(self) -> float:
+        """Sim time at which periodic output (telemetry, wind, a scripted event) next falls due:
+        a real-time shell can sleep until then."""
+        return min(self._next_tick, self._next_wind, self._timed[0][0] if self._timed else math.inf)
+
     def advance(self, until: float) -> list[tuple[float, str]]:
         """Fly to sim time ``until``; every line published on the way, with its sim time."""
         if not math.isfinite(until):
@@ -190,8 +197,9 @@ class Simulator:
         self._due(out)
         while self.now < until - 1e-9:
             t = self.now
-            end = min(t + self.dt, until, self._next_tick, self._timed[0][0] if self._timed else math.inf)
-            end = max(end, t + 1e-6)
+            marks = (until, self._next_tick, self._timed[0][0] if self._timed else math.inf)
+            end = max(min(t + self.dt, *marks), t + 1e-6)
+            end = next((m for m in marks if abs(m - end) < 1e-6), end)  # land on ticks exactly
             for ac in self.aircraft.values():
                 if not ac.crashed:
                     ac.aircraft.step(t, end - t)

@@ -1,0 +1,136 @@
+"""``patrol sim`` (the simulator alone on a bus) and ``patrol bus-monitor`` (what is on a bus)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+import tempfile
+import time
+from datetime import datetime
+from pathlib import Path
+
+
+def _speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a speed factor, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a speed factor > 0, got {text!r}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    from ..cli import _positive
+
+    return _positive(text)
+
+
+def add_parsers(sub) -> None:
+    from ..agents.bus import default_bus
+
+    p = sub.add_parser("sim", help="the patrol simulator alone on an Ivy bus, standing in for Paparazzi's server")
+    p.add_argument("--mission", help="mission file (TOML); default: the embedded default mission")
+    p.add_argument("--scenario", help="scenario file or name (scenario0 ... scenario5); default: nominal")
+    p.add_argument("--speed", type=_speed, default=1.0, help="times real time (default 1)")
+    p.add_argument("-b", "--bus", default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("--flight-plan", help="fly this flight plan as it is (default: the patrol's plan placed on the "
+                                         "mission's field)")
+    p.add_argument("--duration", type=_seconds, help="stop after this many simulated seconds")
+    p.add_argument("--status", type=_seconds, default=10.0, metavar="S",
+                   help="wall seconds between status lines (0: none; default 10)")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
+    p.add_argument("-b", "--bus", default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("--filter", help="only lines matching this regular expression (searched anywhere in the line)")
+    p.add_argument("--count", type=int, help="stop after this many lines")
+    p.add_argument("--duration", type=_seconds, help="stop after this many seconds")
+    p.set_defaults(func=cmd_bus_monitor)
+
+
+def _bus(text: str | None) -> str:
+    from ..agents.bus import check_bus, default_bus
+    from ..cli import UsageError
+
+    try:
+        return check_bus(text or default_bus())
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+
+
+def _scenario(name, mission):
+    from ..cli import UsageError
+    from .scenario import ScenarioError, load_scenario
+
+    try:
+        return load_scenario(name, mission)
+    except ScenarioError as e:
+        lines = [f"bad scenario {e.source or name}:"] + [f"  {f}: {r}" if f else f"  {r}" for f, r in e.problems]
+        raise UsageError("\n".join(lines)) from None
+
+
+def cmd_sim(args) -> int:
+    import logging
+
+    from ..agents.flightplan import FlightPlanError, write_flight_plan
+    from ..cli import UsageError, load
+    from .shell import run, status_line
+    from .simulator import Simulator
+
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(levelname)s: %(message)s", stream=sys.stderr)
+    bus = _bus(args.bus)
+    mission = load(args.mission)
+    scenario = _scenario(args.scenario, mission)
+    with tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
+        try:
+            path = Path(args.flight_plan) if args.flight_plan else write_flight_plan(mission, Path(tmp) / "flight_plan.xml")
+            sim = Simulator(mission, scenario, path)
+        except FlightPlanError as e:
+            raise UsageError(f"bad flight plan: {e}") from None
+        print(f"patrol sim: {len(mission.drones)} aircraft ({', '.join(str(d.id) for d in mission.drones)}) on {bus}, "
+              f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}", flush=True)
+        try:
+            lag = run(sim, bus, args.speed, duration=args.duration, status_every=args.status or None,
+                      say=lambda s: print(s, flush=True))
+        except KeyboardInterrupt:
+            print("patrol sim: stopped", flush=True)
+            return 0
+        print(status_line(sim), flush=True)
+        summary = lag.summary()
+        if summary["n"]:
+            print(f"patrol sim: {lag.sent} lines sent, lag p50 {summary['p50']:.3f} s, max {summary['max']:.3f} s "
+                  f"(sim seconds)", flush=True)
+    return 0
+
+
+def cmd_bus_monitor(args) -> int:
+    from ..agents.bus import IvyBus
+    from ..cli import UsageError
+
+    bus = _bus(args.bus)
+    try:
+        wanted = re.compile(args.filter) if args.filter else None
+    except re.error as e:
+        raise UsageError(f"bad --filter {args.filter!r}: {e}") from None
+    if args.count is not None and args.count < 1:
+        raise UsageError("--count must be at least 1")
+    ivy = IvyBus("patrol_bus_monitor", bus)
+    ivy.subscribe("^.*")
+    ivy.start()
+    print(f"patrol bus-monitor on {bus} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+    shown, deadline = 0, time.monotonic() + args.duration if args.duration is not None else math.inf
+    try:
+        while time.monotonic() < deadline and (args.count is None or shown < args.count):
+            line = ivy.get(timeout=min(0.2, max(0.0, deadline - time.monotonic())))
+            if line is None or (wanted is not None and not wanted.search(line)):
+                continue
+            print(f"{datetime.now().strftime('%H:%M:%S.%f')[:-3]} {line}", flush=True)
+            shown += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        ivy.stop()
+    return 0
