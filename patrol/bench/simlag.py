@@ -32,22 +32,11 @@ def fleet(n: int) -> Mission:
     return replace(mission, drones=tuple(replace(first, id=i, name=f"micro{i}") for i in range(1, n + 1)))
 
 
-def _quantiles(values: list[float]) -> dict:
-    if not values:
-        return {"n": 0}
-    s = sorted(values)
-
-    def q(p):
-        return s[min(len(s) - 1, int(p * len(s)))]
-
-    return {"n": len(s), "p50": q(0.5), "p95": q(0.95), "p99": q(0.99), "max": s[-1]}
-
-
 def listen(bus: str, n: int, seconds: float, speed: float) -> dict:
     """The listener agent: orders every aircraft over the bus, counts and times what it receives."""
     from ..agents.environment.orders import commands
     from ..agents.flightplan import read_flight_plan
-    from ..sim.shell import AGENT_NAME
+    from ..sim.shell import AGENT_NAME, quantiles
     from ..sim.simulator import EPOCH
 
     mission = fleet(n)
@@ -96,7 +85,7 @@ def listen(bus: str, n: int, seconds: float, speed: float) -> dict:
                         sent += ivy.send(cmd) > 0
         base = min(lateness) if lateness else 0.0
         return {"counts": counts, "orders_sent": sent, "eights": sum(v == "eight" for v in state.values()),
-                "lateness": _quantiles([v - base for v in lateness])}
+                "lateness": quantiles([v - base for v in lateness])}
     finally:
         ivy.stop()
 

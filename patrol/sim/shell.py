@@ -8,7 +8,6 @@ command received is handed to the core at the sim time it arrived, and its answe
 
 from __future__ import annotations
 
-import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -21,7 +20,6 @@ from .simulator import Simulator
 AGENT_NAME = "Paparazzi server"
 TICK = 0.02
 """Wall seconds at most between two advances of the core (it wakes sooner when output falls due)."""
-log = logging.getLogger("patrol.sim")
 
 SUBSCRIPTIONS = (P.JUMP_TO_BLOCK.pattern(), P.MOVE_WAYPOINT.pattern(), P.DL_SETTING.pattern(),
                  P.request_pattern(P.AIRCRAFTS_REQ), P.request_pattern(P.CONFIG_REQ))
@@ -38,14 +36,19 @@ class Lag:
         self.samples.append(value)
 
     def summary(self) -> dict:
-        if not self.samples:
-            return {"n": 0}
-        s = sorted(self.samples)
+        return quantiles(self.samples)
 
-        def q(p: float) -> float:
-            return s[min(len(s) - 1, int(p * len(s)))]
 
-        return {"n": len(s), "mean": sum(s) / len(s), "p50": q(0.5), "p95": q(0.95), "p99": q(0.99), "max": s[-1]}
+def quantiles(values: list[float]) -> dict:
+    """n, mean, p50, p95, p99 and max of ``values``."""
+    if not values:
+        return {"n": 0}
+    s = sorted(values)
+
+    def q(p: float) -> float:
+        return s[min(len(s) - 1, int(p * len(s)))]
+
+    return {"n": len(s), "mean": sum(s) / len(s), "p50": q(0.5), "p95": q(0.95), "p99": q(0.99), "max": s[-1]}
 
 
 def status_line(sim: Simulator) -> str:
