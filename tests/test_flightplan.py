@@ -19,6 +19,7 @@ def test_patrol_plan_ids_are_the_contract():
         ["HOME", "STDBY", "CLIMB", "EIGHT_C", "EIGHT_T", "DROP_START", "DROP_TARGET", "DROP_END", "S1", "S2",
          "AF", "TD"], 1))
     assert fp.settings == ("eight_radius", "survey_grid") and fp.setting_index("survey_grid") == 1
+    assert [(v.min, v.max) for v in fp.variables] == [(10, 200), (10, 500)]
     assert (fp.lat0, fp.lon0, fp.ground_alt, fp.waypoint("HOME").x, fp.waypoint("HOME").y) == (43.539, 1.245, 175, 100, 8.5)
     assert fp.waypoint("TD").alt == 175 and fp.waypoint("AF").alt == fp.alt == 225
     # Stage numbers as the generator gives them: eight and survey_rectangle take two (init + loop).

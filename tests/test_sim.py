@@ -129,6 +129,7 @@ BAD = [
     "x MOVE_WAYPOINT 1 3 43.54 1.25",            # missing field
     "x DL_SETTING 1 7 50",                       # unknown setting
     "x DL_SETTING 1 0 nan",                      # NaN
+    "x DL_SETTING 1 0 0",                        # eight_radius outside the setting's 10..200
     "x CONFIG_REQ",                              # malformed request
     "x 1_1 CONFIG_REQ 9",                        # unknown aircraft
     "",

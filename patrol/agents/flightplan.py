@@ -231,6 +231,8 @@ class Variable:
     init: str
     setting: bool
     line: int = 0
+    min: float | None = None
+    max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -444,7 +446,8 @@ def _variables(root: Node, path: str) -> tuple[Variable, ...]:
         if v.tag != "variable" or not v.attrs.get("var"):
             raise FlightPlanError("expected <variable var=...>", path, v.line, v.tag)
         setting = all(k in v.attrs for k in ("min", "max", "step"))
-        out.append(Variable(v.attrs["var"], v.attrs.get("init", "0"), setting, v.line))
+        bounds = [_number(v, k, path) if setting else None for k in ("min", "max")]
+        out.append(Variable(v.attrs["var"], v.attrs.get("init", "0"), setting, v.line, *bounds))
     return tuple(out)
 
 

@@ -368,6 +368,8 @@ class Aircraft:
             if r < radius_min:
                 self._warn(("radius", self.block), f"eight radius {r:.1f} m is tighter than its turn radius "
                                                    f"{radius_min:.1f} m")
+            if r <= 0:
+                r = radius_min
             dx, dy = turn.x - center.x, turn.y - center.y
             n = math.hypot(dx, dy)
             eight = Eight(center, abs(r), (dx / n, dy / n) if n > 1e-6 else (1.0, 0.0))
@@ -386,6 +388,8 @@ class Aircraft:
             if grid / 2 < radius_min:
                 self._warn(("grid", self.block), f"survey turns of {grid / 2:.1f} m are tighter than its turn "
                                                  f"radius {radius_min:.1f} m")
+            if grid <= 0:
+                grid = 2 * radius_min
             survey = Survey(sw, ne, grid)
             pattern = survey.path()
             last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2

@@ -155,6 +155,9 @@ class Simulator:
         settings = self.plan.settings
         if not 0 <= msg.index < len(settings):
             return self._reject(line, f"no setting {msg.index} (the plan has {len(settings)})")
+        variable = next(v for v in self.plan.variables if v.name == settings[msg.index])
+        if not variable.min <= msg.value <= variable.max:
+            return self._reject(line, f"{variable.name} = {msg.value:g} is outside {variable.min:g}..{variable.max:g}")
         a.variables[settings[msg.index]] = msg.value
         a.moved(settings[msg.index], self.now)
         self._drain(ac, [])
