@@ -31,6 +31,7 @@ from .decision import soonest_target
 
 MODES = ("online", "offline", "reactive")
 ORDER_OF = {Kind.IDENTIFY: "EIGHT", Kind.DROP: "DROP", Kind.SCAN: "SCAN"}
+LAND = "LAND"
 log = logging.getLogger("patrol.reactive")
 
 
@@ -213,6 +214,8 @@ class Reactive:
             target = self._from_rule(drone, now)
             if target is not None:
                 self.decisions["rule"] += 1
+        elif target == LAND:
+            target = None  # the plan that fits has nothing more for this drone
         else:
             self.decisions["plan"] += 1
         if target is None:
@@ -229,7 +232,8 @@ class Reactive:
         return [self._order(drone, ORDER_OF[self.mission.target(target).kind], target, now)]
 
     def _from_plan(self, drone: Drone) -> str | None:
-        """The plan's next target for the drone, if a plan fits the state (else None)."""
+        """The plan's next target for the drone; ``LAND`` if the plan fits and has nothing more for it;
+        None when there is no plan to follow (none, or it does not fit, or offline it is used up)."""
         plan = self.plan
         if plan is None or self.mode == "reactive":
             return None
@@ -239,7 +243,7 @@ class Reactive:
         for t in plan.routes.get(drone.id, ()):
             if t in self.pending:
                 return t
-        return None
+        return LAND if self.mode == "online" else None
 
     def _fits(self, plan: Plan, planned: set[str]) -> bool:
         """A plan still fits if it covers every pending target and gives none to a drone that left."""
