@@ -62,16 +62,14 @@ def cmd_solve(args) -> int:
 
     mission = load(args.mission)
     problem = Problem.initial(mission)
-    progress = None
+    def progress(plan, bound):
+        print(f"  {plan.makespan:10.1f} s  (bound {bound:.1f} s)", file=sys.stderr, flush=True)
+
     if not args.quiet:
         print(describe_mission(mission), file=sys.stderr)
-
-        def progress(plan, bound):
-            print(f"  {plan.makespan:10.1f} s  (bound {bound:.1f} s)", file=sys.stderr, flush=True)
-
     try:
-        result = solve(problem, method=args.method, time_limit=args.time_limit, on_improvement=progress,
-                       seed=args.seed)
+        result = solve(problem, method=args.method, time_limit=args.time_limit,
+                       on_improvement=None if args.quiet else progress, seed=args.seed)
     except ValueError as e:
         raise UsageError(str(e)) from None
     if result.plan is not None:
@@ -148,10 +146,9 @@ def cmd_run(args) -> int:
     import time as _time
 
     from .agents.bus import free_bus
-    from .launch import launch
+    from .launch import LaunchError, launch
     from .report import make_report
     from .sim.scenario import load_scenario
-    from .sim.shell import AGENT_NAME as SERVER_NAME
 
     mission = load(args.mission)
     try:
@@ -162,8 +159,8 @@ def cmd_run(args) -> int:
     stamp = _time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{args.mode}"
     try:
-        result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir, SERVER_NAME)
-    except RuntimeError as e:
+        result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir)
+    except LaunchError as e:
         raise UsageError(str(e)) from None
     report = make_report(run_dir)
     print()

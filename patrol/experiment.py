@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -33,7 +34,6 @@ def table2(bus: bool = False, speed: float = 40.0, out_png: Path | None = None, 
     """Run the 18 combinations; print the table and the verdicts; returns {scenario: {mode: times}}."""
     from .plots import table2_bars
     from .sim.scenario import load_scenario
-    from .sim.shell import AGENT_NAME as SERVER_NAME
     from .tables import table
 
     mission = default_mission()
@@ -51,8 +51,8 @@ def table2(bus: bool = False, speed: float = 40.0, out_png: Path | None = None, 
                 from .launch import launch
 
                 with tempfile.TemporaryDirectory(prefix="patrol-table2-") as tmp:
-                    result = launch(mission, f"scenario{s}", mode, speed, free_bus(), Path(tmp), SERVER_NAME,
-                                    out=open("/dev/null", "w"))
+                    result = launch(mission, f"scenario{s}", mode, speed, free_bus(), Path(tmp),
+                                    out=open(os.devnull, "w"))
             else:
                 from .runner import run_mission
 

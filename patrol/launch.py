@@ -20,8 +20,84 @@ from .agents.mission import Mission, dumps_mission
 from .agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, REACTIVE
 from .agents.reactive.journal import Journal, JournaledReactive
 from .outcome import Outcome
+from .sim.shell import AGENT_NAME as SERVER
 
-AGENTS = ("sim", "deliberative", "reactive", "environment")
+AGENTS = ("deliberative", "reactive", "environment", "sim")
+"""Started in this order: the listeners first, the simulator (which starts the clock) last."""
+IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
+
+
+class LaunchError(RuntimeError):
+    """A process of the patrol did not start or stopped on its own."""
+
+
+class Patrol:
+    """The four processes of one run, and a place on the bus to watch events and orders."""
+
+    def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path):
+        self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
+        self.bus, self.run_dir = bus, run_dir
+        run_dir.mkdir(parents=True, exist_ok=True)
+        mission_file = run_dir / "mission.toml"
+        mission_file.write_text(dumps_mission(mission))
+        plan_file = write_flight_plan(mission, run_dir / "flight_plan.xml")
+        self.journal = run_dir / "journal.sqlite"
+        common = ("--mission", str(mission_file), "-b", bus)
+        self.commands = {
+            "deliberative": _command("deliberative", *common, "--speed", str(speed)),
+            "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
+                                 "--speed", str(speed)),
+            "environment": _command("environment", *common, "--speed", str(speed)),
+            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--flight-plan",
+                            str(plan_file), "--status", "0"),
+        }
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.watching = False
+        self.monitor = IvyBus("patrol_run", bus)
+        self.monitor.subscribe(EVENT.pattern())
+        self.monitor.subscribe(ORDER.pattern())
+
+    def start(self, agents=AGENTS, timeout: float = 60.0) -> None:
+        """Start the agents and wait until each is on the bus."""
+        if not self.watching:
+            self.monitor.start()
+            self.watching = True
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        for name in agents:
+            log = open(self.run_dir / f"{name}.log", "a")
+            self.procs[name] = subprocess.Popen(self.commands[name], stdout=log, stderr=subprocess.STDOUT, env=env,
+                                                start_new_session=True)
+        names = [IVY_NAMES[a] for a in agents]
+        if not self.monitor.wait_for(*names, timeout=timeout):
+            missing = set(names) - self.monitor.peers
+            raise LaunchError(f"agents did not join the bus: {', '.join(sorted(missing))} "
+                              f"(see the logs in {self.run_dir})")
+
+    def kill(self, agent: str) -> None:
+        """Kill one agent at once (SIGKILL: no chance to tidy up), as a crash would."""
+        p = self.procs.pop(agent)
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+
+    def check(self) -> None:
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                raise LaunchError(f"the {name} process stopped (exit code {p.returncode}); "
+                                  f"see {self.run_dir / (name + '.log')}")
+
+    def stop(self) -> None:
+        self.monitor.stop()
+        stop_all(self.procs)
+        self.procs = {}
+
+    def outcome(self, wall: float = 0.0) -> Outcome:
+        """What the journal says happened (the reactive agent's state, replayed)."""
+        log = Journal(self.journal)
+        try:
+            core = JournaledReactive(self.mission, self.mode, log).core
+        finally:
+            log.close()
+        return Outcome.of(core, self.scenario, wall=wall, run_dir=self.run_dir)
 
 
 def _command(*args: str) -> list[str]:
@@ -29,79 +105,53 @@ def _command(*args: str) -> list[str]:
 
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-           sim_name: str, out=sys.stdout, timeout: float | None = None, observer=None) -> Outcome:
+           out=sys.stdout, timeout: float | None = None, observer=None) -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, wall)`` sees every event and order as the launcher receives it (benchmarks).
     """
-    run_dir.mkdir(parents=True, exist_ok=True)
-    mission_file = run_dir / "mission.toml"
-    mission_file.write_text(dumps_mission(mission))
-    plan_file = write_flight_plan(mission, run_dir / "flight_plan.xml")
-    journal = run_dir / "journal.sqlite"
-    common = ("--mission", str(mission_file), "-b", bus)
-    commands = {
-        "deliberative": _command("deliberative", *common, "--speed", str(speed)),
-        "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(journal), "--speed", str(speed)),
-        "environment": _command("environment", *common, "--speed", str(speed)),
-        "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--flight-plan",
-                        str(plan_file), "--status", "0"),
-    }
-    monitor = IvyBus("patrol_run", bus)
-    monitor.subscribe(EVENT.pattern())
-    monitor.subscribe(ORDER.pattern())
-    monitor.start()
-    procs: dict[str, subprocess.Popen] = {}
+    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir)
     started = time.monotonic()
-    drones = {d.id: "waiting" for d in mission.drones}
-    finished = False
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     try:
-        for name in ("deliberative", "reactive", "environment", "sim"):
-            log = open(run_dir / f"{name}.log", "w")
-            procs[name] = subprocess.Popen(commands[name], stdout=log, stderr=subprocess.STDOUT, env=env,
-                                           start_new_session=True)
-        if not monitor.wait_for(DELIBERATIVE, REACTIVE, ENVIRONMENT, sim_name, timeout=60.0):
-            missing = {DELIBERATIVE, REACTIVE, ENVIRONMENT, sim_name} - monitor.peers
-            raise RuntimeError(f"agents did not join the bus: {', '.join(sorted(missing))} "
-                               f"(see the logs in {run_dir})")
+        patrol.start()
         print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
               f"mode {mode}, scenario {scenario}, x{speed:g}", file=out, flush=True)
-        limit = timeout if timeout is not None else 7200.0 / speed + 60.0
-        targets_left = len(mission.targets)
-        while not finished and time.monotonic() - started < limit:
-            for name, p in procs.items():
-                if p.poll() is not None:
-                    raise RuntimeError(f"the {name} process stopped (exit code {p.returncode}); "
-                                       f"see {run_dir / (name + '.log')}")
-            line = monitor.get(timeout=0.5)
-            if line is None:
-                continue
-            if observer is not None:
-                observer(line, time.monotonic())
-            kind = line.split()[1]
-            if kind == EVENT.name:
-                e = EVENT.parse(line)
-                if e.event == "SUCCESS":
-                    targets_left -= 1
-                drones[e.ac_id] = {"LANDED": "landed", "LOST_AC": "lost"}.get(e.event, "flying")
-                what = f" {e.target}" if e.target != "-" else ""
-                print(f"  [{e.time:7.1f} s] drone {e.ac_id:<3} {e.event}{what}", file=out, flush=True)
-                finished = all(s in ("landed", "lost") for s in drones.values())
-            elif kind == ORDER.name:
-                o = ORDER.parse(line)
-                what = f" {o.target}" if o.target != "-" else ""
-                print(f"  [{o.time:7.1f} s] drone {o.ac_id:<3} -> {o.order}{what}   "
-                      f"(targets left: {targets_left})", file=out, flush=True)
+        watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
     finally:
-        monitor.stop()
-        stop_all(procs)
-    log = Journal(journal)
-    try:
-        core = JournaledReactive(mission, mode, log).core
-    finally:
-        log.close()
-    return Outcome.of(core, scenario, wall=time.monotonic() - started, run_dir=run_dir)
+        patrol.stop()
+    return patrol.outcome(time.monotonic() - started)
+
+
+def watch(patrol: Patrol, out, timeout: float, observer=None, until=None) -> bool:
+    """Show events and orders until every drone has landed or is lost (True), or ``until(line)`` holds,
+    or ``timeout`` wall seconds pass (False)."""
+    drones = {d.id: "waiting" for d in patrol.mission.drones}
+    left = len(patrol.mission.targets)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        patrol.check()
+        line = patrol.monitor.get(timeout=0.5)
+        if line is None:
+            continue
+        if observer is not None:
+            observer(line, time.monotonic())
+        kind = line.split()[1]
+        if kind == EVENT.name:
+            e = EVENT.parse(line)
+            left -= e.event == "SUCCESS"
+            drones[e.ac_id] = {"LANDED": "landed", "LOST_AC": "lost"}.get(e.event, "flying")
+            what = f" {e.target}" if e.target != "-" else ""
+            print(f"  [{e.time:7.1f} s] drone {e.ac_id:<3} {e.event}{what}", file=out, flush=True)
+            if all(s in ("landed", "lost") for s in drones.values()):
+                return True
+        elif kind == ORDER.name:
+            o = ORDER.parse(line)
+            what = f" {o.target}" if o.target != "-" else ""
+            print(f"  [{o.time:7.1f} s] drone {o.ac_id:<3} -> {o.order}{what}   (targets left: {left})",
+                  file=out, flush=True)
+        if until is not None and until(line):
+            return False
+    return False
 
 
 def stop_all(procs: dict[str, subprocess.Popen], grace: float = 5.0) -> None:

@@ -89,7 +89,8 @@ def gantt(rows: dict, path: Path, title: str = "") -> None:
     ax.grid(True, axis="x", alpha=0.3)
     handles = [Patch(color=c, label=k) for k, c in KIND_COLOURS.items()] + [
         Patch(facecolor="w", edgecolor="k", hatch="//", label="failed")]
-    ax.legend(handles=handles, loc="upper right", fontsize=7, ncol=6)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.35 if len(drones) < 3 else -0.2),
+              fontsize=7, ncol=6, frameon=False)
     ax.set_title(title or "tasks per drone (a task's bar runs from its order to its outcome)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

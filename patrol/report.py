@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .agents.mission import Mission, load_mission
-from .agents.protocol import EVENT, ORDER, PLAN, STATE, decode_routes
+from .agents.protocol import EVENT, ORDER, STATE
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
 from .agents.timing import landing_path, leg_path, takeoff_path, task_path
 from .outcome import Outcome
@@ -81,9 +81,9 @@ def make_report(run_dir: Path) -> Report:
         journal.close()
     frame = mission.frame
     flown: dict[int, tuple[list, list]] = {}
-    first_plan = None
-    orders: dict[int, list] = {}
-    events: dict[int, list] = {}
+    ordered: dict[int, list[str]] = {}
+    bars: dict[int, list] = {}
+    open_bar: dict[int, tuple[float, str, str]] = {}
     for _, _, now, direction, name, line in rows:
         if name == STATE.name:
             s = STATE.parse(line)
@@ -92,27 +92,21 @@ def make_report(run_dir: Path) -> Report:
                 xs, ys = flown.setdefault(s.ac_id, ([], []))
                 xs.append(x)
                 ys.append(y)
-        elif name == PLAN.name and first_plan is None:
-            first_plan = decode_routes(PLAN.parse(line).routes)
         elif name == ORDER.name:
             o = ORDER.parse(line)
-            orders.setdefault(o.ac_id, []).append((o.time, o.order, o.target))
+            open_bar[o.ac_id] = (o.time, o.order, o.target)
+            if o.target != "-":
+                ordered.setdefault(o.ac_id, []).append(o.target)
         elif name == EVENT.name:
             e = EVENT.parse(line)
-            events.setdefault(e.ac_id, []).append((e.time, e.event))
-    if first_plan is None:  # purely reactive: the targets in the order they were given
-        first_plan = {d: tuple(t for _, o, t in orders.get(d, []) if t != "-") for d in (x.id for x in mission.drones)}
-    bars: dict[int, list] = {}
-    for drone, given in orders.items():
-        ends = sorted(events.get(drone, []))
-        for t0, order, target in given:
-            after = [(t, ev) for t, ev in ends if t >= t0 and ev != "READY"]
-            t1, ev = after[0] if after else (t0, "")
-            bars.setdefault(drone, []).append((t0, max(t1, t0 + 1e-6), target if target != "-" else "",
-                                               order, ev == "FAIL"))
+            if e.ac_id in open_bar and e.event != "READY":
+                t0, order, target = open_bar.pop(e.ac_id)
+                bars.setdefault(e.ac_id, []).append((t0, max(e.time, t0 + 1e-6), "" if target == "-" else target,
+                                                     order, e.event == "FAIL"))
     map_png, gantt_png = run_dir / "map.png", run_dir / "gantt.png"
     title = f"{mission.name}: {mode}"
-    mission_map(mission, planned_tracks(mission, first_plan), flown, map_png, title + " (planned dashed, flown solid)")
+    mission_map(mission, planned_tracks(mission, {d: tuple(r) for d, r in ordered.items()}), flown, map_png,
+                title + " (model paths dashed, flown solid)")
     gantt(bars or {d.id: [] for d in mission.drones}, gantt_png, title)
     return Report(Outcome.of(core, run_dir=run_dir), map_png, gantt_png)
 

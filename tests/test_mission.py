@@ -1,7 +1,5 @@
-import math
 import subprocess
 import sys
-import textwrap
 
 import pytest
 

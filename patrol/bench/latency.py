@@ -8,6 +8,7 @@ wall time from the event to the first order for that drone after it.
 
 from __future__ import annotations
 
+import os
 import statistics
 import sys
 import tempfile
@@ -23,7 +24,6 @@ CALLS_FOR_AN_ORDER = ("READY", "FLYING", "SUCCESS", "FAIL")
 def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str = "online", seed: int = 0,
             out=sys.stdout) -> dict:
     from ..launch import launch
-    from ..sim.shell import AGENT_NAME as SERVER_NAME
 
     mission = generate(f"MAV{drones}-{targets}", seed)
     waiting: dict[int, float] = {}
@@ -44,8 +44,8 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
     print(f"latency: {drones} drones, {targets} targets, mode {mode}, x{speed:g} over the real Ivy bus",
           file=out, flush=True)
     with tempfile.TemporaryDirectory(prefix="patrol-latency-") as tmp:
-        result = launch(mission, "scenario0", mode, speed, free_bus(), Path(tmp), SERVER_NAME,
-                        out=open("/dev/null", "w"), observer=observe)
+        result = launch(mission, "scenario0", mode, speed, free_bus(), Path(tmp), out=open(os.devnull, "w"),
+                        observer=observe)
     if not latencies:
         raise RuntimeError("no event called for an order: the patrol did not fly")
     ms = sorted(1000 * x for x in latencies)

@@ -66,17 +66,24 @@ class Aircraft:
     task_end: float = 0.0
     balls: int = 0
     state_sent: float = -math.inf
+    last_order: int = 0
+    """Sequence number of the last order carried out (a repeated order is not done twice)."""
+    last_event: str | None = None
+    """The line of its last event, sent again while no order answers it (Ivy may have lost it)."""
+    event_sent: float = -math.inf
 
 
 class Environment:
     """Ground messages and orders in; events, states and ground commands out."""
 
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
-                 state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0):
+                 state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0,
+                 repeat_after: float = 5.0):
         self.mission = mission
         self.frame = LocalFrame(mission.lat0, mission.lon0)
         self.names = names
         self.lost_after, self.state_period, self.outcome_grace = lost_after, state_period, outcome_grace
+        self.repeat_after = repeat_after
         self.wind: Wind = mission.wind
         self.aircraft: dict[int, Aircraft] = {}
         self.known = {d.id for d in mission.drones}
@@ -115,12 +122,22 @@ class Environment:
             return []
 
     def tick(self, now: float) -> list[str]:
-        """Time passes: lost aircraft, overdue tasks, periodic states. ``now`` is mission time."""
-        self.clock = max(self.clock, now)
+        """Time passes: lost aircraft, overdue tasks, periodic states.
+
+        The clock is the telemetry's: one aircraft falling silent while others go on is lost after
+        ``lost_after``. ``now`` (the shell's estimate of mission time) only moves the clock when the
+        whole feed is silent for three times that: a simulator that stalls does not lose its aircraft.
+        """
+        if now - self.clock > 3 * self.lost_after:
+            self.clock = now
         out: list[str] = []
         if not self.listed and now - self.asked_at >= 1.0:
             out += self.start(now)  # the server was not there yet
         for ac in self.aircraft.values():
+            if ac.last_event is not None and ac.order is None and self.clock - ac.event_sent >= self.repeat_after:
+                # Nobody answered (a restarted or unreachable reactive agent): say it again, same seq.
+                ac.event_sent = self.clock
+                out.append(ac.last_event)
             if ac.phase in ("lost", "landed", "unknown"):
                 continue
             if ac.seen is not None and self.clock - ac.seen > self.lost_after:
@@ -226,9 +243,12 @@ class Environment:
         ac = self._ac(str(o.ac_id))
         if ac is None or ac.flight_plan is None:
             raise BadMessage(f"order {o.order} for aircraft {o.ac_id}, unknown or without a flight plan")
+        if o.seq <= ac.last_order:
+            return []  # the reactive agent answered a repeated event again: done already
         if ac.phase in ("lost", "landed"):
             log.warning("order %s for aircraft %s, which is %s: ignored", o.order, ac.id, ac.phase)
             return []
+        ac.last_order = o.seq
         drone = self.mission.drone(ac.id)
         target = self._target_of(o)
         try:
@@ -337,10 +357,10 @@ class Environment:
             ac.phase = "ready"
             return self._event(ac, "READY", None)
         if ac.phase == "taking_off" and ac.block == b.standby:
-            ac.phase = "flying"
+            ac.phase, ac.order = "flying", None
             return self._event(ac, "FLYING", None)
         if ac.phase == "landing" and ac.block == b.landed:
-            ac.phase = "landed"
+            ac.phase, ac.order = "landed", None
             return self._event(ac, "LANDED", None)
         return []
 
@@ -365,7 +385,8 @@ class Environment:
 
     def _event(self, ac: Aircraft, kind: str, target: str | None) -> list[str]:
         self.seq += 1
-        return [EVENT.format(self.seq, ac.id, kind, target or "-", self.clock), self._state(ac)]
+        ac.last_event, ac.event_sent = EVENT.format(self.seq, ac.id, kind, target or "-", self.clock), self.clock
+        return [ac.last_event, self._state(ac)]
 
     def _state(self, ac: Aircraft) -> str:
         ac.state_sent = self.clock

@@ -87,6 +87,9 @@ class Reactive:
         self.seq = 0
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
+        self._answers: dict[str, list[str]] = {}
+        """The orders given for each event line taken in. The environment repeats an event until an
+        order reaches it: a repeat of one already answered gets the same orders again."""
         """Where and on which course each drone's last ordered task ends."""
 
     # -- entry points ---------------------------------------------------------------------------
@@ -101,7 +104,12 @@ class Reactive:
         name = parts[1] if len(parts) > 1 else ""
         try:
             if name == EVENT.name:
-                return self._event(EVENT.parse(line))
+                event = EVENT.parse(line)
+                if line in self._answers:
+                    return list(self._answers[line])
+                out = self._event(event)
+                self._answers[line] = [o for o in out if o.split()[1] == ORDER.name]
+                return out
             if name == STATE.name:
                 self._state(STATE.parse(line))
             elif name == PLAN.name:
@@ -153,9 +161,10 @@ class Reactive:
             if drone.status != "flying" or drone.target is None:
                 log.warning("%s for drone %s, which has no task: ignored", kind, drone.id)
                 return []
-            if e.target not in ("-", drone.target):
-                log.warning("%s of %s from drone %s doing %s: taken as its own task", kind, e.target, drone.id,
+            if e.target != drone.target:
+                log.warning("%s of %s from drone %s, which is doing %s: ignored", kind, e.target, drone.id,
                             drone.target)
+                return []
             self.version += 1
             target, drone.target = drone.target, None
             if kind == "SUCCESS":
