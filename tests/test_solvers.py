@@ -155,3 +155,21 @@ def test_infeasible_problem_has_no_plan_and_says_why():
     m = replace(m, drones=tuple(replace(d, endurance=200.0) for d in m.drones))
     r = solve(Problem.initial(m), "exact", time_limit=10)
     assert r.plan is None and "endurance" in r.message
+
+
+def test_exact_when_subset_times_are_not_monotone():
+    # A point task (explicit duration, no course) lets a drone change course for free: visiting it can
+    # shorten a route, so covers are not partitions. The exact method must still be exact.
+    from patrol.agents.deliberative.exact import _Families
+    from patrol.agents.deliberative.result import Search
+    from patrol.agents.mission import Drone, Kind, Mission, Point, Target, Wind
+
+    m = Mission(lat0=43.5, lon0=1.2, home=Point(0, 0), drones=(Drone(1, 11.0, 400.0, True, 0),),
+                targets=(Target("I0", Kind.IDENTIFY, position=Point(0, 0)),
+                         Target("I1", Kind.IDENTIFY, position=Point(0, 0)),
+                         Target("I2", Kind.IDENTIFY, position=Point(0, 0), duration=0.0)),
+                wind=Wind(1.0, 0.0))
+    table = time_table(Problem.initial(m))
+    assert not _Families(table, Search(table, 10, None, None)).monotone
+    r = solve(table, "exact", time_limit=30)
+    assert r.optimal and r.makespan == pytest.approx(brute_force(table), rel=1e-12)

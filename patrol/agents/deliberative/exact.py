@@ -30,6 +30,9 @@ from .result import Infeasible, Search
 
 MAX_TARGETS = 22
 """Held-Karp keeps (2^N x N) times per drone: 740 MB at N = 22."""
+RANKED_TARGETS = 16
+"""Up to this many targets, subset times that are not monotone are still solved exactly, by counting
+partitions (ranked by set size) rather than covers: N^2 / 2 times the work of counting covers."""
 
 
 def _is_prime(n: int) -> bool:
@@ -176,6 +179,7 @@ class _Families:
         self.n = n
         ar = np.arange(1 << n)
         pop, _, self.sign = _subsets(n)
+        self.ar, self.pop = ar, pop
         drop_mask = sum(1 << j for j in range(n) if table.is_drop[j])
         drops = pop[ar & drop_mask]
         self.f: list[np.ndarray] = [None] * table.n_drones  # type: ignore[list-item]
@@ -195,9 +199,10 @@ class _Families:
         self.g = [_max_zeta(f.copy(), n) for f in self.f]
         self.monotone = all(_same(f, g) for f, g in zip(self.f, self.g))
 
-    def coverable(self, c: float) -> bool:
-        """Whether one set per drone, each of cost <= c, can cover all the targets."""
-        families = [g <= c for g in self.g]
+    def coverable(self, c: float, costs: list[np.ndarray] | None = None) -> bool:
+        """Whether one set per drone, each of cost <= c, can cover all the targets (by default with the
+        monotone hull; with ``costs`` = f, a "no" is a lower bound whatever f is)."""
+        families = [g <= c for g in (costs or self.g)]
         zetas = [_zeta(fam.astype(np.int64), self.n) for fam in families]
         for p in _primes_for(families):
             prod = np.ones_like(zetas[0])
@@ -233,6 +238,63 @@ class _Families:
         masks.append(left)
         return masks
 
+    # -- exact partitions, for subset times that are not monotone -------------------------------
+
+    def _ranked(self, families: list[np.ndarray]) -> list[np.ndarray]:
+        """Per drone, (N+1, 2^N): how many feasible sets of each size lie within each set."""
+        out = []
+        for fam in families:
+            z = np.zeros((self.n + 1, 1 << self.n), np.int64)
+            z[self.pop, self.ar] = fam
+            for row in z:
+                _zeta(row, self.n)
+            out.append(z)
+        return out
+
+    @staticmethod
+    def _times(a: np.ndarray, b: np.ndarray, p: int) -> np.ndarray:
+        """Product of polynomials in the set size (rows), modulo p, cut at the number of targets."""
+        n = a.shape[0] - 1
+        out = np.zeros_like(a)
+        for i in range(n + 1):
+            if a[i].any():
+                for j in range(n + 1 - i):
+                    out[i + j] = (out[i + j] + a[i] * b[j]) % p
+        return out
+
+    def _partition_counts(self, c: float, first: int) -> tuple[list[np.ndarray], np.ndarray]:
+        """The feasible families at c and, for every set U, whether drones ``first``.. can split U
+        exactly (disjoint sets whose sizes add up to |U|)."""
+        families = [f <= c for f in self.f]
+        ranked = self._ranked(families)
+        split = np.zeros(1 << self.n, bool)
+        for p in _primes_for(families):
+            product = ranked[first] % p
+            for z in ranked[first + 1:]:
+                product = self._times(product, z % p, p)
+            for r in range(self.n + 1):
+                size = self.pop == r
+                split[size] |= _mobius_mod(product[r].copy(), self.n, p)[size] != 0
+        return families, split
+
+    def partitionable(self, c: float) -> bool:
+        """Whether the targets split into one set per drone, each of cost <= c (any f)."""
+        return bool(self._partition_counts(c, 0)[1][-1])
+
+    def exact_partition(self, c: float) -> list[int]:
+        """Disjoint target masks, one per drone, each of cost <= c (``partitionable(c)`` must hold)."""
+        m = len(self.f)
+        left, masks = (1 << self.n) - 1, []
+        for k in range(m - 1):
+            families, rest = self._partition_counts(c, k + 1)
+            subs = self.ar[(self.ar & ~left) == 0]
+            choice = subs[families[k][subs] & rest[left ^ subs]]
+            s = int(choice[np.argmin(self.f[k][choice])])
+            masks.append(s)
+            left ^= s
+        masks.append(left)
+        return masks
+
 
 def exact(search: Search) -> tuple[bool, str]:
     """Solve to proved optimality unless stopped; returns (optimal, message)."""
@@ -252,6 +314,8 @@ def exact(search: Search) -> tuple[bool, str]:
         values = values[values <= search.best + 1e-9]
     values = values[values >= max(float(g[0]) for g in fam.g)]
     if len(values) == 0 or not fam.coverable(float(values[-1])):
+        if not fam.monotone:
+            return _not_monotone(search, table, fam)
         if search.routes is None:
             raise Infeasible("no split of the pending targets fits the drones' payload and endurance")
         return False, "the incumbent could not be found back from the subset times"
@@ -270,9 +334,47 @@ def exact(search: Search) -> tuple[bool, str]:
             lo = mid + 1
             if fam.monotone:
                 search.bound(float(values[lo]))
-    if not fam.monotone:
-        return False, "subset times are not monotone: the plan is the best of the monotone hull, not proved"
+    if fam.monotone:
+        search.bound(float(values[lo]))
+        return True, ""
+    return _not_monotone(search, table, fam)
+
+
+def _not_monotone(search: Search, table: TimeTable, fam: _Families) -> tuple[bool, str]:
+    """Subset times that are not monotone: covers give a lower bound; up to ``RANKED_TARGETS``,
+    counting exact partitions between that bound and the incumbent finds the optimum."""
+    values = np.unique(np.concatenate([f[np.isfinite(f)] for f in fam.f]))
+    values = values[values <= search.best + 1e-9]
+    if len(values) == 0 or not fam.coverable(float(values[-1]), fam.f):
+        raise Infeasible("no split of the pending targets fits the drones' payload and endurance")
+    lo, hi = 0, len(values) - 1
+    while lo < hi:  # the least c at which the f-sets cover: nothing below can be split
+        if search.should_stop():
+            return False, "stopped during the lower bound search"
+        mid = (lo + hi) // 2
+        if fam.coverable(float(values[mid]), fam.f):
+            hi = mid
+        else:
+            lo = mid + 1
     search.bound(float(values[lo]))
+    if table.n_targets > RANKED_TARGETS:
+        return False, (f"subset times are not monotone: the plan comes from their monotone hull, the bound "
+                       f"from covers (exact partitions are counted up to {RANKED_TARGETS} targets)")
+    hi = len(values) - 1
+    if search.routes is None and not fam.partitionable(float(values[hi])):
+        raise Infeasible("no split of the pending targets fits the drones' payload and endurance")
+    while lo < hi:
+        if search.should_stop():
+            return False, "stopped during the partition search"
+        mid = (lo + hi) // 2
+        if fam.partitionable(float(values[mid])):
+            hi = mid
+        else:
+            lo = mid + 1
+            search.bound(float(values[lo]))
+    c = float(values[lo])
+    _offer(search, table, fam, c, fam.exact_partition(c))
+    search.bound(c)
     return True, ""
 
 
@@ -284,9 +386,9 @@ def _same(f: np.ndarray, g: np.ndarray) -> bool:
     return bool(np.all(g[finite] - f[finite] <= 1e-9 * np.maximum(1.0, np.abs(f[finite]))))
 
 
-def _offer(search: Search, table: TimeTable, fam: _Families, c: float) -> None:
+def _offer(search: Search, table: TimeTable, fam: _Families, c: float, masks: list[int] | None = None) -> None:
     routes = []
-    for k, mask in enumerate(fam.partition(c)):
+    for k, mask in enumerate(masks if masks is not None else fam.partition(c)):
         idx = [j for j in range(table.n_targets) if mask >> j & 1]
         if not idx:
             routes.append([])
