@@ -37,6 +37,8 @@ from .orders import PATROL_NAMES, OrderNames, commands
 
 log = logging.getLogger("patrol.environment")
 KINDS = {"EIGHT": Kind.IDENTIFY, "DROP": Kind.DROP, "SCAN": Kind.SCAN}
+FINAL_REPEATS = 3
+"""LANDED and LOST_AC call for no order: they are said again only this many times."""
 
 
 @dataclass
@@ -71,6 +73,7 @@ class Aircraft:
     last_event: str | None = None
     """The line of its last event, sent again while no order answers it (Ivy may have lost it)."""
     event_sent: float = -math.inf
+    repeats: int = 0
 
 
 class Environment:
@@ -134,9 +137,12 @@ class Environment:
         if not self.listed and now - self.asked_at >= 1.0:
             out += self.start(now)  # the server was not there yet
         for ac in self.aircraft.values():
-            if ac.last_event is not None and ac.order is None and self.clock - ac.event_sent >= self.repeat_after:
+            final = ac.phase in ("landed", "lost")
+            if (ac.last_event is not None and ac.order is None and self.clock - ac.event_sent >= self.repeat_after
+                    and not (final and ac.repeats >= FINAL_REPEATS)):
                 # Nobody answered (a restarted or unreachable reactive agent): say it again, same seq.
                 ac.event_sent = self.clock
+                ac.repeats += 1
                 out.append(ac.last_event)
             if ac.phase in ("lost", "landed", "unknown"):
                 continue
@@ -386,6 +392,7 @@ class Environment:
     def _event(self, ac: Aircraft, kind: str, target: str | None) -> list[str]:
         self.seq += 1
         ac.last_event, ac.event_sent = EVENT.format(self.seq, ac.id, kind, target or "-", self.clock), self.clock
+        ac.repeats = 0
         return [ac.last_event, self._state(ac)]
 
     def _state(self, ac: Aircraft) -> str:

@@ -41,7 +41,8 @@ class Drone:
 
     id: int
     status: str = "waiting"
-    """waiting (for READY), taking_off, flying, landing, landed, lost."""
+    """waiting (for READY), taking_off, flying, holding (online: the plan has nothing for it yet, but
+    targets it could do are pending), landing, landed, lost."""
     target: str | None = None
     """The target of its current task; None while taking off, landing or between tasks."""
     task_end: float = 0.0
@@ -57,7 +58,7 @@ class Drone:
 
     @property
     def in_patrol(self) -> bool:
-        return self.status in ("waiting", "taking_off", "flying")
+        return self.status in ("waiting", "taking_off", "flying", "holding")
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,8 @@ class Reactive:
         self.asked: int | None = None
         self.plan: Plan | None = None
         self.seq = 0
+        self.clock = 0.0
+        """The latest mission time read in a message."""
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
         self._answers: dict[str, list[str]] = {}
@@ -105,6 +108,7 @@ class Reactive:
         try:
             if name == EVENT.name:
                 event = EVENT.parse(line)
+                self.clock = max(self.clock, event.time)
                 if line in self._answers:
                     return list(self._answers[line])
                 out = self._event(event)
@@ -113,7 +117,7 @@ class Reactive:
             if name == STATE.name:
                 self._state(STATE.parse(line))
             elif name == PLAN.name:
-                self._plan(PLAN.parse(line))
+                return self._plan(PLAN.parse(line), now)
             elif name == WIND_CHANGE.name:
                 return self._wind(WIND_CHANGE.parse(line))
             else:
@@ -190,11 +194,13 @@ class Reactive:
         else:
             log.warning("unknown event %s: ignored", kind)
             return []
+        out += self._release(now)
         if self.mode == "online" and kind != "LANDED":
             out += self._ask(now)
         return out
 
     def _state(self, s) -> None:
+        self.clock = max(self.clock, s.time)
         drone = self.drones.get(s.ac_id)
         if drone is None:
             return
@@ -202,12 +208,13 @@ class Reactive:
         if s.target == drone.target and drone.target is not None and s.task_end > 0:
             drone.task_end = s.task_end
 
-    def _plan(self, p) -> None:
+    def _plan(self, p, now: float) -> list[str]:
         if self.mode == "reactive":
-            return
+            return []
         if self.plan is not None and p.version < self.plan.version:
-            return  # an older deliberation than the one we hold
+            return []  # an older deliberation than the one we hold
         self.plan = Plan(p.version, decode_routes(p.routes), p.makespan)
+        return self._release(max(now, self.clock))
 
     def _wind(self, w) -> list[str]:
         self.wind = Wind(w.east, w.north)
@@ -224,7 +231,12 @@ class Reactive:
             if target is not None:
                 self.decisions["rule"] += 1
         elif target == LAND:
-            target = None  # the plan that fits has nothing more for this drone
+            if self._could_do(drone):
+                # Online, a drone the plan has no use for yet stays up (it goes on flying its last
+                # stage) while there is work it could do: the next plan may need it, after a failure.
+                drone.status = "holding"
+                return []
+            target = None
         else:
             self.decisions["plan"] += 1
         if target is None:
@@ -239,6 +251,29 @@ class Reactive:
             path.duration(d.airspeed, self.wind)
         drone.target = target
         return [self._order(drone, ORDER_OF[self.mission.target(target).kind], target, now)]
+
+    def _could_do(self, drone: Drone) -> bool:
+        d = self.mission.drone(drone.id)
+        for t in self.pending:
+            kind = self.mission.target(t).kind
+            if (d.camera if kind.needs_camera else drone.balls > 0):
+                return True
+        return False
+
+    def _release(self, now: float) -> list[str]:
+        """Holding drones: a target when a fitting plan has one for them, LAND when nothing is left."""
+        out: list[str] = []
+        for drone in self.drones.values():
+            if drone.status != "holding":
+                continue
+            if not self._could_do(drone):
+                out += self._next(drone, now, use_plan=False)
+                continue
+            target = self._from_plan(drone)
+            if target not in (None, LAND):
+                drone.status = "flying"
+                out += self._next(drone, now, use_plan=True)
+        return out
 
     def _from_plan(self, drone: Drone) -> str | None:
         """The plan's next target for the drone; ``LAND`` if the plan fits and has nothing more for it;
@@ -311,11 +346,11 @@ class Reactive:
         if self.asked is not None:
             out.append(PLAN_STOP.format(self.asked))
             self.asked = None
-        drones = [d for d in self.drones.values() if d.status in ("waiting", "taking_off", "flying")]
+        drones = [d for d in self.drones.values() if d.status in ("waiting", "taking_off", "flying", "holding")]
         if not drones or not self.pending:
             return out
         states = [self._planning_state(d, now) for d in drones]
-        busy = [d.task_end for d in drones if d.status in ("taking_off", "flying")]
+        busy = [d.task_end if d.status != "holding" else now for d in drones if d.status != "waiting"]
         deadline = min(busy) if busy else now + 10.0
         self.asked = self.version
         out.append(PLAN_REQUEST.format(self.version, max(deadline, now), now, self.wind.east, self.wind.north,
