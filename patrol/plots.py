@@ -107,13 +107,14 @@ def table2_bars(results: dict, paper: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(10, 4.5))
     width = 0.13
     x = np.arange(len(scenarios))
+    colours = {"reactive": "tab:blue", "offline": "tab:green", "online": "tab:purple"}
     for i, mode in enumerate(modes):
         ours = [results[s][mode] for s in scenarios]
         theirs = [paper[s][mode] for s in scenarios]
         ax.bar(x + (2 * i - 2.5) * width, [max([t for t in o if t is not None], default=0) for o in ours], width,
-               label=f"{mode} (patrol)")
+               label=f"{mode} (patrol)", color=colours[mode])
         ax.bar(x + (2 * i - 1.5) * width, [max([t for t in p if t is not None], default=0) for p in theirs], width,
-               label=f"{mode} (paper)", alpha=0.45)
+               label=f"{mode} (paper)", color=colours[mode], alpha=0.35, hatch="//", edgecolor="white")
     ax.set_xticks(x, [f"scenario {s}" for s in scenarios])
     ax.set_ylabel("makespan (s)")
     ax.legend(fontsize=7, ncol=3)
