@@ -24,6 +24,7 @@ from .sim.shell import AGENT_NAME as SERVER
 
 AGENTS = ("deliberative", "reactive", "environment", "sim")
 """Started in this order: the listeners first, the simulator (which starts the clock) last."""
+PLANNER_NICENESS = 10
 IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
 
 
@@ -65,8 +66,11 @@ class Patrol:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         for name in agents:
             log = open(self.run_dir / f"{name}.log", "a")
+            # Deliberation is background work that would take every cycle it is given: below the agents
+            # that must answer at once, as it would be on a ground station's laptop.
+            nice = (lambda: os.nice(PLANNER_NICENESS)) if name == "deliberative" else None
             self.procs[name] = subprocess.Popen(self.commands[name], stdout=log, stderr=subprocess.STDOUT, env=env,
-                                                start_new_session=True)
+                                                start_new_session=True, preexec_fn=nice)
         names = [IVY_NAMES[a] for a in agents]
         if not self.monitor.wait_for(*names, timeout=timeout):
             missing = set(names) - self.monitor.peers
