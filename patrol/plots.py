@@ -19,6 +19,9 @@ def convergence(curves: dict, path: Path, budget: float) -> None:
             values = [m for _, m in run.trace]
             end = max(budget if label == "LNS" else run.runtime, times[-1])
             ax.step(times + [end], values + [values[-1]], where="post", label=label, linewidth=1.8)
+            if run.optimal:
+                ax.axhline(run.makespan, color="0.4", linestyle=":", linewidth=1.0,
+                           label=f"proved optimum {run.makespan:.1f} s")
         ax.set_xscale("log")
         ax.set_title(name)
         ax.set_xlabel("time (s)")
