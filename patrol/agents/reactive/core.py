@@ -90,10 +90,10 @@ class Reactive:
         """The latest mission time read in a message."""
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
+        """Where and on which course each drone's last ordered task ends."""
         self._answers: dict[str, list[str]] = {}
         """The orders given for each event line taken in. The environment repeats an event until an
         order reaches it: a repeat of one already answered gets the same orders again."""
-        """Where and on which course each drone's last ordered task ends."""
 
     # -- entry points ---------------------------------------------------------------------------
 
