@@ -14,6 +14,11 @@ section 4):
 
 Modes: ``online`` re-plans after every change; ``offline`` plans once before take-off and follows
 that plan while it can; ``reactive`` never plans.
+
+Online, a drone the current plan has nothing more for, while pending targets it could do remain,
+holds: it keeps flying its last stage (Paparazzi's eight and survey loop until the next block) and
+is in every plan request, so that the next plan can use it (after a failure elsewhere); it lands
+when nothing it could do is pending. No drone is ever without an order it is flying.
 """
 
 from __future__ import annotations
