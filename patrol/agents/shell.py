@@ -19,18 +19,21 @@ log = logging.getLogger("patrol.shell")
 
 
 class MissionClock:
-    """Mission time: the latest time seen in a message, moved on by wall time x speed since then."""
+    """Mission time: the latest time seen in a message, moved on by wall time x speed since then
+    (and standing still until a first time has been seen: the mission has not started)."""
 
     def __init__(self, speed: float = 1.0):
         self.speed = speed
-        self.seen = 0.0
+        self.seen: float | None = None
         self.wall = time.monotonic()
 
     def observe(self, mission_time: float) -> None:
-        if mission_time >= self.seen:
+        if self.seen is None or mission_time >= self.seen:
             self.seen, self.wall = mission_time, time.monotonic()
 
     def now(self) -> float:
+        if self.seen is None:
+            return 0.0
         return self.seen + (time.monotonic() - self.wall) * self.speed
 
 
@@ -68,7 +71,7 @@ def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: flo
                     _send(bus, core.handle(line, clock.now()))
                 except Exception:  # a bug must not take the agent down: log it with the line
                     log.exception("%s: failed on %r", bus.name, line[:120])
-                if hasattr(core, "clock"):
+                if getattr(core, "clock", None):
                     clock.observe(core.clock)
             if hasattr(core, "tick") and time.monotonic() >= next_tick:
                 next_tick = time.monotonic() + tick

@@ -37,6 +37,8 @@ from .decision import soonest_target
 MODES = ("online", "offline", "reactive")
 ORDER_OF = {Kind.IDENTIFY: "EIGHT", Kind.DROP: "DROP", Kind.SCAN: "SCAN"}
 LAND = "LAND"
+HOLD_MARGIN = 20.0
+"""Seconds a holding drone keeps between its landing and the plan's last one."""
 log = logging.getLogger("patrol.reactive")
 
 
@@ -70,7 +72,8 @@ class Drone:
 class Plan:
     version: int
     routes: dict[int, tuple[str, ...]]
-    makespan: float
+    ends: float
+    """When the plan has the last drone land (mission s)."""
 
 
 class Reactive:
@@ -89,6 +92,8 @@ class Reactive:
         self.drones = {d.id: Drone(d.id, balls=d.balls, endurance=d.endurance) for d in mission.drones}
         self.version = 0
         self.asked: int | None = None
+        self._asked_at: dict[int, float] = {}
+        """When each plan request was made: a plan's makespan counts from then."""
         self.plan: Plan | None = None
         self.seq = 0
         self.clock = 0.0
@@ -120,7 +125,7 @@ class Reactive:
                 self._answers[line] = [o for o in out if o.split()[1] == ORDER.name]
                 return out
             if name == STATE.name:
-                self._state(STATE.parse(line))
+                return self._state(STATE.parse(line))
             elif name == PLAN.name:
                 return self._plan(PLAN.parse(line), now)
             elif name == WIND_CHANGE.name:
@@ -204,22 +209,24 @@ class Reactive:
             out += self._ask(now)
         return out
 
-    def _state(self, s) -> None:
+    def _state(self, s) -> list[str]:
         self.clock = max(self.clock, s.time)
         drone = self.drones.get(s.ac_id)
         if drone is None:
-            return
+            return []
         drone.endurance, drone.seen = s.endurance, s.time
         if s.target == drone.target and drone.target is not None and s.task_end > 0:
             drone.task_end = s.task_end
+        return self._release(self.clock) if drone.status == "holding" else []
 
     def _plan(self, p, now: float) -> list[str]:
         if self.mode == "reactive":
             return []
         if self.plan is not None and p.version < self.plan.version:
             return []  # an older deliberation than the one we hold
-        self.plan = Plan(p.version, decode_routes(p.routes), p.makespan)
-        return self._release(max(now, self.clock))
+        ends = self._asked_at.get(p.version, self.clock) + p.makespan
+        self.plan = Plan(p.version, decode_routes(p.routes), ends)
+        return self._release(self.clock)
 
     def _wind(self, w) -> list[str]:
         self.wind = Wind(w.east, w.north)
@@ -236,7 +243,7 @@ class Reactive:
             if target is not None:
                 self.decisions["rule"] += 1
         elif target == LAND:
-            if self._could_do(drone):
+            if self._may_hold(drone, now):
                 # Online, a drone the plan has no use for yet stays up (it goes on flying its last
                 # stage) while there is work it could do: the next plan may need it, after a failure.
                 drone.status = "holding"
@@ -245,9 +252,7 @@ class Reactive:
         else:
             self.decisions["plan"] += 1
         if target is None:
-            drone.status = "landing"
-            drone.task_end = now + self._landing_time(drone, now)
-            return [self._order(drone, "LAND", None, now)]
+            return self._land(drone, now)
         self.pending.discard(target)
         here, course = self._end_of_task(drone, now)
         path = task_path(self.mission.target(target), self.wind)
@@ -265,20 +270,33 @@ class Reactive:
                 return True
         return False
 
+    def _may_hold(self, drone: Drone, now: float) -> bool:
+        """Whether the drone can hold a while: there is work it could do, and landing a little later
+        would still not make it the last to land (the plan's end, less a margin)."""
+        if not self._could_do(drone) or self.plan is None:
+            return False
+        return now + self._landing_time(drone, now) + HOLD_MARGIN < self.plan.ends
+
     def _release(self, now: float) -> list[str]:
-        """Holding drones: a target when a fitting plan has one for them, LAND when nothing is left."""
+        """Holding drones: a target when a fitting plan has one for them; LAND when nothing is left or
+        holding longer would make them land last."""
         out: list[str] = []
         for drone in self.drones.values():
             if drone.status != "holding":
                 continue
-            if not self._could_do(drone):
-                out += self._next(drone, now, use_plan=False)
+            if not self._may_hold(drone, now):
+                out += self._land(drone, now)
                 continue
             target = self._from_plan(drone)
             if target not in (None, LAND):
                 drone.status = "flying"
                 out += self._next(drone, now, use_plan=True)
         return out
+
+    def _land(self, drone: Drone, now: float) -> list[str]:
+        drone.status = "landing"
+        drone.task_end = now + self._landing_time(drone, now)
+        return [self._order(drone, "LAND", None, now)]
 
     def _from_plan(self, drone: Drone) -> str | None:
         """The plan's next target for the drone; ``LAND`` if the plan fits and has nothing more for it;
@@ -358,6 +376,7 @@ class Reactive:
         busy = [d.task_end if d.status != "holding" else now for d in drones if d.status != "waiting"]
         deadline = min(busy) if busy else now + 10.0
         self.asked = self.version
+        self._asked_at[self.version] = now
         out.append(PLAN_REQUEST.format(self.version, max(deadline, now), now, self.wind.east, self.wind.north,
                                        encode_list(sorted(self.pending)), encode_drones(states)))
         return out
