@@ -252,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = esub.add_parser("table2", help="six scenarios x three modes on the default mission")
     e.add_argument("--json", action="store_true", help="print {scenario: {mode: [times or null]}}")
     e.add_argument("--bus", action="store_true", help="over the real Ivy bus (processes) instead of in-process")
-    e.add_argument("--speed", type=_speed, default=40.0, help="with --bus: simulation speed (default 40)")
+    e.add_argument("--speed", type=_speed, default=10.0, help="with --bus: simulation speed (default 10)")
     e.add_argument("-o", "--output", default="bench-out/table2.png", help="bar chart PNG")
     e.set_defaults(func=cmd_experiment)
 

@@ -30,7 +30,7 @@ def _fmt(times) -> str:
     return " ".join("—" if t is None else f"{t:.0f}" for t in times)
 
 
-def table2(bus: bool = False, speed: float = 40.0, out_png: Path | None = None, out=sys.stdout) -> dict:
+def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, out=sys.stdout) -> dict:
     """Run the 18 combinations; print the table and the verdicts; returns {scenario: {mode: times}}."""
     from .plots import table2_bars
     from .sim.scenario import load_scenario

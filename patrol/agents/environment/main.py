@@ -7,7 +7,7 @@ import threading
 
 from ..bus import IvyBus
 from ..mission import Mission
-from ..protocol import ENVIRONMENT
+from ..protocol import ENVIRONMENT, REACTIVE
 from ..shell import MissionClock, run, stop_on_signals
 from .core import Environment
 
@@ -20,4 +20,5 @@ def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10
     stop_on_signals(stop)
     core = Environment(mission, lost_after=lost_after)
     log.info("environment agent on %s, %d drone(s) expected", bus, len(mission.drones))
-    run(core, IvyBus(ENVIRONMENT, bus), MissionClock(speed), stop)
+    # Events sent before the reactive agent is on the bus are lost (they are said again, later).
+    run(core, IvyBus(ENVIRONMENT, bus), MissionClock(speed), stop, wait_for=(REACTIVE,))

@@ -118,10 +118,10 @@ class Reactive:
         try:
             if name == EVENT.name:
                 event = EVENT.parse(line)
-                self.clock = max(self.clock, event.time)
                 if line in self._answers:
                     return list(self._answers[line])
                 out = self._event(event)
+                self.clock = max(self.clock, event.time)
                 self._answers[line] = [o for o in out if o.split()[1] == ORDER.name]
                 return out
             if name == STATE.name:
@@ -156,7 +156,8 @@ class Reactive:
         if drone is None:
             log.warning("event %s for drone %s, not in the mission: ignored", e.event, e.ac_id)
             return []
-        now, kind = e.time, e.event
+        # A repeated event carries the time it first happened: decisions take the time it is now.
+        now, kind = max(e.time, self.clock), e.event
         out: list[str] = []
         if kind == "READY":
             if drone.status != "waiting":
