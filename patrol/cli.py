@@ -4,25 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
 from .agents.mission import Mission, MissionError, default_mission, load_mission
+from .args import bus, seconds, speed
 
 
 class UsageError(Exception):
     """A mistake of the user's, reported in one clear message (exit code 2)."""
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, got {text!r}")
-    return value
 
 
 def load(path: str | None) -> Mission:
@@ -82,25 +72,6 @@ def cmd_solve(args) -> int:
     else:
         _out(plan_table(result))
     return 0 if result.plan is not None else 1
-
-
-def _bus(text: str) -> str:
-    from .agents.bus import check_bus
-
-    try:
-        return check_bus(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-
-
-def _speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a speed factor, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"the speed factor must be > 0, got {text!r}")
-    return value
 
 
 def _logging(verbose: bool) -> None:
@@ -206,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="plan a mission before take-off and print the plan")
     p.add_argument("mission", nargs="?", help="mission file (TOML); default: the embedded default mission")
     p.add_argument("--method", choices=("greedy", "exact", "lns", "auto"), default="auto")
-    p.add_argument("--time-limit", type=_positive, default=10.0, metavar="S", help="seconds (default 10)")
+    p.add_argument("--time-limit", type=seconds, default=10.0, metavar="S", help="seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the LNS")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on standard error")
@@ -218,8 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", help="mission file (default: the embedded default mission)")
     p.add_argument("--scenario", default="scenario0", help="scenario file or name, scenario0..scenario5 (default 0)")
     p.add_argument("--mode", choices=MODES, default="online")
-    p.add_argument("--speed", type=_speed, default=20.0, help="simulation speed factor (default 20)")
-    p.add_argument("-b", "--bus", type=_bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
+    p.add_argument("--speed", type=speed, default=20.0, help="simulation speed factor (default 20)")
+    p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
     p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
     p.set_defaults(func=cmd_run)
 
@@ -228,18 +199,18 @@ def build_parser() -> argparse.ArgumentParser:
                              ("deliberative", cmd_deliberative, "the deliberative agent")):
         p = sub.add_parser(name, help=f"run {what} alone on a bus (e.g. a real ground station's)")
         p.add_argument("--mission", help="mission file (default: the embedded default mission)")
-        p.add_argument("-b", "--bus", type=_bus, help="Ivy bus addr:port (default: IVY_BUS or 127.255.255.255:2010)")
-        p.add_argument("--speed", type=_speed, default=1.0, help="how much faster than real time the patrol flies (1)")
+        p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: IVY_BUS or 127.255.255.255:2010)")
+        p.add_argument("--speed", type=speed, default=1.0, help="how much faster than real time the patrol flies (1)")
         p.set_defaults(func=func)
         if name == "environment":
-            p.add_argument("--lost-after", type=_positive, default=10.0, metavar="S",
+            p.add_argument("--lost-after", type=seconds, default=10.0, metavar="S",
                            help="no telemetry for this long (mission s): the aircraft is lost (default 10)")
         elif name == "reactive":
             p.add_argument("--mode", choices=MODES, default="online")
             p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")
         else:
             p.add_argument("--method", choices=("greedy", "exact", "lns", "auto"), default="auto")
-            p.add_argument("--max-time", type=_positive, default=10.0, metavar="S",
+            p.add_argument("--max-time", type=seconds, default=10.0, metavar="S",
                            help="most wall seconds per plan request (default 10)")
 
     p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder")
@@ -252,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     e = esub.add_parser("table2", help="six scenarios x three modes on the default mission")
     e.add_argument("--json", action="store_true", help="print {scenario: {mode: [times or null]}}")
     e.add_argument("--bus", action="store_true", help="over the real Ivy bus (processes) instead of in-process")
-    e.add_argument("--speed", type=_speed, default=10.0, help="with --bus: simulation speed (default 10)")
+    e.add_argument("--speed", type=speed, default=10.0, help="with --bus: simulation speed (default 10)")
     e.add_argument("-o", "--output", default="bench-out/table2.png", help="bar chart PNG")
     e.set_defaults(func=cmd_experiment)
 

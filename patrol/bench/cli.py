@@ -6,11 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-
-def _seconds(text: str) -> float:
-    from ..cli import _positive
-
-    return _positive(text)
+from ..args import seconds
 
 
 def add_bench_parser(sub) -> None:
@@ -19,7 +15,7 @@ def add_bench_parser(sub) -> None:
     bsub.required = True
 
     p = bsub.add_parser("table1", help="the paper's Table 1 on generated MAV{2,3,4}-{08,12,14,16} (+ MAV4-20)")
-    p.add_argument("--time-limit", type=_seconds, default=10.0, metavar="S",
+    p.add_argument("--time-limit", type=seconds, default=10.0, metavar="S",
                    help="LNS budget per instance (default 10; the paper used 60)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--instances", nargs="+", help="instead of the paper's rows and MAV4-20")
@@ -28,7 +24,7 @@ def add_bench_parser(sub) -> None:
     p.set_defaults(func=cmd_table1)
 
     p = bsub.add_parser("fig9", help="the paper's Figure 9 (convergence on MAV3-14 and MAV4-16) as a PNG")
-    p.add_argument("--time-limit", type=_seconds, default=10.0, metavar="S", help="LNS budget (default 10)")
+    p.add_argument("--time-limit", type=seconds, default=10.0, metavar="S", help="LNS budget (default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instances", nargs="+", default=["MAV3-14", "MAV4-16"])
     p.add_argument("-o", "--output", default="bench-out/fig9.png")
@@ -36,14 +32,14 @@ def add_bench_parser(sub) -> None:
     p.set_defaults(func=cmd_fig9)
 
     p = bsub.add_parser("scale", help="5 x 50 and 10 x 100 against OR-Tools routing at the same budget")
-    p.add_argument("--time-limit", type=_seconds, default=30.0, metavar="S", help="per solver and instance (default 30)")
+    p.add_argument("--time-limit", type=seconds, default=30.0, metavar="S", help="per solver and instance (default 30)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scale)
 
     p = bsub.add_parser("mtsplib", help="min-max mTSP instances (mTSPLib, m = 2, 3, 5, 7) against OR-Tools")
-    p.add_argument("--time-limit", type=_seconds, default=60.0, metavar="S", help="per solver and instance (default 60)")
+    p.add_argument("--time-limit", type=seconds, default=60.0, metavar="S", help="per solver and instance (default 60)")
     p.add_argument("--dir", type=Path, help="folder of .tsp files (default: shared/benchmarks/mtsplib)")
     p.add_argument("--only", nargs="+", help="instances to run, e.g. eil51 or eil51-m2")
     p.add_argument("--jobs", type=int, default=2)
@@ -58,7 +54,7 @@ def add_bench_parser(sub) -> None:
     p = bsub.add_parser("sim-lag", help="20 aircraft at 20x over a real Ivy bus: how far the simulator falls behind")
     p.add_argument("--aircraft", type=int, default=20)
     p.add_argument("--speed", type=float, default=20.0)
-    p.add_argument("--seconds", type=_seconds, default=30.0, metavar="S", help="wall seconds to run (default 30)")
+    p.add_argument("--seconds", type=seconds, default=30.0, metavar="S", help="wall seconds to run (default 30)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_sim_lag)
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
 import sys
@@ -11,21 +10,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-
-def _speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a speed factor, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a speed factor > 0, got {text!r}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    from ..cli import _positive
-
-    return _positive(text)
+from ..args import seconds, speed
 
 
 def add_parsers(sub) -> None:
@@ -34,12 +19,12 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("sim", help="the patrol simulator alone on an Ivy bus, standing in for Paparazzi's server")
     p.add_argument("--mission", help="mission file (TOML); default: the embedded default mission")
     p.add_argument("--scenario", help="scenario file or name (scenario0 ... scenario5); default: nominal")
-    p.add_argument("--speed", type=_speed, default=1.0, help="times real time (default 1)")
+    p.add_argument("--speed", type=speed, default=1.0, help="times real time (default 1)")
     p.add_argument("-b", "--bus", default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--flight-plan", help="fly this flight plan as it is (default: the patrol's plan placed on the "
                                          "mission's field)")
-    p.add_argument("--duration", type=_seconds, help="stop after this many simulated seconds")
-    p.add_argument("--status", type=_seconds, default=10.0, metavar="S",
+    p.add_argument("--duration", type=seconds, help="stop after this many simulated seconds")
+    p.add_argument("--status", type=seconds, default=10.0, metavar="S",
                    help="wall seconds between status lines (0: none; default 10)")
     p.set_defaults(func=cmd_sim)
 
@@ -47,7 +32,7 @@ def add_parsers(sub) -> None:
     p.add_argument("-b", "--bus", default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--filter", help="only lines matching this regular expression (searched anywhere in the line)")
     p.add_argument("--count", type=int, help="stop after this many lines")
-    p.add_argument("--duration", type=_seconds, help="stop after this many seconds")
+    p.add_argument("--duration", type=seconds, help="stop after this many seconds")
     p.set_defaults(func=cmd_bus_monitor)
 
 
