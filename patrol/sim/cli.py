@@ -10,7 +10,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from ..args import seconds, speed
+from ..args import bus, seconds, speed
 
 
 def add_parsers(sub) -> None:
@@ -20,7 +20,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--mission", help="mission file (TOML); default: the embedded default mission")
     p.add_argument("--scenario", help="scenario file or name (scenario0 ... scenario5); default: nominal")
     p.add_argument("--speed", type=speed, default=1.0, help="times real time (default 1)")
-    p.add_argument("-b", "--bus", default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("-b", "--bus", type=bus, default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--flight-plan", help="fly this flight plan as it is (default: the patrol's plan placed on the "
                                          "mission's field)")
     p.add_argument("--duration", type=seconds, help="stop after this many simulated seconds")
@@ -29,7 +29,7 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
-    p.add_argument("-b", "--bus", default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("-b", "--bus", type=bus, default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--filter", help="only lines matching this regular expression (searched anywhere in the line)")
     p.add_argument("--count", type=int, help="stop after this many lines")
     p.add_argument("--duration", type=seconds, help="stop after this many seconds")
