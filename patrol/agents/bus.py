@@ -36,6 +36,16 @@ def free_bus() -> str:
     return f"127.255.255.255:{port}"
 
 
+def _no_delay(agent) -> None:
+    """Send each line at once: ivy-python leaves Nagle's algorithm on its peer sockets, which holds a
+    small message back until the previous one is acknowledged (up to 40 ms with delayed ACKs)."""
+    sock = getattr(agent, "socket", None)
+    try:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except (AttributeError, OSError) as e:
+        log.debug("no TCP_NODELAY for %s: %s", getattr(agent, "agent_name", agent), e)
+
+
 _BUS = re.compile(r"^(\d{1,3}(\.\d{1,3}){0,3}):(\d{1,5})$")
 
 
@@ -60,6 +70,8 @@ class IvyBus:
         self._started = False
 
     def _on_peer(self, agent, event) -> None:
+        if event == IvyApplicationConnected:
+            _no_delay(agent)
         with self._peers_changed:
             if event == IvyApplicationConnected:
                 self._peers.add(agent.agent_name)
