@@ -53,6 +53,8 @@ def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: flo
     what is sent before the handshake). A core with a ``clock`` (mission time it read from the
     messages) sets the shell's clock.
     """
+    if hasattr(core, "warm"):
+        core.warm()
     for pattern in core.subscriptions:
         bus.subscribe(pattern)
     bus.start()

@@ -147,7 +147,13 @@ class TaskPath:
     def duration(self, airspeed: float, wind: Wind) -> float:
         if self.fixed is not None:
             return self.fixed
-        return sum(s.duration(airspeed, wind) for s in self.segments)
+        return _path_duration(self.segments, airspeed, wind)
+
+
+@lru_cache(maxsize=8192)
+def _path_duration(segments: tuple, airspeed: float, wind: Wind) -> float:
+    """Agents ask for the same task's duration at every decision: computed once."""
+    return sum(s.duration(airspeed, wind) for s in segments)
 
 
 def _unit(dx: float, dy: float) -> tuple[float, float]:
@@ -294,8 +300,10 @@ def survey_of(target: Target) -> Survey:
     return Survey(target.sw, target.ne, target.grid or SURVEY_GRID)
 
 
+@lru_cache(maxsize=4096)
 def task_path(target: Target, wind: Wind) -> TaskPath:
-    """The entry, exit (with their courses) and path of a target's task in this wind."""
+    """The entry, exit (with their courses) and path of a target's task in this wind (computed once
+    per target and wind: frozen values in, a frozen value out)."""
     if target.duration is not None:
         c = target.center
         return TaskPath(c, c, (), target.duration)

@@ -99,17 +99,21 @@ class AnytimeWorker:
 
         def work() -> None:
             result = solve(problem, self.core.method, time_limit=budget, stop=stop, on_improvement=improved)
+            if stop.is_set():
+                return
             if result.plan is None:
                 log.warning("request %s: no plan (%s)", version, result.message)
-            elif result.optimal and not stop.is_set():
+            elif result.optimal:
                 self.send(self.core.plan_line(version, result.plan, result.lower_bound, True))
 
         self._thread = threading.Thread(target=work, name=f"deliberation-{version}", daemon=True)
         self._thread.start()
 
-    def interrupt(self) -> None:
+    def interrupt(self, wait: bool = False) -> None:
+        """Stop the deliberation under way. Not waiting: it sends nothing more, and ends on its own
+        at the next point where it looks at its stop signal (a new request must not wait for it)."""
         if self._stop is not None:
             self._stop.set()
-        if self._thread is not None:
+        if wait and self._thread is not None:
             self._thread.join(timeout=5.0)
         self._stop = self._thread = None

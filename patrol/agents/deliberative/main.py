@@ -7,7 +7,7 @@ import threading
 
 from ..bus import IvyBus
 from ..mission import Mission
-from ..protocol import DELIBERATIVE
+from ..protocol import DELIBERATIVE, PLAN_REQUEST
 from ..shell import stop_on_signals
 from .agent import AnytimeWorker, Deliberative
 
@@ -28,11 +28,20 @@ def serve(mission: Mission, bus: str, speed: float = 1.0, method: str = "auto", 
     try:
         while not stop.is_set():
             line = ivy.get(timeout=0.2)
-            if line is not None:
+            if line is None:
+                continue
+            # A burst of requests (every drone ready at once): only the last one is worth solving.
+            lines = [line]
+            while (more := ivy.get(timeout=0)) is not None:
+                lines.append(more)
+            requests = [i for i, l in enumerate(lines) if l.split()[1:2] == [PLAN_REQUEST.name]]
+            for i, l in enumerate(lines):
+                if requests and i < requests[-1] and i in requests:
+                    continue
                 try:
-                    worker.handle(line)
+                    worker.handle(l)
                 except Exception:
-                    log.exception("failed on %r", line[:120])
+                    log.exception("failed on %r", l[:120])
     finally:
-        worker.interrupt()
+        worker.interrupt(wait=True)
         ivy.stop()

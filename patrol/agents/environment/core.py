@@ -105,6 +105,15 @@ class Environment:
 
     # -- entry points ---------------------------------------------------------------------------
 
+    def warm(self) -> None:
+        """Before the mission: the UTM transformer and the timing model's first calls."""
+        self.frame.to_xy(self.mission.lat0, self.mission.lon0)
+        for drone in self.mission.drones:
+            lp = landing_path(self.mission, drone, self.wind)
+            leg_duration(drone, self.wind, self.mission.home, 0.0, lp.entry, lp.entry_course)
+        for target in self.mission.targets:
+            task_path(target, self.wind)
+
     def start(self, now: float = 0.0) -> list[str]:
         """Ask the server which aircraft there are."""
         self.asked_at = now

@@ -107,6 +107,14 @@ class Reactive:
 
     # -- entry points ---------------------------------------------------------------------------
 
+    def warm(self) -> None:
+        """Do once, before the mission, what the first decisions would otherwise pay for (the UTM
+        transformer, the task paths in this wind, numpy's first calls)."""
+        self.frame.to_latlon(0.0, 0.0)
+        first = next(iter(self.drones.values()), None)
+        if first is not None:
+            soonest_target(self.mission, self.wind, self._planning_state(first, 0.0), self.pending)
+
     def start(self, now: float) -> list[str]:
         """The first lines: in the planning modes, ask for a plan before take-off."""
         return self._ask(now) if self.mode != "reactive" else []

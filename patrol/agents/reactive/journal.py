@@ -107,6 +107,9 @@ class JournaledReactive:
                                "was it written by another version or for another mission?")
         return decided[len(sent):]
 
+    def warm(self) -> None:
+        self.core.warm()
+
     def start(self, now: float) -> list[str]:
         if self.resumed:
             out, self.unsent = self.unsent, []
