@@ -24,16 +24,27 @@ def versus(instances, budget: float, jobs: int = 2, out=sys.stdout) -> dict:
             ours = workers.submit(run_patrol, mission, "lns", budget)
             theirs = workers.submit(run_ortools, mission, budget)
             a, b = ours.result(), theirs.result()
-            figures[name] = {"patrol": a.makespan, "ortools": b.makespan, "first": a.first}
+            figures[name] = {"patrol": a.makespan, "ortools": b.makespan, "first": a.first,
+                             "lower_bound": a.lower_bound, "optimal": a.optimal}
             rows.append((name, len(mission.drones), len(mission.targets), f"{a.makespan:.2f}", f"{b.makespan:.2f}",
-                         f"{a.makespan / b.makespan:.4f}", f"{1000 * a.first:.0f}ms",
-                         "yes" if a.makespan < b.makespan - 1e-6 else ("tie" if abs(a.makespan - b.makespan) <= 1e-6 else "NO")))
+                         f"{a.makespan / b.makespan:.4f}", f"{a.lower_bound:.2f}", f"{1000 * a.first:.0f}ms",
+                         _below(a, b)))
             print(f"  {name}: patrol {a.makespan:.2f}  ortools {b.makespan:.2f}", file=sys.stderr, flush=True)
-    headers = ("instance", "M", "N", "patrol", "OR-Tools", "ratio", "1st plan", "below")
-    print(table(headers, rows, "lrrrrrrl"), file=out, flush=True)
+    headers = ("instance", "M", "N", "patrol", "OR-Tools", "ratio", "lower bound", "1st plan", "below")
+    print(table(headers, rows, "lrrrrrrrl"), file=out, flush=True)
     wins = sum(r[-1] == "yes" for r in rows)
-    print(f"below OR-Tools on {wins}/{len(rows)}", file=out)
+    ties = sum(r[-1].startswith("tie") for r in rows)
+    print(f"below OR-Tools on {wins}/{len(rows)}" + (f", optimal ties {ties}" if ties else ""), file=out)
     return figures
+
+
+def _below(ours, theirs) -> str:
+    """yes / NO, or "tie, optimal" where both reach the lower bound and nothing can be below."""
+    if ours.makespan < theirs.makespan - 1e-6:
+        return "yes"
+    if ours.optimal and theirs.makespan <= ours.makespan + 1e-6:
+        return "tie, optimal"
+    return "tie" if abs(ours.makespan - theirs.makespan) <= 1e-6 else "NO"
 
 
 def scale_instances(seeds) -> list:

@@ -1,0 +1,412 @@
+"""The routes of a plan and the moves that change them, each evaluated at every place at once (numpy).
+
+A min-max plan is decided on its critical route, the drone that lands last: :meth:`Plans.descend`
+moves strings of its targets into the other routes, swaps its targets with theirs, exchanges its
+tail with theirs and moves strings within it, always taking the move that lowers it most, until no
+move lowers it without raising another route to its time. Every move's new route times come from
+prefix sums along the routes, so one numpy expression prices a move at every position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..timing import TimeTable
+
+SUM_WEIGHT = 0.1
+"""Weight of the mean drone time next to the makespan in the objective."""
+STRINGS = (1, 2, 3)
+"""Lengths of the strings of targets that or-opt and relocation move."""
+EPS = 1e-9
+
+
+def _cumsum0(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Prefix sums with a leading 0: out[i] = x[:i].sum()."""
+    shape = list(x.shape)
+    shape[axis] = 1
+    return np.concatenate([np.zeros(shape), np.cumsum(x, axis=axis)], axis=axis)
+
+
+class Plans:
+    """The routes of one solution with their times (and balls), and the moves on them."""
+
+    def __init__(self, table: TimeTable, nodes: np.ndarray, routes: list[list[int]]):
+        self.table, self.nodes = table, nodes
+        self.routes = [list(r) for r in routes]
+        self.costs = np.array([table.route_cost(k, r) for k, r in enumerate(routes)])
+        self.drops = np.array([int(table.is_drop[r].sum()) if r else 0 for r in routes])
+
+    def copy(self) -> "Plans":
+        other = object.__new__(Plans)
+        other.table, other.nodes = self.table, self.nodes
+        other.routes = [list(r) for r in self.routes]
+        other.costs, other.drops = self.costs.copy(), self.drops.copy()
+        return other
+
+    @property
+    def makespan(self) -> float:
+        return float(self.costs.max(initial=0.0))
+
+    def objective(self) -> float:
+        return self.makespan + SUM_WEIGHT * float(self.costs.mean()) if len(self.costs) else 0.0
+
+    def better_than(self, other: "Plans") -> bool:
+        """Lower makespan, or the same and less total time (the incumbent's order)."""
+        return self.makespan < other.makespan - EPS or (
+            self.makespan <= other.makespan + EPS and self.costs.sum() < other.costs.sum() - EPS)
+
+    def seq(self, k: int) -> np.ndarray:
+        """Route k as nodes of :meth:`TimeTable.matrix`: start, targets, landing."""
+        n = self.table.n_targets
+        return np.array([n, *self.routes[k], n + 1])
+
+    def _set(self, k: int, route: list[int]) -> None:
+        self.routes[k] = route
+        self.costs[k] = self.table.route_cost(k, route)
+        self.drops[k] = int(self.table.is_drop[route].sum()) if route else 0
+
+    def remove(self, k: int, start: int, length: int) -> list[int]:
+        """Take targets start..start+length-1 out of route k (its time updated)."""
+        route = self.routes[k]
+        out = route[start:start + length]
+        self._set(k, route[:start] + route[start + length:])
+        return out
+
+    def two_opt(self, k: int) -> None:
+        """Reverse the best stretch of route k while that shortens it (asymmetric times allowed)."""
+        mat = self.nodes[k]
+        while len(self.routes[k]) >= 2:
+            seq = self.seq(k)
+            fwd, back = _cumsum0(mat[seq[:-1], seq[1:]]), _cumsum0(_backwards(mat[None], seq)[0])
+            i, j = np.triu_indices(len(seq) - 2, 1)
+            i, j = i + 1, j + 1  # reverse seq[i..j], both targets
+            delta = (mat[seq[i - 1], seq[j]] + mat[seq[i], seq[j + 1]] - mat[seq[i - 1], seq[i]]
+                     - mat[seq[j], seq[j + 1]] + (back[j] - back[i]) - (fwd[j] - fwd[i]))
+            best = int(np.argmin(delta))
+            if delta[best] > -EPS:
+                return
+            a, b = int(i[best]) - 1, int(j[best])
+            self._set(k, self.routes[k][:a] + self.routes[k][a:b][::-1] + self.routes[k][b:])
+
+    def polish(self, k: int) -> None:
+        """2-opt and or-opt on route k until neither shortens it."""
+        while True:
+            self.two_opt(k)
+            move = self._or_opt(k)
+            if move is None:
+                return
+            new, _, _, build = move
+            i = int(np.argmin(new))
+            if new[i] >= self.costs[k] - EPS:
+                return
+            self._set(k, build(i)[k])
+
+    def insert(self, t: int, rng, blink: float, ref: float | None = None) -> bool:
+        """Put target t where :func:`_score` is least; False if it fits nowhere."""
+        table, matrices = self.table, self.nodes
+        lengths = np.array([len(r) + 1 for r in self.routes])
+        drone = np.repeat(np.arange(len(self.routes)), lengths)
+        seq = [self.seq(k) for k in range(len(self.routes))]
+        prev = np.concatenate([s[:-1] for s in seq])
+        nxt = np.concatenate([s[1:] for s in seq])
+        delta = matrices[drone, prev, t] + matrices[drone, t, nxt] - matrices[drone, prev, nxt]
+        new = self.costs[drone] + delta
+        ok = (table.allowed[drone, t] & (new <= table.endurance[drone] + EPS)
+              & (~table.is_drop[t] | (self.drops[drone] < table.balls[drone])))
+        if blink:
+            ok &= rng.random(len(ok)) >= blink
+        if not ok.any():
+            return False
+        if ref is None:
+            score = np.where(ok, _score(new, delta), np.inf)
+        else:
+            score = np.where(ok, delta + 10.0 * np.maximum(0.0, new - ref), np.inf)
+        best = int(np.argmin(score))
+        k = int(drone[best])
+        position = best - int(lengths[:k].sum())
+        self.routes[k].insert(position, t)
+        self.costs[k] = new[best]
+        self.drops[k] += int(table.is_drop[t])
+        return True
+
+    # -- the critical route's moves ----------------------------------------------------------------
+
+    def descend(self, max_moves: int = 1000) -> int:
+        """Apply the best move of :meth:`best_move` while one lowers the critical route; moves made."""
+        made = 0
+        while made < max_moves:
+            move = self.best_move()
+            if move is None:
+                break
+            for k, route in move.items():
+                self._set(k, route)
+            made += 1
+        return made
+
+    def best_move(self) -> dict[int, list[int]] | None:
+        """The new routes of the best move that brings the critical route below its time without
+        raising another route to it; None if there is none.
+
+        Moves are scored on the objective (makespan + a little of the mean time), so among moves
+        that end the critical route's lead the cheapest in total time wins.
+        """
+        a = int(np.argmax(self.costs))
+        if not self.routes[a]:
+            return None
+        others = [b for b in range(len(self.routes)) if b != a]
+        ceiling = self.costs[a] - EPS
+        rest = np.delete(self.costs, a)
+        candidates = [self._or_opt(a)]
+        if others:
+            view = _Others(self, a, others)
+            candidates += [self._relocate(a, view, length) for length in STRINGS]
+            candidates += [self._swap(a, view), self._exchange_tails(a, view)]
+        best, best_score = None, np.inf
+        for found in candidates:
+            if found is None:
+                continue
+            new_a, new_b, b, build = found
+            pair = np.maximum(new_a, new_b)
+            if b is None:
+                others_max = rest.max(initial=0.0)
+                delta_sum = new_a - self.costs[a]
+            else:
+                # The makespan of the routes the move leaves alone: the largest cost but a's and b's.
+                top2 = np.sort(rest)[::-1][:2]
+                others_max = np.where(self.costs[b] >= top2[0] - 0.0, top2[1] if len(top2) > 1 else 0.0, top2[0])
+                delta_sum = new_a + new_b - self.costs[a] - self.costs[b]
+            score = np.maximum(pair, others_max) + SUM_WEIGHT * delta_sum / len(self.routes)
+            score = np.where(pair < ceiling, score, np.inf)
+            i = int(np.argmin(score))
+            if score.flat[i] < best_score:
+                best_score, best = float(score.flat[i]), (build, i)
+        if best is None:
+            return None
+        build, i = best
+        return build(i)
+
+    def _or_opt(self, a: int):
+        """Strings of 1-3 targets of route a moved elsewhere in it, forwards or reversed."""
+        route = self.routes[a]
+        la = len(route)
+        if la < 2:
+            return None
+        sa, mat = self.seq(a), self.nodes[a]
+        fwd = _cumsum0(mat[sa[:-1], sa[1:]])
+        back = _cumsum0(_backwards(mat[None], sa)[0])
+        news, builds = [], []
+        p = np.arange(la + 1)  # insert between sa[p] and sa[p + 1]
+        u, v = sa[p], sa[p + 1]
+        for length in STRINGS:
+            if length >= la:
+                break
+            s = np.arange(1, la - length + 2)
+            e = s + length - 1
+            gain = fwd[e + 1] - fwd[s - 1] - mat[sa[s - 1], sa[e + 1]]
+            for reverse in (False, True) if length > 1 else (False,):
+                head, tail = (sa[e], sa[s]) if reverse else (sa[s], sa[e])
+                inner = (back[e] - back[s]) if reverse else (fwd[e] - fwd[s])
+                add = (mat[u[None, :], head[:, None]] + inner[:, None] + mat[tail[:, None], v[None, :]]
+                       - mat[u, v][None, :])
+                new = self.costs[a] - gain[:, None] + add
+                new[(p[None, :] >= s[:, None] - 1) & (p[None, :] <= e[:, None])] = np.inf
+                news.append(new.ravel())
+                builds.append((length, reverse, len(s)))
+        if not news:
+            return None
+        sizes = [len(x) for x in news]
+        new_a = np.concatenate(news)
+        new_a[new_a > self.table.endurance[a] + EPS] = np.inf
+
+        def build(i: int) -> dict[int, list[int]]:
+            for (length, reverse, count), size in zip(builds, sizes):
+                if i < size:
+                    start, pos = divmod(i, la + 1)
+                    string = route[start:start + length]
+                    if reverse:
+                        string = string[::-1]
+                    kept = route[:start] + route[start + length:]
+                    at = pos if pos < start else pos - length  # edge pos of the route, in the kept one
+                    return {a: kept[:at] + string + kept[at:]}
+                i -= size
+            raise IndexError(i)
+
+        return new_a, new_a, None, build
+
+    def _relocate(self, a: int, view: "_Others", length: int):
+        """A string of ``length`` targets of route a into any place of another route (or reversed)."""
+        route = self.routes[a]
+        la = len(route)
+        if la < length:
+            return None
+        table, sa = self.table, self.seq(a)
+        mat = self.nodes[a]
+        fwd = _cumsum0(mat[sa[:-1], sa[1:]])
+        s = np.arange(1, la - length + 2)
+        e = s + length - 1
+        new_a = self.costs[a] - (fwd[e + 1] - fwd[s - 1] - mat[sa[s - 1], sa[e + 1]])
+        # The string flown by each other drone, forwards and backwards: (M, strings).
+        on = _cumsum0(self.nodes[:, sa[:-1], sa[1:]])
+        back = _cumsum0(_backwards(self.nodes, sa))
+        d, u, v = view.drone, view.u, view.v
+        targets = np.array(route)
+        bad = _cumsum0((~table.allowed[:, targets]).astype(float))  # (M, la + 1)
+        drops = _cumsum0(table.is_drop[targets].astype(float))
+        fits = (bad[d][:, e] - bad[d][:, s - 1] == 0).T  # (strings, places)
+        room = (self.drops[d][None, :] + (drops[e] - drops[s - 1])[:, None] <= table.balls[d][None, :])
+        news, dirs = [], (False, True) if length > 1 else (False,)
+        for reverse in dirs:
+            head, tail = (sa[e], sa[s]) if reverse else (sa[s], sa[e])
+            inner = (back[d][:, e] - back[d][:, s]) if reverse else (on[d][:, e] - on[d][:, s])
+            add = (self.nodes[d[None, :], u[None, :], head[:, None]] + inner.T
+                   + self.nodes[d[None, :], tail[:, None], v[None, :]] - self.nodes[d, u, v][None, :])
+            new_b = self.costs[d][None, :] + add
+            ok = fits & room & (new_b <= table.endurance[d][None, :] + EPS) & (new_a[:, None] <= table.endurance[a] + EPS)
+            news.append(np.where(ok, new_b, np.inf))
+        new_b = np.stack(news)  # (dirs, strings, places)
+        full_a = np.broadcast_to(new_a[None, :, None], new_b.shape)
+
+        def build(i: int) -> dict[int, list[int]]:
+            reverse, rest = divmod(i, len(s) * len(u))
+            start, place = divmod(rest, len(u))
+            b, pos = int(d[place]), int(view.pos[place])
+            string = route[start:start + length]
+            if reverse:
+                string = string[::-1]
+            other = self.routes[b]
+            return {a: route[:start] + route[start + length:], b: other[:pos] + string + other[pos:]}
+
+        return full_a.ravel(), new_b.ravel(), d[np.arange(new_b.size) % len(u)], build
+
+    def _swap(self, a: int, view: "_Others"):
+        """A target of route a and a target of another route trade places."""
+        table, route = self.table, self.routes[a]
+        sa, mat = self.seq(a), self.nodes[a]
+        i = np.arange(1, len(sa) - 1)
+        x, xp, xn = sa[i], sa[i - 1], sa[i + 1]
+        y, yp, yn, d = view.t, view.tp, view.tn, view.t_drone
+        if len(y) == 0:
+            return None
+        new_a = (self.costs[a] - mat[xp, x] - mat[x, xn])[:, None] + mat[xp[:, None], y[None, :]] + mat[y[None, :], xn[:, None]]
+        nd = self.nodes
+        new_b = ((self.costs[d] - nd[d, yp, y] - nd[d, y, yn])[None, :] + nd[d[None, :], yp[None, :], x[:, None]]
+                 + nd[d[None, :], x[:, None], yn[None, :]])
+        dx, dy = table.is_drop[x].astype(int), table.is_drop[y].astype(int)
+        ok = (table.allowed[a, y][None, :] & table.allowed[d[None, :], x[:, None]]
+              & (self.drops[a] - dx[:, None] + dy[None, :] <= table.balls[a])
+              & (self.drops[d][None, :] - dy[None, :] + dx[:, None] <= table.balls[d][None, :])
+              & (new_a <= table.endurance[a] + EPS) & (new_b <= table.endurance[d][None, :] + EPS))
+        new_a = np.where(ok, new_a, np.inf)
+
+        def build(k: int) -> dict[int, list[int]]:
+            ia, ib = divmod(k, len(y))
+            b, pos = int(d[ib]), int(view.t_pos[ib])
+            mine, other = list(route), list(self.routes[b])
+            mine[ia], other[pos] = other[pos], mine[ia]
+            return {a: mine, b: other}
+
+        return new_a.ravel(), new_b.ravel(), np.broadcast_to(d[None, :], new_b.shape).ravel(), build
+
+    def _exchange_tails(self, a: int, view: "_Others"):
+        """2-opt*: route a keeps its first targets and takes another route's last ones, and back."""
+        table, route = self.table, self.routes[a]
+        sa, mat, nd = self.seq(a), self.nodes[a], self.nodes
+        la = len(route)
+        d, u, v = view.drone, view.u, view.v
+        # Route a cut after sa[i], i = 0..la: its head under a, its tail under every drone.
+        head_a = _cumsum0(mat[sa[:-1], sa[1:]])[: la + 1]
+        on = _cumsum0(nd[:, sa[:-1], sa[1:]])
+        tail_on = on[:, -1:] - on  # (M, la + 2): cost from sa[i] to the landing under each drone
+        targets = np.array(route, dtype=int)
+        bad_a = _cumsum0((~table.allowed[:, targets]).astype(int))  # (M, la + 1)
+        drop_a = _cumsum0(table.is_drop[targets].astype(int))
+        i = np.arange(la + 1)
+        # a's new time: its head, the arc to the other route's tail, that tail under a.
+        new_a = head_a[:, None] + mat[sa[i][:, None], v[None, :]] + view.tail_under(a)[None, :]
+        new_b = (view.head[None, :] + nd[d[None, :], u[None, :], sa[i + 1][:, None]]
+                 + tail_on[d[None, :], (i + 1)[:, None]])
+        bad_b_tail = bad_a[d[None, :], la] - bad_a[d[None, :], i[:, None]]
+        drops_a_new = drop_a[i][:, None] + view.tail_drops[None, :]
+        drops_b_new = view.head_drops[None, :] + (drop_a[la] - drop_a[i])[:, None]
+        ok = ((view.tail_bad(a)[None, :] == 0) & (bad_b_tail == 0)
+              & (drops_a_new <= table.balls[a]) & (drops_b_new <= table.balls[d][None, :])
+              & (new_a <= table.endurance[a] + EPS) & (new_b <= table.endurance[d][None, :] + EPS))
+        ok &= ~((i[:, None] == la) & (view.pos[None, :] == view.length[None, :]))  # nothing exchanged
+        new_a = np.where(ok, new_a, np.inf)
+
+        def build(k: int) -> dict[int, list[int]]:
+            cut_a, place = divmod(k, len(u))
+            b, cut_b = int(d[place]), int(view.pos[place])
+            other = self.routes[b]
+            return {a: route[:cut_a] + other[cut_b:], b: other[:cut_b] + route[cut_a:]}
+
+        return new_a.ravel(), new_b.ravel(), np.broadcast_to(d[None, :], new_b.shape).ravel(), build
+
+
+def _score(new, delta):
+    """Where a freed target goes: the drone whose new time is smallest, its detour breaking ties.
+
+    (Balancing on the new time, rather than on how far a drone would pass the makespan, lets idle
+    drones, take-off and landing included, take work from busy ones.)
+    """
+    return new + 0.1 * delta
+
+
+class _Others:
+    """Every route but the critical one, flattened: its places (arcs) and its targets, with the
+    prefix and suffix sums the moves need."""
+
+    def __init__(self, plans: Plans, a: int, others: list[int]):
+        table, nd = plans.table, plans.nodes
+        seqs = [plans.seq(b) for b in others]
+        lengths = np.array([len(s) - 1 for s in seqs])
+        self.drone = np.repeat(np.array(others), lengths)
+        self.u = np.concatenate([s[:-1] for s in seqs])
+        self.v = np.concatenate([s[1:] for s in seqs])
+        self.pos = np.concatenate([np.arange(n) for n in lengths])  # arc p of route b: between its targets p-1 and p
+        self.length = np.repeat(lengths - 1, lengths)
+        arcs = nd[self.drone, self.u, self.v]
+        first = np.cumsum(lengths) - lengths
+        self.head = _within(arcs, first, lengths)  # cost of route b up to u (its own drone)
+        n = table.n_targets
+        is_target = self.v < n
+        vt = np.where(is_target, self.v, 0)
+        self.drops_at = np.where(is_target, table.is_drop[vt], False).astype(int)
+        self.head_drops = _within(self.drops_at, first, lengths).astype(int)
+        self.tail_drops = plans.drops[self.drone] - self.head_drops
+        self._first, self._lengths, self._is_target, self._vt = first, lengths, is_target, vt
+        # Targets of the other routes with their neighbours (for swaps).
+        t_mask = is_target
+        self.t = self.v[t_mask]
+        self.tp = self.u[t_mask]
+        nxt = np.concatenate([s[2:] for s in seqs]) if seqs else np.array([], int)
+        self.tn = nxt
+        self.t_drone = self.drone[t_mask]
+        self.t_pos = self.pos[t_mask]
+        self._table, self._nodes = table, nd
+
+    def tail_under(self, k: int) -> np.ndarray:
+        """Cost from v to the landing of each place's route, flown by drone k."""
+        arcs = self._nodes[k, self.u, self.v]
+        total = np.repeat(np.add.reduceat(arcs, self._first) if len(arcs) else arcs, self._lengths)
+        return total - _within(arcs, self._first, self._lengths) - arcs
+
+    def tail_bad(self, k: int) -> np.ndarray:
+        """How many targets from v to the end of each place's route drone k may not do."""
+        bad = (self._is_target & ~self._table.allowed[k, self._vt]).astype(int)
+        total = np.repeat(np.add.reduceat(bad, self._first), self._lengths)
+        return total - _within(bad, self._first, self._lengths)
+
+
+def _within(x: np.ndarray, first: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Exclusive prefix sums of x restarted at each group (groups given by first index, length)."""
+    c = np.cumsum(x) - x
+    return c - np.repeat(c[first], lengths)
+
+
+def _backwards(nodes: np.ndarray, seq: np.ndarray) -> np.ndarray:
+    """(M, len - 1) each drone's time of each arc of ``seq`` flown the other way; 0 for the arcs
+    from the start and to the landing, which are never reversed."""
+    out = nodes[:, seq[1:], seq[:-1]]
+    out[:, [0, -1]] = 0.0
+    return out
