@@ -54,3 +54,24 @@ def test_descent_lowers_the_critical_route_and_keeps_the_plan_valid():
         assert plans.costs[k] == pytest.approx(table.route_cost(k, route))
         assert table.allowed[k, route].all() and table.is_drop[route].sum() <= table.balls[k]
     assert plans.best_move() is None
+
+
+@pytest.mark.parametrize("name,seed", [("MAV3-08", 0), ("MAV4-08", 1), ("MAV4-12", 2)])
+def test_lns_reaches_the_exact_optimum_on_small_instances(name, seed):
+    from patrol.agents.deliberative import solve
+
+    table = time_table(Problem.initial(generate(name, seed)))
+    exact = solve(table, "exact", time_limit=60)
+    assert exact.optimal
+    assert solve(table, "lns", time_limit=3.0, seed=seed).makespan == pytest.approx(exact.makespan, rel=1e-9)
+
+
+def test_lns_stops_at_the_trivial_bound_and_says_it_is_optimal():
+    from patrol.agents.deliberative import solve
+    from patrol.bench.instances import mtsp_mission
+
+    # The far target alone takes as long as the near ones together: one drone each is optimal.
+    coords = [(0.0, 0.0), (100.0, 0.0), (1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-2.0, 0.0)]
+    table = time_table(Problem.initial(mtsp_mission(coords, 2)))
+    r = solve(table, "lns", time_limit=30.0)
+    assert r.optimal and r.makespan == pytest.approx(200.0) and r.runtime < 30.0

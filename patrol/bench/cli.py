@@ -8,6 +8,9 @@ import sys
 from pathlib import Path
 
 
+CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if there, else run and written"
+
+
 def _seconds(text: str) -> float:
     from ..cli import _positive
 
@@ -41,6 +44,7 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--ortools-cache", type=Path, metavar="FILE", help=CACHE_HELP)
     p.set_defaults(func=cmd_scale)
 
     p = bsub.add_parser("mtsplib", help="min-max mTSP instances (mTSPLib, m = 2, 3, 5, 7) against OR-Tools")
@@ -49,6 +53,7 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--only", nargs="+", help="instances to run, e.g. eil51 or eil51-m2")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--ortools-cache", type=Path, metavar="FILE", help=CACHE_HELP)
     p.set_defaults(func=cmd_mtsplib)
 
 
@@ -99,7 +104,8 @@ def cmd_scale(args) -> int:
     from .scale import scale_instances, versus
 
     out = sys.stderr if args.json else sys.stdout
-    return _report(versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out), args.json)
+    return _report(versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out,
+                                cache=args.ortools_cache), args.json)
 
 
 def cmd_mtsplib(args) -> int:
@@ -117,7 +123,7 @@ def cmd_mtsplib(args) -> int:
     if not instances:
         raise UsageError(f"no instance matches {' '.join(args.only)}")
     out = sys.stderr if args.json else sys.stdout
-    figures = versus(instances, args.time_limit, _jobs(args), out=out)
+    figures = versus(instances, args.time_limit, _jobs(args), out=out, cache=args.ortools_cache)
     if args.json:
         figures = {k: {"patrol": v["patrol"], "ortools": v["ortools"]} for k, v in figures.items()}
     return _report(figures, args.json)

@@ -3,27 +3,38 @@ min-max mTSP instances of mTSPLib (m = 2, 3, 5, 7)."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 from .instances import generate, mtsp_mission, read_tsplib
-from .runs import pool, run_ortools, run_patrol
+from .runs import Run, pool, run_ortools, run_patrol
 
 SALESMEN = (2, 3, 5, 7)
 
 
-def versus(instances, budget: float, jobs: int = 2, out=sys.stdout) -> dict:
-    """Ours (LNS) and OR-Tools routing on each (name, mission), side by side; one core each."""
+def versus(instances, budget: float, jobs: int = 2, out=sys.stdout, cache: Path | None = None) -> dict:
+    """Ours (LNS) and OR-Tools routing on each (name, mission), side by side; one core each.
+
+    With ``cache`` (a JSON file), OR-Tools' makespans are read from it when there and written to it
+    when not: they do not change while our solver does, so a rerun only needs to run ours.
+    """
     from ..tables import table
 
     rows, figures = [], {}
+    known = json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
     print(f"patrol LNS vs OR-Tools routing (global span cost, guided local search), {budget:g} s each, "
           f"{jobs} process(es)", file=out, flush=True)
     with pool(jobs) as workers:
         for name, mission in instances:
+            key = f"{name}@{budget:g}"
             ours = workers.submit(run_patrol, mission, "lns", budget)
-            theirs = workers.submit(run_ortools, mission, budget)
-            a, b = ours.result(), theirs.result()
+            theirs = None if key in known else workers.submit(run_ortools, mission, budget)
+            a = ours.result()
+            b = Run(known[key], float("nan"), float("nan"), budget) if theirs is None else theirs.result()
+            if cache is not None and theirs is not None:
+                known[key] = b.makespan
+                cache.write_text(json.dumps(known, indent=1))
             figures[name] = {"patrol": a.makespan, "ortools": b.makespan, "first": a.first,
                              "lower_bound": a.lower_bound, "optimal": a.optimal}
             rows.append((name, len(mission.drones), len(mission.targets), f"{a.makespan:.2f}", f"{b.makespan:.2f}",

@@ -1,15 +1,21 @@
 """Anytime large neighbourhood search (Shaw 1998) for the min-max plan.
 
-Two neighbourhood solvers share the work:
+Each step ruins and recreates the current plan, then descends on its critical route:
 
-- **ruin and recreate** (thousands of steps a second): free strings of consecutive targets in
-  routes near a seed target (string removal, after Christiaens & Vanden Berghe's SISR), then put
-  them back one by one where the makespan suffers least, vectorised over every position of every
-  route; steps are accepted by simulated annealing on makespan + a little of the total time, so
-  the search can cross the plateaus a min-max objective is full of;
-- **CP-SAT** (:mod:`.cpsat`), now and then, on the best plan: the drone that lands last and the
-  drones flying near it, a dozen related targets freed, re-inserted and the kept chains re-ordered
-  optimally -- the paper's neighbourhood, with a modern solver in place of its branch and bound.
+- **ruin and recreate**: free strings of consecutive targets in routes near a seed target (string
+  removal, after Christiaens & Vanden Berghe's SISR; up to a few dozen targets, so that whole
+  groups of targets can change drones), then put them back one by one, vectorised over every
+  position of every route: on half the steps where the drone's new time is least (idle drones take
+  work), on the others where the detour is least without passing the makespan (tight tours); 2-opt
+  and or-opt on the routes that changed;
+- **descent** (:meth:`.moves.Plans.descend`): relocate, swap and tail-exchange moves between the
+  critical route and every other one, and or-opt within it, while one lowers the critical route;
+
+steps are accepted by simulated annealing on makespan + a little of the total time, so the search
+can cross the plateaus a min-max objective is full of. Now and then **CP-SAT** (:mod:`.cpsat`)
+re-inserts a dozen related targets of the critical route and its neighbours optimally -- the
+paper's neighbourhood, with a modern solver in place of its branch and bound. The search stops
+early when the plan reaches the trivial lower bound (it is then optimal).
 """
 
 from __future__ import annotations
@@ -26,13 +32,15 @@ from .result import Infeasible, Search
 STRING_MAX = 20
 """Longest string of consecutive targets freed in one route."""
 MEAN_FREED = 30
-"""Targets freed per ruin step, on average."""
-INSERT = "mix"
-T_START = 0.003
-T_END = 0.0001
-CPSAT_EVERY = 1.0
+"""Targets freed per ruin step, on average (10 was too few to leave a deep local optimum:
+berlin52-m3 stayed at 3112 on every seed; at 30 it reaches 3069.6)."""
+DETOUR_SHARE = 0.5
+"""Share of the steps that re-insert on detour under the makespan rather than on new drone time."""
+T_START, T_END = 0.003, 0.0001
+"""Annealing temperature at the start and at the end of the budget, as shares of the objective."""
+CPSAT_EVERY = 2.0
 """Seconds of ruin and recreate between two CP-SAT steps."""
-CPSAT_LIMIT = 0.5
+CPSAT_LIMIT = 0.25
 """Most seconds one CP-SAT step may take."""
 
 
@@ -113,11 +121,9 @@ def _ruin_recreate(plans: Plans, near: np.ndarray, rng) -> Plans | None:
     else:
         start = plans.table.start.min(axis=0)
         freed.sort(key=lambda t: -start[t] if order < 0.85 else start[t])
-    ref = None
-    if INSERT == "detour" or (INSERT == "mix" and rng.random() < 0.5):
-        ref = plans.makespan
+    ceiling = plans.makespan if rng.random() < DETOUR_SHARE else None
     for t in freed:
-        if not new.insert(t, rng, blink=0.01, ref=ref):
+        if not new.insert(t, rng, blink=0.01, ceiling=ceiling):
             return None
     for k in {k for k, r in enumerate(new.routes) if set(r) & set(freed)}:
         new.polish(k)

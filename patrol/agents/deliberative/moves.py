@@ -101,8 +101,10 @@ class Plans:
                 return
             self._set(k, build(i)[k])
 
-    def insert(self, t: int, rng, blink: float, ref: float | None = None) -> bool:
-        """Put target t where :func:`_score` is least; False if it fits nowhere."""
+    def insert(self, t: int, rng, blink: float, ceiling: float | None = None) -> bool:
+        """Put target t where the drone's new time is least, or, given a ``ceiling`` (the makespan
+        before the ruin), where the detour is least, passing the ceiling heavily penalised; each
+        place is skipped with probability ``blink`` (SISR's blinks). False if t fits nowhere."""
         table, matrices = self.table, self.nodes
         lengths = np.array([len(r) + 1 for r in self.routes])
         drone = np.repeat(np.arange(len(self.routes)), lengths)
@@ -117,10 +119,11 @@ class Plans:
             ok &= rng.random(len(ok)) >= blink
         if not ok.any():
             return False
-        if ref is None:
-            score = np.where(ok, _score(new, delta), np.inf)
+        if ceiling is None:
+            score = new + 0.1 * delta  # idle drones, take-off and landing included, take work
         else:
-            score = np.where(ok, delta + 10.0 * np.maximum(0.0, new - ref), np.inf)
+            score = delta + 10.0 * np.maximum(0.0, new - ceiling)
+        score = np.where(ok, score, np.inf)
         best = int(np.argmin(score))
         k = int(drone[best])
         position = best - int(lengths[:k].sum())
@@ -155,7 +158,8 @@ class Plans:
             return None
         others = [b for b in range(len(self.routes)) if b != a]
         ceiling = self.costs[a] - EPS
-        rest = np.delete(self.costs, a)
+        rest = np.sort(np.delete(self.costs, a))[::-1]
+        first, second = (rest[0] if len(rest) else 0.0), (rest[1] if len(rest) > 1 else 0.0)
         candidates = [self._or_opt(a)]
         if others:
             view = _Others(self, a, others)
@@ -168,14 +172,12 @@ class Plans:
             new_a, new_b, b, build = found
             pair = np.maximum(new_a, new_b)
             if b is None:
-                others_max = rest.max(initial=0.0)
+                untouched = first
                 delta_sum = new_a - self.costs[a]
-            else:
-                # The makespan of the routes the move leaves alone: the largest cost but a's and b's.
-                top2 = np.sort(rest)[::-1][:2]
-                others_max = np.where(self.costs[b] >= top2[0] - 0.0, top2[1] if len(top2) > 1 else 0.0, top2[0])
+            else:  # the makespan of the routes the move leaves alone
+                untouched = np.where(self.costs[b] >= first, second, first)
                 delta_sum = new_a + new_b - self.costs[a] - self.costs[b]
-            score = np.maximum(pair, others_max) + SUM_WEIGHT * delta_sum / len(self.routes)
+            score = np.maximum(pair, untouched) + SUM_WEIGHT * delta_sum / len(self.routes)
             score = np.where(pair < ceiling, score, np.inf)
             i = int(np.argmin(score))
             if score.flat[i] < best_score:
@@ -341,15 +343,6 @@ class Plans:
             return {a: route[:cut_a] + other[cut_b:], b: other[:cut_b] + route[cut_a:]}
 
         return new_a.ravel(), new_b.ravel(), np.broadcast_to(d[None, :], new_b.shape).ravel(), build
-
-
-def _score(new, delta):
-    """Where a freed target goes: the drone whose new time is smallest, its detour breaking ties.
-
-    (Balancing on the new time, rather than on how far a drone would pass the makespan, lets idle
-    drones, take-off and landing included, take work from busy ones.)
-    """
-    return new + 0.1 * delta
 
 
 class _Others:
