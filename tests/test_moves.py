@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from patrol.agents.deliberative.greedy import greedy
-from patrol.agents.deliberative.moves import STRINGS, Plans, _Others
+from patrol.agents.deliberative.moves import Plans, _Others
 from patrol.agents.problem import Problem
 from patrol.agents.timing import time_table
 from patrol.bench.instances import generate
@@ -22,8 +22,7 @@ def test_every_move_costs_what_it_predicts(name, seed):
     table = plans.table
     a = int(np.argmax(plans.costs))
     view = _Others(plans, a, [b for b in range(table.n_drones) if b != a])
-    moves = [plans._or_opt(a), plans._swap(a, view), plans._exchange_tails(a, view)]
-    moves += [plans._relocate(a, view, length) for length in STRINGS]
+    moves = [plans._or_opt(a), plans._relocate(a, view), plans._swap(a, view), plans._exchange_tails(a, view)]
     rng = np.random.default_rng(seed)
     checked = 0
     for move in moves:

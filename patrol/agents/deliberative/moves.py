@@ -163,8 +163,7 @@ class Plans:
         candidates = [self._or_opt(a)]
         if others:
             view = _Others(self, a, others)
-            candidates += [self._relocate(a, view, length) for length in STRINGS]
-            candidates += [self._swap(a, view), self._exchange_tails(a, view)]
+            candidates += [self._relocate(a, view), self._swap(a, view), self._exchange_tails(a, view)]
         best, best_score = None, np.inf
         for found in candidates:
             if found is None:
@@ -191,94 +190,80 @@ class Plans:
         """Strings of 1-3 targets of route a moved elsewhere in it, forwards or reversed."""
         route = self.routes[a]
         la = len(route)
-        if la < 2:
+        s, e = _strings(la, la - 1)
+        if not len(s):
             return None
         sa, mat = self.seq(a), self.nodes[a]
         fwd = _cumsum0(mat[sa[:-1], sa[1:]])
         back = _cumsum0(_backwards(mat[None], sa)[0])
-        news, builds = [], []
         p = np.arange(la + 1)  # insert between sa[p] and sa[p + 1]
         u, v = sa[p], sa[p + 1]
-        for length in STRINGS:
-            if length >= la:
-                break
-            s = np.arange(1, la - length + 2)
-            e = s + length - 1
-            gain = fwd[e + 1] - fwd[s - 1] - mat[sa[s - 1], sa[e + 1]]
-            for reverse in (False, True) if length > 1 else (False,):
-                head, tail = (sa[e], sa[s]) if reverse else (sa[s], sa[e])
-                inner = (back[e] - back[s]) if reverse else (fwd[e] - fwd[s])
-                add = (mat[u[None, :], head[:, None]] + inner[:, None] + mat[tail[:, None], v[None, :]]
-                       - mat[u, v][None, :])
-                new = self.costs[a] - gain[:, None] + add
-                new[(p[None, :] >= s[:, None] - 1) & (p[None, :] <= e[:, None])] = np.inf
-                news.append(new.ravel())
-                builds.append((length, reverse, len(s)))
-        if not news:
-            return None
-        sizes = [len(x) for x in news]
-        new_a = np.concatenate(news)
+        gain = fwd[e + 1] - fwd[s - 1] - mat[sa[s - 1], sa[e + 1]]
+        news = []
+        for reverse in (False, True):
+            head, tail = (sa[e], sa[s]) if reverse else (sa[s], sa[e])
+            inner = (back[e] - back[s]) if reverse else (fwd[e] - fwd[s])
+            add = mat[u[None, :], head[:, None]] + inner[:, None] + mat[tail[:, None], v[None, :]] - mat[u, v][None, :]
+            new = self.costs[a] - gain[:, None] + add
+            new[(p[None, :] >= s[:, None] - 1) & (p[None, :] <= e[:, None])] = np.inf  # its own place
+            if reverse:
+                new[s == e] = np.inf  # a single target reversed is itself
+            news.append(new)
+        new_a = np.stack(news)  # (direction, string, place)
         new_a[new_a > self.table.endurance[a] + EPS] = np.inf
 
         def build(i: int) -> dict[int, list[int]]:
-            for (length, reverse, count), size in zip(builds, sizes):
-                if i < size:
-                    start, pos = divmod(i, la + 1)
-                    string = route[start:start + length]
-                    if reverse:
-                        string = string[::-1]
-                    kept = route[:start] + route[start + length:]
-                    at = pos if pos < start else pos - length  # edge pos of the route, in the kept one
-                    return {a: kept[:at] + string + kept[at:]}
-                i -= size
-            raise IndexError(i)
+            reverse, string, pos = np.unravel_index(i, new_a.shape)
+            start, length = int(s[string]) - 1, int(e[string] - s[string]) + 1
+            moved = route[start:start + length]
+            kept = route[:start] + route[start + length:]
+            at = pos if pos < start else pos - length  # place pos of the route, in the kept one
+            return {a: kept[:at] + (moved[::-1] if reverse else moved) + kept[at:]}
 
-        return new_a, new_a, None, build
+        return new_a.ravel(), new_a.ravel(), None, build
 
-    def _relocate(self, a: int, view: "_Others", length: int):
-        """A string of ``length`` targets of route a into any place of another route (or reversed)."""
+    def _relocate(self, a: int, view: "_Others"):
+        """A string of 1-3 targets of route a into any place of another route, forwards or reversed."""
         route = self.routes[a]
         la = len(route)
-        if la < length:
-            return None
-        table, sa = self.table, self.seq(a)
-        mat = self.nodes[a]
+        s, e = _strings(la, la)
+        table, sa, nd = self.table, self.seq(a), self.nodes
+        mat = nd[a]
         fwd = _cumsum0(mat[sa[:-1], sa[1:]])
-        s = np.arange(1, la - length + 2)
-        e = s + length - 1
         new_a = self.costs[a] - (fwd[e + 1] - fwd[s - 1] - mat[sa[s - 1], sa[e + 1]])
-        # The string flown by each other drone, forwards and backwards: (M, strings).
-        on = _cumsum0(self.nodes[:, sa[:-1], sa[1:]])
-        back = _cumsum0(_backwards(self.nodes, sa))
+        # The string flown by each drone, forwards and backwards: (M, strings).
+        on = _cumsum0(nd[:, sa[:-1], sa[1:]])
+        back = _cumsum0(_backwards(nd, sa))
         d, u, v = view.drone, view.u, view.v
         targets = np.array(route)
-        bad = _cumsum0((~table.allowed[:, targets]).astype(float))  # (M, la + 1)
-        drops = _cumsum0(table.is_drop[targets].astype(float))
-        fits = (bad[d][:, e] - bad[d][:, s - 1] == 0).T  # (strings, places)
-        room = (self.drops[d][None, :] + (drops[e] - drops[s - 1])[:, None] <= table.balls[d][None, :])
-        news, dirs = [], (False, True) if length > 1 else (False,)
-        for reverse in dirs:
+        bad = _cumsum0((~table.allowed[:, targets]).astype(int))  # (M, la + 1)
+        drops = _cumsum0(table.is_drop[targets].astype(int))
+        fits = ((bad[:, e] - bad[:, s - 1])[d] == 0).T  # (strings, places)
+        room = self.drops[d][None, :] + (drops[e] - drops[s - 1])[:, None] <= table.balls[d][None, :]
+        ok = fits & room & (new_a[:, None] <= table.endurance[a] + EPS)
+        news = []
+        for reverse in (False, True):
             head, tail = (sa[e], sa[s]) if reverse else (sa[s], sa[e])
-            inner = (back[d][:, e] - back[d][:, s]) if reverse else (on[d][:, e] - on[d][:, s])
-            add = (self.nodes[d[None, :], u[None, :], head[:, None]] + inner.T
-                   + self.nodes[d[None, :], tail[:, None], v[None, :]] - self.nodes[d, u, v][None, :])
-            new_b = self.costs[d][None, :] + add
-            ok = fits & room & (new_b <= table.endurance[d][None, :] + EPS) & (new_a[:, None] <= table.endurance[a] + EPS)
-            news.append(np.where(ok, new_b, np.inf))
-        new_b = np.stack(news)  # (dirs, strings, places)
+            inner = ((back[:, e] - back[:, s]) if reverse else (on[:, e] - on[:, s]))[d].T
+            new_b = (self.costs[d] - nd[d, u, v])[None, :] + nd[d[None, :], u[None, :], head[:, None]] + inner \
+                + nd[d[None, :], tail[:, None], v[None, :]]
+            new_b = np.where(ok & (new_b <= table.endurance[d][None, :] + EPS), new_b, np.inf)
+            if reverse:
+                new_b[s == e] = np.inf  # a single target reversed is itself
+            news.append(new_b)
+        new_b = np.stack(news)  # (direction, string, place)
         full_a = np.broadcast_to(new_a[None, :, None], new_b.shape)
 
         def build(i: int) -> dict[int, list[int]]:
-            reverse, rest = divmod(i, len(s) * len(u))
-            start, place = divmod(rest, len(u))
+            reverse, string, place = np.unravel_index(i, new_b.shape)
+            start, length = int(s[string]) - 1, int(e[string] - s[string]) + 1
             b, pos = int(d[place]), int(view.pos[place])
-            string = route[start:start + length]
-            if reverse:
-                string = string[::-1]
+            moved = route[start:start + length]
             other = self.routes[b]
-            return {a: route[:start] + route[start + length:], b: other[:pos] + string + other[pos:]}
+            return {a: route[:start] + route[start + length:],
+                    b: other[:pos] + (moved[::-1] if reverse else moved) + other[pos:]}
 
-        return full_a.ravel(), new_b.ravel(), d[np.arange(new_b.size) % len(u)], build
+        return full_a.ravel(), new_b.ravel(), np.broadcast_to(d, new_b.shape).ravel(), build
 
     def _swap(self, a: int, view: "_Others"):
         """A target of route a and a target of another route trade places."""
@@ -389,6 +374,17 @@ class _Others:
         bad = (self._is_target & ~self._table.allowed[k, self._vt]).astype(int)
         total = np.repeat(np.add.reduceat(bad, self._first), self._lengths)
         return total - _within(bad, self._first, self._lengths)
+
+
+def _strings(size: int, longest: int) -> tuple[np.ndarray, np.ndarray]:
+    """First and last places (1-based, as in the route's node sequence) of every string of
+    :data:`STRINGS` targets, ``longest`` at most, in a route of ``size`` targets."""
+    lengths = [length for length in STRINGS if length <= min(size, longest)]
+    if not lengths:
+        return np.zeros(0, int), np.zeros(0, int)
+    s = np.concatenate([np.arange(1, size - length + 2) for length in lengths])
+    e = s + np.concatenate([np.full(size - length + 1, length - 1) for length in lengths])
+    return s, e
 
 
 def _within(x: np.ndarray, first: np.ndarray, lengths: np.ndarray) -> np.ndarray:
