@@ -21,7 +21,7 @@ def test_every_move_costs_what_it_predicts(name, seed):
     plans = _plans(name, seed)
     table = plans.table
     a = int(np.argmax(plans.costs))
-    view = _Others(plans, a, [b for b in range(table.n_drones) if b != a])
+    view = _Others(plans, [b for b in range(table.n_drones) if b != a])
     moves = [plans._or_opt(a), plans._relocate(a, view), plans._swap(a, view), plans._exchange_tails(a, view)]
     rng = np.random.default_rng(seed)
     checked = 0

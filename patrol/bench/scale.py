@@ -43,9 +43,9 @@ def versus(instances, budget: float, jobs: int = 2, out=sys.stdout, cache: Path 
             print(f"  {name}: patrol {a.makespan:.2f}  ortools {b.makespan:.2f}", file=sys.stderr, flush=True)
     headers = ("instance", "M", "N", "patrol", "OR-Tools", "ratio", "lower bound", "1st plan", "below")
     print(table(headers, rows, "lrrrrrrrl"), file=out, flush=True)
-    wins = sum(r[-1] == "yes" for r in rows)
-    ties = sum(r[-1].startswith("tie") for r in rows)
-    print(f"below OR-Tools on {wins}/{len(rows)}" + (f", optimal ties {ties}" if ties else ""), file=out)
+    counts = {verdict: sum(r[-1] == verdict for r in rows) for verdict in ("yes", "tie, optimal", "tie")}
+    print(f"below OR-Tools on {counts['yes']}/{len(rows)}; ties at a proved optimum {counts['tie, optimal']}, "
+          f"other ties {counts['tie']}", file=out)
     return figures
 
 

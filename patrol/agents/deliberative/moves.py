@@ -2,8 +2,8 @@
 
 A min-max plan is decided on its critical route, the drone that lands last: :meth:`Plans.descend`
 moves strings of its targets into the other routes, swaps its targets with theirs, exchanges its
-tail with theirs and moves strings within it, always taking the move that lowers it most, until no
-move lowers it without raising another route to its time. Every move's new route times come from
+tail with theirs and moves strings within it, taking the best move on the objective among those
+that bring it below its time without raising another route to that time, until there is none. Every move's new route times come from
 prefix sums along the routes, so one numpy expression prices a move at every position.
 """
 
@@ -162,7 +162,7 @@ class Plans:
         first, second = (rest[0] if len(rest) else 0.0), (rest[1] if len(rest) > 1 else 0.0)
         candidates = [self._or_opt(a)]
         if others:
-            view = _Others(self, a, others)
+            view = _Others(self, others)
             candidates += [self._relocate(a, view), self._swap(a, view), self._exchange_tails(a, view)]
         best, best_score = None, np.inf
         for found in candidates:
@@ -334,33 +334,27 @@ class _Others:
     """Every route but the critical one, flattened: its places (arcs) and its targets, with the
     prefix and suffix sums the moves need."""
 
-    def __init__(self, plans: Plans, a: int, others: list[int]):
+    def __init__(self, plans: Plans, others: list[int]):
         table, nd = plans.table, plans.nodes
         seqs = [plans.seq(b) for b in others]
         lengths = np.array([len(s) - 1 for s in seqs])
+        first = np.cumsum(lengths) - lengths
+        # Place p of route b: its arc from u (start or target p-1) to v (target p or landing).
         self.drone = np.repeat(np.array(others), lengths)
         self.u = np.concatenate([s[:-1] for s in seqs])
         self.v = np.concatenate([s[1:] for s in seqs])
-        self.pos = np.concatenate([np.arange(n) for n in lengths])  # arc p of route b: between its targets p-1 and p
+        self.pos = np.concatenate([np.arange(n) for n in lengths])
         self.length = np.repeat(lengths - 1, lengths)
-        arcs = nd[self.drone, self.u, self.v]
-        first = np.cumsum(lengths) - lengths
-        self.head = _within(arcs, first, lengths)  # cost of route b up to u (its own drone)
-        n = table.n_targets
-        is_target = self.v < n
+        self.head = _within(nd[self.drone, self.u, self.v], first, lengths)  # route b's time up to u
+        is_target = self.v < table.n_targets
         vt = np.where(is_target, self.v, 0)
-        self.drops_at = np.where(is_target, table.is_drop[vt], False).astype(int)
-        self.head_drops = _within(self.drops_at, first, lengths).astype(int)
+        self.head_drops = _within((is_target & table.is_drop[vt]).astype(int), first, lengths)
         self.tail_drops = plans.drops[self.drone] - self.head_drops
+        # The other routes' targets, with the nodes before and after them (for swaps).
+        self.t, self.tp = self.v[is_target], self.u[is_target]
+        self.tn = np.concatenate([s[2:] for s in seqs])
+        self.t_drone, self.t_pos = self.drone[is_target], self.pos[is_target]
         self._first, self._lengths, self._is_target, self._vt = first, lengths, is_target, vt
-        # Targets of the other routes with their neighbours (for swaps).
-        t_mask = is_target
-        self.t = self.v[t_mask]
-        self.tp = self.u[t_mask]
-        nxt = np.concatenate([s[2:] for s in seqs]) if seqs else np.array([], int)
-        self.tn = nxt
-        self.t_drone = self.drone[t_mask]
-        self.t_pos = self.pos[t_mask]
         self._table, self._nodes = table, nd
 
     def tail_under(self, k: int) -> np.ndarray:
