@@ -131,7 +131,7 @@ def cmd_run(args) -> int:
     run_dir = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{args.mode}"
     try:
         result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir)
-    except LaunchError as e:
+    except (LaunchError, OSError) as e:
         raise UsageError(str(e)) from None
     report = make_report(run_dir)
     print()

@@ -38,6 +38,8 @@ class Patrol:
     def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path):
         self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
         self.bus, self.run_dir = bus, run_dir
+        if (run_dir / "journal.sqlite").exists():
+            raise LaunchError(f"{run_dir} already holds a run (its journal would be resumed): choose another folder")
         run_dir.mkdir(parents=True, exist_ok=True)
         mission_file = run_dir / "mission.toml"
         mission_file.write_text(dumps_mission(mission))
