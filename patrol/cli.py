@@ -257,4 +257,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as ``python -m patrol.cli``: use the module ``patrol.cli`` itself, so that the errors the
+    # sub-commands raise (imported from there) are the ones ``main`` catches.
+    from patrol.cli import main as _main
+
+    sys.exit(_main())

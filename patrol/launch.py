@@ -107,7 +107,7 @@ class Patrol:
 
 
 def _command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "patrol.cli", *args]
+    return [sys.executable, "-m", "patrol", *args]
 
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
