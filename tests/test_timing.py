@@ -2,12 +2,14 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from patrol.agents.mission import Drone, Kind, Mission, Point, Target, Wind, default_mission
+from patrol.agents.mission import EIGHT_RADIUS, Drone, Kind, Mission, Point, Target, Wind, default_mission
 from patrol.agents.problem import DroneState, Problem
-from patrol.agents.mission import EIGHT_RADIUS
-from patrol.agents.timing import (Arc, Eight, Line, Survey, dubins, ground_speed, into_wind, landing_path,
-                                  leg_duration, leg_path, leg_time, takeoff_path, task_path, time_table)
+from patrol.agents.timing import (Arc, Eight, Line, Survey, dubins, dubins_one, ground_speed, into_wind,
+                                  landing_path, leg_duration, leg_path, leg_time, takeoff_path, task_path,
+                                  time_table)
 
 
 def test_ground_speed_formula():
@@ -205,3 +207,28 @@ def test_changed_wind_changes_times():
     calm = time_table(Problem(m, Problem.initial(m).drones, Problem.initial(m).pending, wind=Wind()))
     windy = time_table(Problem.initial(m))
     assert not np.allclose(calm.arc[0][np.isfinite(calm.arc[0])], windy.arc[0][np.isfinite(windy.arc[0])])
+
+
+course_or_free = st.one_of(st.just(math.nan), st.floats(-7.0, 7.0))
+
+
+@settings(max_examples=300, deadline=None)
+@given(px=st.floats(-500, 500), py=st.floats(-500, 500), qx=st.floats(-500, 500), qy=st.floats(-500, 500),
+       h0=course_or_free, h1=course_or_free, radius=st.sampled_from([0.0, 25.0, 60.0]),
+       we=st.floats(-8, 8), wn=st.floats(-8, 8))
+def test_single_leg_agrees_with_the_vectorised_one(px, py, qx, qy, h0, h1, radius, we, wn):
+    w = Wind(we, wn)
+    one, geo = dubins_one(14.0, w, radius, px, py, h0, qx, qy, h1)
+    many, g = dubins(14.0, w, radius, np.array([px, 0.0]), py, h0, qx, qy, h1)
+    assert one == pytest.approx(float(many[0]), rel=1e-9, abs=1e-9)
+    assert geo == pytest.approx(tuple(float(g[k][0]) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")),
+                                rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("qx", [381.5510718359851, 100.0, 250.25])
+def test_a_leg_already_on_course_makes_no_loop(qx):
+    """Arriving on the course the straight line has: no turn, not a whole circle off a rounding."""
+    one, _ = dubins_one(14.0, Wind(), 25.0, 0.0, 0.0, math.nan, qx, 0.0, 0.0)
+    many, _ = dubins(14.0, Wind(), 25.0, 0.0, 0.0, math.nan, qx, 0.0, 0.0)
+    assert one == pytest.approx(qx / 14.0)
+    assert float(many) == pytest.approx(qx / 14.0)

@@ -45,20 +45,44 @@ def ground_speed(airspeed: float, wind: Wind, ux, uy):
     return np.where((disc > 0.0) & (gs > 0.0), gs, 0.0)
 
 
-def leg_times(airspeed: float, wind: Wind, px, py, qx, qy):
-    """Flight time(s) of straight legs p -> q (broadcasting numpy arrays); inf where not flyable."""
-    dx, dy = np.asarray(qx, float) - px, np.asarray(qy, float) - py
-    dist = np.hypot(dx, dy)
-    safe = np.where(dist > 0.0, dist, 1.0)
-    gs = ground_speed(airspeed, wind, dx / safe, dy / safe)
-    with np.errstate(divide="ignore"):
-        t = np.where(gs > 0.0, dist / np.where(gs > 0.0, gs, 1.0), np.inf)
-    return np.where(dist > 0.0, t, 0.0)
-
-
 def leg_time(airspeed: float, wind: Wind, p: Point, q: Point) -> float:
-    """Flight time of the straight leg p -> q."""
-    return float(leg_times(airspeed, wind, p.x, p.y, q.x, q.y))
+    """Flight time of the straight leg p -> q; inf where not flyable."""
+    dx, dy = q.x - p.x, q.y - p.y
+    return _line_time_one(airspeed, wind, math.hypot(dx, dy), math.atan2(dy, dx))
+
+
+# Single values: the agents time one leg or one task at a time, and numpy spends ten times longer on
+# a 0-d array than plain floats do. The array functions (time tables, the simulator) compute the same.
+
+
+def _ground_speed_one(airspeed: float, wind: Wind, ux: float, uy: float) -> float:
+    along = wind.east * ux + wind.north * uy
+    cross = wind.east * uy - wind.north * ux
+    disc = airspeed * airspeed - cross * cross
+    gs = along + math.sqrt(max(disc, 0.0))
+    return gs if disc > 0.0 and gs > 0.0 else 0.0
+
+
+def _line_time_one(airspeed: float, wind: Wind, length: float, course: float) -> float:
+    if not length > 0:
+        return 0.0
+    gs = _ground_speed_one(airspeed, wind, math.cos(course), math.sin(course))
+    return length / gs if gs > 0 else math.inf
+
+
+def _arc_time_one(airspeed: float, wind: Wind, radius: float, course: float, sweep: float) -> float:
+    length = abs(sweep) * radius
+    if not length > 0:
+        return 0.0
+    nodes, weights = _gauss_lists(QUADRATURE)
+    total = 0.0
+    for x, w in zip(nodes, weights):
+        psi = course + sweep * (x + 1.0) / 2.0
+        gs = _ground_speed_one(airspeed, wind, math.cos(psi), math.sin(psi))
+        if gs <= 0:
+            return math.inf
+        total += w / gs
+    return length / 2.0 * total
 
 
 # ------------------------------------------------------------------------------------------------
@@ -81,6 +105,12 @@ class Line:
 @lru_cache(maxsize=64)
 def _gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.polynomial.legendre.leggauss(n)
+
+
+@lru_cache(maxsize=8)
+def _gauss_lists(n: int) -> tuple[list[float], list[float]]:
+    nodes, weights = _gauss(n)
+    return nodes.tolist(), weights.tolist()
 
 
 @dataclass(frozen=True)
@@ -111,7 +141,7 @@ class Arc:
         """Integral of ds / ground speed along the arc."""
         side = math.copysign(1.0, self.sweep)
         # Course along a counter-clockwise arc is angle + 90 deg; clockwise, angle - 90 deg.
-        return float(arc_times(airspeed, wind, self.radius, self.start_angle + side * math.pi / 2, self.sweep))
+        return _arc_time_one(airspeed, wind, self.radius, self.start_angle + side * math.pi / 2, self.sweep)
 
 
 def arc_times(airspeed: float, wind: Wind, radius, course, sweep):
@@ -328,7 +358,7 @@ def takeoff_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
         return TaskPath(home, home, (), drone.takeoff)
     ux, uy = into_wind(wind)
     climb_time = mission.height / drone.climb_rate
-    dist = float(ground_speed(drone.airspeed, wind, ux, uy)) * climb_time
+    dist = _ground_speed_one(drone.airspeed, wind, ux, uy) * climb_time
     end = Point(home.x + dist * ux, home.y + dist * uy)
     return TaskPath(home, end, (Line(home, end),), None, None, math.atan2(uy, ux))
 
@@ -340,7 +370,7 @@ def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
         return TaskPath(home, home, (), drone.landing)
     ux, uy = into_wind(wind)
     glide_time = mission.height / drone.descent_rate
-    dist = float(ground_speed(drone.airspeed, wind, ux, uy)) * glide_time
+    dist = _ground_speed_one(drone.airspeed, wind, ux, uy) * glide_time
     start = Point(home.x - dist * ux, home.y - dist * uy)
     return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None)
 
@@ -358,6 +388,21 @@ def _left(h):
     return -np.sin(h), np.cos(h)
 
 
+TURN_SLACK = 1e-9
+"""rad: a turn this little short of a whole circle is none (the course came back a rounding off)."""
+
+
+def _turn(angle):
+    """The turn (rad, in [0, 2 pi)) that changes the course by ``angle`` the way the word turns."""
+    turn = np.mod(angle, 2.0 * math.pi)
+    return np.where(turn > 2.0 * math.pi - TURN_SLACK, 0.0, turn)
+
+
+def _turn_one(angle: float) -> float:
+    turn = angle % (2.0 * math.pi)
+    return 0.0 if turn > 2.0 * math.pi - TURN_SLACK else turn
+
+
 def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
     """Shortest turn-straight-turn path from (p, course h0) to (q, course h1) and its time in wind,
     broadcasting arrays.
@@ -373,7 +418,6 @@ def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
     l1x, l1y = _left(h1z)
     best = np.full(px.shape, np.inf)
     geo = {k: np.zeros(px.shape) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")}
-    two_pi = 2.0 * math.pi
     words = [(1.0, 1.0)] if radius == 0.0 else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)]
     for s0, s1 in words:
         r0 = np.where(free0, 0.0, s0 * radius)
@@ -389,8 +433,8 @@ def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
         gamma = np.where(same, h1z, beta - np.arcsin(xc))
         gamma = np.where(free0 & free1, beta, gamma)
         line = np.where(same, 0.0, dist * np.sqrt(1.0 - xc * xc))
-        sweep0 = np.where(free0, 0.0, s0 * np.mod(s0 * (gamma - h0z), two_pi))
-        sweep1 = np.where(free1, 0.0, s1 * np.mod(s1 * (np.where(free1, gamma, h1z) - gamma), two_pi))
+        sweep0 = np.where(free0, 0.0, s0 * _turn(s0 * (gamma - h0z)))
+        sweep1 = np.where(free1, 0.0, s1 * _turn(s1 * (np.where(free1, gamma, h1z) - gamma)))
         length = np.where(ok, np.abs(r0 * sweep0) + line + np.abs(r1 * sweep1), np.inf)
         better = length < best
         best = np.where(better, length, best)
@@ -416,12 +460,49 @@ def _course(c: float | None) -> float:
     return math.nan if c is None else c
 
 
+def dubins_one(airspeed: float, wind: Wind, radius: float, px: float, py: float, h0: float, qx: float, qy: float,
+               h1: float) -> tuple[float, tuple[float, float, float, float, float, float]]:
+    """:func:`dubins` for a single leg, in plain floats (the agents time one leg per order).
+    Returns (time, (r0, r1, gamma, line, sweep0, sweep1)); the two agree to rounding."""
+    free0, free1 = math.isnan(h0), math.isnan(h1)
+    h0z, h1z = (0.0 if free0 else h0), (0.0 if free1 else h1)
+    l0x, l0y = -math.sin(h0z), math.cos(h0z)
+    l1x, l1y = -math.sin(h1z), math.cos(h1z)
+    best, geo = math.inf, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for s0, s1 in ((1.0, 1.0),) if radius == 0.0 else ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)):
+        r0 = 0.0 if free0 else s0 * radius
+        r1 = 0.0 if free1 else s1 * radius
+        dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
+        dist = math.hypot(dx, dy)
+        if dist < 1e-9:
+            if abs(r1 - r0) > 1e-9:
+                continue
+            x, gamma, line = 0.0, h1z, 0.0
+        else:
+            x = (r1 - r0) / dist
+            if abs(x) > 1.0:
+                continue
+            gamma, line = math.atan2(dy, dx) - math.asin(x), dist * math.sqrt(1.0 - x * x)
+        if free0 and free1:
+            gamma = math.atan2(dy, dx)
+        sweep0 = 0.0 if free0 else s0 * _turn_one(s0 * (gamma - h0z))
+        sweep1 = 0.0 if free1 else s1 * _turn_one(s1 * (h1z - gamma))
+        length = abs(r0 * sweep0) + line + abs(r1 * sweep1)
+        if length < best:
+            best, geo = length, (r0, r1, gamma, line, sweep0, sweep1)
+    r0, r1, gamma, line, sweep0, sweep1 = geo
+    time = (_arc_time_one(airspeed, wind, abs(r0), gamma if free0 else h0z, sweep0)
+            + _line_time_one(airspeed, wind, line, gamma)
+            + _arc_time_one(airspeed, wind, abs(r1), gamma, sweep1))
+    return time, geo
+
+
 def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
              course1: float | None) -> tuple[Segment, ...]:
     """The leg from p (leaving on course0) to q (arriving on course1), as arcs and a line."""
     radius = turn_radius(drone, wind)
-    _, g = dubins(drone.airspeed, wind, radius, p.x, p.y, _course(course0), q.x, q.y, _course(course1))
-    r0, r1, gamma, line, sw0, sw1 = (float(g[k]) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1"))
+    _, (r0, r1, gamma, line, sw0, sw1) = dubins_one(drone.airspeed, wind, radius, p.x, p.y, _course(course0),
+                                                    q.x, q.y, _course(course1))
     segments: list[Segment] = []
     lx, ly = -math.sin(gamma), math.cos(gamma)
     if r0 and sw0:
@@ -444,10 +525,10 @@ def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point
 
 def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
                  course1: float | None) -> float:
-    """Flight time of :func:`leg_path` (the time :func:`dubins` gives it, without building it)."""
-    time, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), p.x, p.y, _course(course0), q.x, q.y,
-                     _course(course1))
-    return float(time)
+    """Flight time of :func:`leg_path` (the time :func:`dubins_one` gives it, without building it)."""
+    time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), p.x, p.y, _course(course0), q.x, q.y,
+                         _course(course1))
+    return time
 
 
 # ------------------------------------------------------------------------------------------------
