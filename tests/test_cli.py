@@ -81,5 +81,5 @@ def test_bench_latency_counts_one_order_per_event_that_calls_for_one():
     # 3 READY and 3 FLYING, then a SUCCESS per target (the last of each drone answered by LAND); an
     # event answered by a hold, or followed by another before the launcher heard an order, apart.
     assert figures["events"] + figures["holds"] + figures["unseen"] == 3 + 3 + 4 and figures["events"] >= 6
-    assert 0 < figures["p50_ms"] <= figures["p99_ms"] <= figures["max_ms"]
+    assert 0 <= figures["p50_ms"] <= figures["p99_ms"] <= figures["max_ms"] and figures["max_ms"] > 0
     assert "after SUCCESS" in run.stderr

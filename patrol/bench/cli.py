@@ -12,7 +12,7 @@ CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if t
 
 
 def add_bench_parser(sub) -> None:
-    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib, fidelity, sim-lag")
+    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib, fidelity, sim-lag, latency")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True
 
@@ -67,12 +67,13 @@ def add_bench_parser(sub) -> None:
 
 def _add_latency(bsub) -> None:
     p = bsub.add_parser("latency", help="event-to-order latency with 20 drones over the real Ivy bus")
-    p.add_argument("--drones", type=int, default=20)
-    p.add_argument("--targets", type=int, default=60)
+    p.add_argument("--drones", type=int, default=20, help="drones in the generated mission (default 20)")
+    p.add_argument("--targets", type=int, default=60, help="targets in the generated mission (default 60)")
     p.add_argument("--speed", type=float, default=5.0, help="simulation speed (default 5)")
-    p.add_argument("--mode", choices=("online", "offline", "reactive"), default="online")
+    p.add_argument("--mode", choices=("online", "offline", "reactive"), default="online",
+                   help="how the reactive agent decides (default online)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="missions to fly (default 0 1 2)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON (the table goes to stderr)")
     p.set_defaults(func=cmd_latency)
 
 

@@ -9,77 +9,103 @@ it. Several missions (seeds) give enough samples for a p99 that means something.
 Online, a drone the plan has nothing for yet holds (it goes on flying its last stage until a plan
 needs it or it must land): the reactive agent decided at once, but no order goes out until then.
 The journal tells those events apart; their waits are shown on their own, not counted as latency.
+
+The event comes from the environment and the order from the reactive agent, on two connections read
+by two threads of the launcher: an order may be heard a little before the event it answers. Such an
+order (heard at most ``EARLY`` before the drone's next event) counts as 0 ms, and they are counted.
 An event followed by another of the same drone before the launcher heard any order is left out and
-counted (the launcher joins the bus with the agents and may miss the very first lines).
+counted too (the launcher joins the bus with the agents and may miss the very first lines).
 """
 
 from __future__ import annotations
 
+import math
 import os
-import statistics
 import sys
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..agents.bus import free_bus
 from ..agents.protocol import EVENT, ORDER
 from ..agents.reactive.journal import Journal
+from ..stats import quantiles
 from .instances import generate
 
 CALLS_FOR_AN_ORDER = ("READY", "FLYING", "SUCCESS", "FAIL")
+EARLY = 0.05
+"""s: an order heard this little before its drone's event answers that event (it came on another connection)."""
+
+
+@dataclass
+class Answers:
+    """Pairs each event that calls for an order with the first order for its drone, as heard by one
+    listener (lines in the order and at the ``time.monotonic()`` they arrived)."""
+
+    answered: list[tuple[float, int, str, float, int]] = field(default_factory=list)
+    """(ms, drone, event, mission time, event seq)"""
+    unseen: list[tuple] = field(default_factory=list)
+    """Events followed by another of the same drone before any order was heard."""
+    early: int = 0
+    """Orders heard before the event they answer: counted at 0 ms."""
+    _waiting: dict[int, tuple[float, str, float, int]] = field(default_factory=dict)
+    _heard_first: dict[int, float] = field(default_factory=dict)
+
+    def observe(self, line: str, received: float) -> None:
+        kind = line.split()[1]
+        if kind == EVENT.name:
+            e = EVENT.parse(line)
+            if e.event not in CALLS_FOR_AN_ORDER:
+                return
+            before = self._waiting.get(e.ac_id)
+            if before is not None and before[3] == e.seq:
+                return  # the event said again: latency counts from the first time
+            if before is None and received - self._heard_first.pop(e.ac_id, -math.inf) < EARLY:
+                self.early += 1  # its order overtook it on the way here
+                self.answered.append((0.0, e.ac_id, e.event, e.time, e.seq))
+                return
+            if before is not None:  # a new event, and no order for the last one came here
+                self.unseen.append(before)
+            self._waiting[e.ac_id] = (received, e.event, e.time, e.seq)
+        elif kind == ORDER.name:
+            o = ORDER.parse(line)
+            since = self._waiting.pop(o.ac_id, None)
+            if since is None:
+                self._heard_first[o.ac_id] = received
+            else:
+                self.answered.append((1000 * (received - since[0]), o.ac_id, since[1], since[2], since[3]))
 
 
 def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str = "online",
             seeds: tuple[int, ...] = (0, 1, 2), out=sys.stdout) -> dict:
     from ..launch import launch
 
-    samples: list[tuple[float, int, str, str, float]] = []  # ms, seed, drone, event, mission time
+    samples: list[tuple[float, int, int, str, float]] = []  # ms, seed, drone, event, mission time
     holds: list[float] = []  # ms from an event answered by a hold to the drone's next order
-    unseen: list[tuple] = []  # events followed by another of the same drone before any order was heard
+    unseen = early = 0
     print(f"latency: {drones} drones, {targets} targets, mode {mode}, x{speed:g} over the real Ivy bus, "
           f"seeds {' '.join(map(str, seeds))}", file=out, flush=True)
     for seed in seeds:
-        waiting: dict[int, tuple[float, str, float, int]] = {}  # drone: its event waiting for an order
-        answered: list[tuple] = []
-
-        def observe(line: str, received: float) -> None:
-            kind = line.split()[1]
-            if kind == EVENT.name:
-                e = EVENT.parse(line)
-                if e.event in CALLS_FOR_AN_ORDER:
-                    before = waiting.get(e.ac_id)
-                    if before is not None and before[3] == e.seq:
-                        return  # the event said again: latency counts from the first time
-                    if before is not None:  # a new event, and no order for the last one came here
-                        unseen.append(before)
-                    waiting[e.ac_id] = (received, e.event, e.time, e.seq)
-            elif kind == ORDER.name:
-                o = ORDER.parse(line)
-                since = waiting.pop(o.ac_id, None)
-                if since is not None:
-                    answered.append((1000 * (received - since[0]), seed, str(o.ac_id), since[1], since[2], since[3]))
-
+        answers = Answers()
         mission = generate(f"MAV{drones}-{targets}", seed)
         with tempfile.TemporaryDirectory(prefix="patrol-latency-") as tmp:
             result = launch(mission, "scenario0", mode, speed, free_bus(), Path(tmp), out=open(os.devnull, "w"),
-                            observer=observe)
+                            observer=answers.observe)
             held = held_events(Path(tmp) / "journal.sqlite")
-        now_held = [a for a in answered if (int(a[2]), a[5]) in held]
+        now_held = [a for a in answers.answered if (a[1], a[4]) in held]
         holds += [a[0] for a in now_held]
-        samples += [a[:5] for a in answered if (int(a[2]), a[5]) not in held]
+        samples += [(a[0], seed, *a[1:4]) for a in answers.answered if (a[1], a[4]) not in held]
+        unseen, early = unseen + len(answers.unseen), early + answers.early
         print(f"  seed {seed}: {'finished' if result.finished else 'NOT finished'}, "
-              f"{len(answered) - len(now_held)} orders, {len(now_held)} holds", file=out, flush=True)
+              f"{len(answers.answered) - len(now_held)} orders, {len(now_held)} holds", file=out, flush=True)
     if not samples:
         raise RuntimeError("no event called for an order: the patrol did not fly")
     ms = sorted(s[0] for s in samples)
-
-    def pct(p: float) -> float:
-        return ms[min(len(ms) - 1, int(round(p / 100 * (len(ms) - 1))))]
-
-    figures = {"events": len(ms), "p50_ms": pct(50), "p90_ms": pct(90), "p99_ms": pct(99), "max_ms": ms[-1],
-               "mean_ms": statistics.mean(ms), "holds": len(holds), "unseen": len(unseen)}
-    print(f"  {len(ms)} orders; p50 {pct(50):.1f} ms, p90 {pct(90):.1f} ms, p99 {pct(99):.1f} ms, "
-          f"max {ms[-1]:.1f} ms (target p99 <= 50 ms: {'yes' if pct(99) <= 50 else 'NO'})", file=out)
+    q = quantiles(ms)
+    figures = {"events": q["n"], "p50_ms": q["p50"], "p90_ms": q["p90"], "p99_ms": q["p99"], "max_ms": q["max"],
+               "mean_ms": q["mean"], "holds": len(holds), "early": early, "unseen": unseen}
+    print(f"  {q['n']} orders; p50 {q['p50']:.1f} ms, p90 {q['p90']:.1f} ms, p99 {q['p99']:.1f} ms, "
+          f"max {q['max']:.1f} ms (target p99 <= 50 ms: {'yes' if q['p99'] <= 50 else 'NO'})", file=out)
     edges = [1, 2, 5, 10, 20, 50, 100, 200, 500, float("inf")]
     low = 0.0
     for edge in edges:
@@ -88,14 +114,18 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
         print(f"  {label:>12}  {n:5d}  {'#' * min(60, n)}", file=out)
         low = edge
     for event in CALLS_FOR_AN_ORDER:
-        of = sorted(s[0] for s in samples if s[3] == event)
-        if of:
-            print(f"  after {event:<8} n={len(of):<4} p50 {of[len(of) // 2]:6.1f} ms  max {of[-1]:6.1f} ms", file=out)
+        of = quantiles(s[0] for s in samples if s[3] == event)
+        if of["n"]:
+            print(f"  after {event:<8} n={of['n']:<4} p50 {of['p50']:6.1f} ms  p99 {of['p99']:6.1f} ms  "
+                  f"max {of['max']:6.1f} ms", file=out)
     if holds:
         print(f"  {len(holds)} event(s) answered by a hold (no order until a plan needs the drone): "
               f"{min(holds) / 1000:.1f}-{max(holds) / 1000:.1f} s to the next order", file=out)
+    if early:
+        print(f"  {early} order(s) heard before the event they answer (the two come on different connections): "
+              "counted as 0 ms", file=out)
     if unseen:
-        print(f"  {len(unseen)} event(s) followed by another of the same drone before the launcher heard an "
+        print(f"  {unseen} event(s) followed by another of the same drone before the launcher heard an "
               "order (an order sent before it was connected, or a holding drone reporting again): left out",
               file=out)
     print("  slowest: " + "; ".join(f"{s[0]:.0f} ms after {s[3]} of drone {s[2]} at {s[4]:.0f} s (seed {s[1]})"

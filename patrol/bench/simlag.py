@@ -36,7 +36,8 @@ def listen(bus: str, n: int, seconds: float, speed: float) -> dict:
     """The listener agent: orders every aircraft over the bus, counts and times what it receives."""
     from ..agents.environment.orders import commands
     from ..agents.flightplan import read_flight_plan
-    from ..sim.shell import AGENT_NAME, quantiles
+    from ..sim.shell import AGENT_NAME
+    from ..stats import quantiles
     from ..sim.simulator import EPOCH
 
     mission = fleet(n)

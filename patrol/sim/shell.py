@@ -15,6 +15,7 @@ from typing import Callable
 
 from ..agents import protocol as P
 from ..agents.bus import IvyBus
+from ..stats import quantiles
 from .simulator import Simulator
 
 AGENT_NAME = "Paparazzi server"
@@ -37,18 +38,6 @@ class Lag:
 
     def summary(self) -> dict:
         return quantiles(self.samples)
-
-
-def quantiles(values: list[float]) -> dict:
-    """n, mean, p50, p95, p99 and max of ``values``."""
-    if not values:
-        return {"n": 0}
-    s = sorted(values)
-
-    def q(p: float) -> float:
-        return s[min(len(s) - 1, int(p * len(s)))]
-
-    return {"n": len(s), "mean": sum(s) / len(s), "p50": q(0.5), "p95": q(0.95), "p99": q(0.99), "max": s[-1]}
 
 
 def status_line(sim: Simulator) -> str:
