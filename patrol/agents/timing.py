@@ -600,6 +600,54 @@ class TimeTable:
 
 def time_table(problem) -> TimeTable:
     """Compute TIME_{k,i,j} for every drone of ``problem`` over its pending targets."""
+    ends = task_ends(problem)
+    mission, wind = problem.mission, problem.wind
+    m, n = len(problem.drones), len(problem.pending)
+    arc = np.empty((m, n, n))
+    shared: dict[tuple[float, float], np.ndarray] = {}
+    for k, state in enumerate(problem.drones):
+        drone = mission.drone(state.id)
+        key = (drone.airspeed, drone.max_bank)
+        if key not in shared:
+            legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ends.exit_x[:, None],
+                             ends.exit_y[:, None], ends.exit_course[:, None], ends.entry_x[None, :],
+                             ends.entry_y[None, :], ends.entry_course[None, :])
+            between = legs + ends.durations[k][None, :]
+            np.fill_diagonal(between, np.inf)
+            shared[key] = between
+        arc[k] = shared[key]
+    return TimeTable(
+        drone_ids=tuple(d.id for d in problem.drones),
+        target_ids=tuple(problem.pending),
+        start=ends.start, arc=arc, land=ends.land, empty=ends.empty,
+        endurance=np.array([d.endurance for d in problem.drones], float),
+        balls=np.array([d.balls for d in problem.drones], int),
+        allowed=ends.allowed, is_drop=ends.is_drop,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class TaskEnds:
+    """What a time table holds apart from the legs between targets: each drone's time to its first
+    target and from its last one home (the reactive rule needs only these, for one drone)."""
+
+    entry_x: np.ndarray
+    entry_y: np.ndarray
+    entry_course: np.ndarray
+    exit_x: np.ndarray
+    exit_y: np.ndarray
+    exit_course: np.ndarray
+    durations: np.ndarray
+    """(M, N) each target's task duration for each drone."""
+    start: np.ndarray
+    land: np.ndarray
+    empty: np.ndarray
+    allowed: np.ndarray
+    is_drop: np.ndarray
+
+
+def task_ends(problem) -> TaskEnds:
+    """:class:`TaskEnds` of every drone of ``problem`` over its pending targets (see :class:`TimeTable`)."""
     mission, wind = problem.mission, problem.wind
     targets = [mission.target(t) for t in problem.pending]
     paths = [task_path(t, wind) for t in targets]
@@ -608,44 +656,28 @@ def time_table(problem) -> TimeTable:
     eh = np.array([_course(p.entry_course) for p in paths])
     xx = np.array([p.exit.x for p in paths]); xy = np.array([p.exit.y for p in paths])
     xh = np.array([_course(p.exit_course) for p in paths])
-    start = np.empty((m, n)); arc = np.empty((m, n, n)); land = np.empty((m, n)); empty = np.empty(m)
+    start = np.empty((m, n)); land = np.empty((m, n)); empty = np.empty(m); durations = np.empty((m, n))
     allowed = np.zeros((m, n), bool)
     is_drop = np.array([t.kind is Kind.DROP for t in targets], bool)
     needs_camera = np.array([t.kind.needs_camera for t in targets], bool)
-    shared: dict[tuple[float, float], tuple[float, np.ndarray, np.ndarray]] = {}
     for k, state in enumerate(problem.drones):
         drone = mission.drone(state.id)
         va = drone.airspeed
-        key = (va, drone.max_bank)
-        if key not in shared:
-            radius = turn_radius(drone, wind)
-            durations = np.array([p.duration(va, wind) for p in paths])
-            legs, _ = dubins(va, wind, radius, xx[:, None], xy[:, None], xh[:, None],
-                             ex[None, :], ey[None, :], eh[None, :])
-            between = legs + durations[None, :]
-            np.fill_diagonal(between, np.inf)
-            shared[key] = radius, durations, between
-        radius, durations, arc[k] = shared[key]
+        radius = turn_radius(drone, wind)
+        durations[k] = [p.duration(va, wind) for p in paths]
         lp = landing_path(mission, drone, wind)
         landing = lp.duration(va, wind)
         lh = _course(lp.entry_course)
         land[k] = dubins(va, wind, radius, xx, xy, xh, lp.entry.x, lp.entry.y, lh)[0] + landing
         if state.airborne:
             origin, course, head = state.position, _course(state.course), state.ready_in
-            empty[k] = head + float(dubins(va, wind, radius, origin.x, origin.y, course,
-                                           lp.entry.x, lp.entry.y, lh)[0]) + landing
+            empty[k] = head + dubins_one(va, wind, radius, origin.x, origin.y, course, lp.entry.x, lp.entry.y,
+                                         lh)[0] + landing
         else:
             tp = takeoff_path(mission, drone, wind)
             origin, course = tp.exit, _course(tp.exit_course)
             head = state.ready_in + tp.duration(va, wind)
             empty[k] = 0.0
-        start[k] = head + dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0] + durations
+        start[k] = head + dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0] + durations[k]
         allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
-    return TimeTable(
-        drone_ids=tuple(d.id for d in problem.drones),
-        target_ids=tuple(problem.pending),
-        start=start, arc=arc, land=land, empty=empty,
-        endurance=np.array([d.endurance for d in problem.drones], float),
-        balls=np.array([d.balls for d in problem.drones], int),
-        allowed=allowed, is_drop=is_drop,
-    )
+    return TaskEnds(ex, ey, eh, xx, xy, xh, durations, start, land, empty, allowed, is_drop)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..mission import Mission, Wind
 from ..problem import DroneState, Problem
-from ..timing import time_table
+from ..timing import task_ends
 
 
 def soonest_target(mission: Mission, wind: Wind, drone: DroneState, pending) -> str | None:
@@ -19,9 +19,9 @@ def soonest_target(mission: Mission, wind: Wind, drone: DroneState, pending) -> 
     pending = sorted(pending)
     if not pending:
         return None
-    table = time_table(Problem(mission, (drone,), tuple(pending), wind))
-    finish = table.start[0]
-    ok = table.allowed[0] & (finish + table.land[0] <= drone.endurance + 1e-9)
+    ends = task_ends(Problem(mission, (drone,), tuple(pending), wind))
+    finish = ends.start[0]
+    ok = ends.allowed[0] & (finish + ends.land[0] <= drone.endurance + 1e-9)
     if not ok.any():
         return None
     return pending[int(np.argmin(np.where(ok, finish, np.inf)))]
