@@ -25,6 +25,7 @@ from .sim.shell import AGENT_NAME as SERVER
 AGENTS = ("deliberative", "reactive", "environment", "sim")
 """Started in this order: the listeners first, the simulator (which starts the clock) last."""
 PLANNER_NICENESS = 10
+IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
 
 
 def _background() -> None:
@@ -33,7 +34,6 @@ def _background() -> None:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):
         os.nice(PLANNER_NICENESS)
-IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
 
 
 class LaunchError(RuntimeError):

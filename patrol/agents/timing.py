@@ -144,7 +144,7 @@ class Arc:
         return _arc_time_one(airspeed, wind, self.radius, self.start_angle + side * math.pi / 2, self.sweep)
 
 
-def arc_times(airspeed: float, wind: Wind, radius, course, sweep):
+def _arc_times(airspeed: float, wind: Wind, radius, course, sweep):
     """Time(s) along arcs of ``radius`` starting on ``course`` and turning by ``sweep`` (rad, > 0 left)."""
     nodes, weights = _gauss(QUADRATURE)
     course, sweep, radius = np.asarray(course, float), np.asarray(sweep, float), np.asarray(radius, float)
@@ -442,13 +442,13 @@ def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
                      ("sweep1", sweep1)):
             geo[k] = np.where(better, v, geo[k])
     start = np.where(free0, geo["gamma"], h0z)
-    time = (arc_times(airspeed, wind, np.abs(geo["r0"]), start, geo["sweep0"])
-            + leg_course_time(airspeed, wind, geo["line"], geo["gamma"])
-            + arc_times(airspeed, wind, np.abs(geo["r1"]), geo["gamma"], geo["sweep1"]))
+    time = (_arc_times(airspeed, wind, np.abs(geo["r0"]), start, geo["sweep0"])
+            + _line_times(airspeed, wind, geo["line"], geo["gamma"])
+            + _arc_times(airspeed, wind, np.abs(geo["r1"]), geo["gamma"], geo["sweep1"]))
     return time, geo
 
 
-def leg_course_time(airspeed: float, wind: Wind, length, course):
+def _line_times(airspeed: float, wind: Wind, length, course):
     """Time(s) of straight lines of ``length`` flown on ``course``."""
     gs = ground_speed(airspeed, wind, np.cos(course), np.sin(course))
     with np.errstate(divide="ignore", invalid="ignore"):

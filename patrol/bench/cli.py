@@ -134,8 +134,8 @@ def cmd_scale(args) -> int:
     from .scale import scale_instances, versus
 
     out = sys.stderr if args.json else sys.stdout
-    return _report(versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out,
-                                cache=args.ortools_cache), args.json)
+    figures = versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out, cache=args.ortools_cache)
+    return _report(figures, args.json)
 
 
 def cmd_mtsplib(args) -> int:

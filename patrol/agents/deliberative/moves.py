@@ -3,8 +3,9 @@
 A min-max plan is decided on its critical route, the drone that lands last: :meth:`Plans.descend`
 moves strings of its targets into the other routes, swaps its targets with theirs, exchanges its
 tail with theirs and moves strings within it, taking the best move on the objective among those
-that bring it below its time without raising another route to that time, until there is none. Every move's new route times come from
-prefix sums along the routes, so one numpy expression prices a move at every position.
+that bring it below its time without raising another route to that time, until there is none.
+Every move's new route times come from prefix sums along the routes, so one numpy expression prices
+a move at every position.
 """
 
 from __future__ import annotations
@@ -274,7 +275,8 @@ class Plans:
         y, yp, yn, d = view.t, view.tp, view.tn, view.t_drone
         if len(y) == 0:
             return None
-        new_a = (self.costs[a] - mat[xp, x] - mat[x, xn])[:, None] + mat[xp[:, None], y[None, :]] + mat[y[None, :], xn[:, None]]
+        new_a = ((self.costs[a] - mat[xp, x] - mat[x, xn])[:, None] + mat[xp[:, None], y[None, :]]
+                 + mat[y[None, :], xn[:, None]])
         nd = self.nodes
         new_b = ((self.costs[d] - nd[d, yp, y] - nd[d, y, yn])[None, :] + nd[d[None, :], yp[None, :], x[:, None]]
                  + nd[d[None, :], x[:, None], yn[None, :]])

@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 from ..mission import Kind, Mission, Point, Wind
 from ..problem import DroneState
-from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage, decode_routes,
-                        encode_drones, encode_list)
+from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage,
+                        decode_routes, encode_drones, encode_list)
 from ..timing import landing_path, leg_duration, takeoff_path, task_path
 from .decision import soonest_target
 
@@ -136,7 +136,7 @@ class Reactive:
     def joined(self, agent: str, now: float) -> list[str]:
         """A deliberative agent that joins late (or again, after a restart) gets the open request: the
         patrol never waits for it, and it has missed what was asked before it came."""
-        if agent == DELIBERATIVE and self.asked is not None and self._request is not None:
+        if agent == DELIBERATIVE and self._request is not None:
             return [self._request]
         return []
 

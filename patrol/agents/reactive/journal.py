@@ -2,10 +2,10 @@
 
 Each event, plan or state is written together with what the agent decided on it (one transaction),
 before any of that is sent: an agent stopped in between has acted on nothing, and the line comes
-again (the environment repeats events until an order answers them, states come every second). The agent's logic is deterministic, so a reactive agent restarted mid-mission
-replays what it took in and is exactly where it was: the same pendings, the same targets under way,
-no target lost and none done twice. Lines it had decided but not yet sent when it stopped are sent
-on resume. The moments the agent settled (took in a burst of lines and asked for a plan) are
+again (the environment repeats events until an order answers them, states come every second).
+The agent's logic is deterministic, so a reactive agent restarted mid-mission replays what it took
+in and is exactly where it was: the same pendings, the same targets under way, no target lost and
+none done twice. Lines it had decided but not yet sent when it stopped are sent on resume. The moments the agent settled (took in a burst of lines and asked for a plan) are
 inputs too: each is written as a ``SETTLE`` line.
 """
 
