@@ -232,3 +232,11 @@ def test_a_leg_already_on_course_makes_no_loop(qx):
     many, _ = dubins(14.0, Wind(), 25.0, 0.0, 0.0, math.nan, qx, 0.0, 0.0)
     assert one == pytest.approx(qx / 14.0)
     assert float(many) == pytest.approx(qx / 14.0)
+
+
+def test_mirror_image_words_tie_the_same_way_in_both_versions():
+    """Left-left and right-right are equally long here: both versions take the same one."""
+    one, geo = dubins_one(14.0, Wind(), 60.0, 14.0, 14.0, 0.0, -0.5, 0.0, 0.0)
+    many, g = dubins(14.0, Wind(), 60.0, 14.0, 14.0, 0.0, -0.5, 0.0, 0.0)
+    assert one == pytest.approx(float(many))
+    assert geo == pytest.approx(tuple(float(g[k]) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")))

@@ -390,6 +390,9 @@ def _left(h):
 
 TURN_SLACK = 1e-9
 """rad: a turn this little short of a whole circle is none (the course came back a rounding off)."""
+WORD_TIE = 1e-9
+"""m: words this close in length are a tie, and the first one tried wins (mirror-image legs are
+exact ties: rounding must not pick one in one version and the other in the other)."""
 
 
 def _turn(angle):
@@ -436,7 +439,7 @@ def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
         sweep0 = np.where(free0, 0.0, s0 * _turn(s0 * (gamma - h0z)))
         sweep1 = np.where(free1, 0.0, s1 * _turn(s1 * (np.where(free1, gamma, h1z) - gamma)))
         length = np.where(ok, np.abs(r0 * sweep0) + line + np.abs(r1 * sweep1), np.inf)
-        better = length < best
+        better = length < best - WORD_TIE
         best = np.where(better, length, best)
         for k, v in (("r0", r0), ("r1", r1), ("gamma", gamma), ("line", line), ("sweep0", sweep0),
                      ("sweep1", sweep1)):
@@ -488,7 +491,7 @@ def dubins_one(airspeed: float, wind: Wind, radius: float, px: float, py: float,
         sweep0 = 0.0 if free0 else s0 * _turn_one(s0 * (gamma - h0z))
         sweep1 = 0.0 if free1 else s1 * _turn_one(s1 * (h1z - gamma))
         length = abs(r0 * sweep0) + line + abs(r1 * sweep1)
-        if length < best:
+        if length < best - WORD_TIE:
             best, geo = length, (r0, r1, gamma, line, sweep0, sweep1)
     r0, r1, gamma, line, sweep0, sweep1 = geo
     time = (_arc_time_one(airspeed, wind, abs(r0), gamma if free0 else h0z, sweep0)
