@@ -534,6 +534,11 @@ def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: P
     return time
 
 
+
+def finish_time(drone: Drone, wind: Wind, here: Point, course: float | None, path: TaskPath) -> float:
+    """Time to finish a task (or the landing) from here: the leg to its entry, then the task itself."""
+    return leg_duration(drone, wind, here, course, path.entry, path.entry_course) + path.duration(drone.airspeed, wind)
+
 # ------------------------------------------------------------------------------------------------
 # The whole TIME_{k,i,j} of a problem, as arrays for the solvers.
 
