@@ -1,0 +1,227 @@
+"""Legs: ground speed in wind, the time along straight lines and arcs, and turn-straight-turn legs.
+
+Each computation comes twice, side by side: for arrays (the time tables, the simulator) and for plain
+floats (the agents time one leg or one task at a time, and numpy spends ten times longer on a 0-d
+array than plain floats do). The two compute the same, to rounding; a property test holds them equal.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ..mission import Drone, Point, Wind
+
+QUADRATURE = 16
+"""Gauss-Legendre nodes per arc: the time along an arc in wind is an integral of 1 / ground speed."""
+TURN_SLACK = 1e-9
+"""rad: a turn this little short of a whole circle is none (the course came back a rounding off)."""
+WORD_TIE = 1e-9
+"""m: words this close in length are a tie, and the first one tried wins (mirror-image legs are
+exact ties: rounding must not pick one in one version and the other in the other)."""
+
+
+@lru_cache(maxsize=64)
+def _gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(n)
+
+
+@lru_cache(maxsize=8)
+def _gauss_lists(n: int) -> tuple[list[float], list[float]]:
+    nodes, weights = _gauss(n)
+    return nodes.tolist(), weights.tolist()
+
+
+# ------------------------------------------------------------------------------------------------
+# Ground speed, and the time along a line and along an arc: arrays, then single values.
+
+
+def ground_speed(airspeed: float, wind: Wind, ux, uy):
+    """Ground speed along unit direction(s) u: ``w.u + sqrt(va^2 - (w x u)^2)``; 0 where not flyable."""
+    ux, uy = np.asarray(ux, float), np.asarray(uy, float)
+    along = wind.east * ux + wind.north * uy
+    cross = wind.east * uy - wind.north * ux
+    disc = airspeed * airspeed - cross * cross
+    gs = along + np.sqrt(np.maximum(disc, 0.0))
+    return np.where((disc > 0.0) & (gs > 0.0), gs, 0.0)
+
+
+def ground_speed_one(airspeed: float, wind: Wind, ux: float, uy: float) -> float:
+    """:func:`ground_speed` along one direction."""
+    along = wind.east * ux + wind.north * uy
+    cross = wind.east * uy - wind.north * ux
+    disc = airspeed * airspeed - cross * cross
+    gs = along + math.sqrt(max(disc, 0.0))
+    return gs if disc > 0.0 and gs > 0.0 else 0.0
+
+
+def line_times(airspeed: float, wind: Wind, length, course):
+    """Time(s) of straight lines of ``length`` flown on ``course``."""
+    gs = ground_speed(airspeed, wind, np.cos(course), np.sin(course))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(gs > 0, length / np.where(gs > 0, gs, 1.0), np.inf)
+    return np.where(np.asarray(length) > 0, t, 0.0)
+
+
+def line_time_one(airspeed: float, wind: Wind, length: float, course: float) -> float:
+    """:func:`line_times` for one line."""
+    if not length > 0:
+        return 0.0
+    gs = ground_speed_one(airspeed, wind, math.cos(course), math.sin(course))
+    return length / gs if gs > 0 else math.inf
+
+
+def arc_times(airspeed: float, wind: Wind, radius, course, sweep):
+    """Time(s) along arcs of ``radius`` starting on ``course`` and turning by ``sweep`` (rad, > 0 left)."""
+    nodes, weights = _gauss(QUADRATURE)
+    course, sweep, radius = np.asarray(course, float), np.asarray(sweep, float), np.asarray(radius, float)
+    psi = course[..., None] + sweep[..., None] * (nodes + 1.0) / 2.0
+    gs = ground_speed(airspeed, wind, np.cos(psi), np.sin(psi))
+    with np.errstate(divide="ignore"):
+        inv = np.where(gs > 0, 1.0 / np.where(gs > 0, gs, 1.0), np.inf)
+    total = np.abs(sweep) * radius / 2.0 * np.sum(weights * inv, axis=-1)
+    return np.where((np.abs(sweep) * radius) > 0, total, 0.0)
+
+
+def arc_time_one(airspeed: float, wind: Wind, radius: float, course: float, sweep: float) -> float:
+    """:func:`arc_times` for one arc."""
+    length = abs(sweep) * radius
+    if not length > 0:
+        return 0.0
+    nodes, weights = _gauss_lists(QUADRATURE)
+    total = 0.0
+    for x, w in zip(nodes, weights):
+        psi = course + sweep * (x + 1.0) / 2.0
+        gs = ground_speed_one(airspeed, wind, math.cos(psi), math.sin(psi))
+        if gs <= 0:
+            return math.inf
+        total += w / gs
+    return length / 2.0 * total
+
+
+def leg_time(airspeed: float, wind: Wind, p: Point, q: Point) -> float:
+    """Flight time of the straight leg p -> q; inf where not flyable."""
+    dx, dy = q.x - p.x, q.y - p.y
+    return line_time_one(airspeed, wind, math.hypot(dx, dy), math.atan2(dy, dx))
+
+
+# ------------------------------------------------------------------------------------------------
+# Legs: turn, straight, turn (CSC Dubins paths in wind): arrays, then single values.
+
+
+def _left(h):
+    return -np.sin(h), np.cos(h)
+
+
+def _turn(angle):
+    """The turn (rad, in [0, 2 pi)) that changes the course by ``angle`` the way the word turns."""
+    turn = np.mod(angle, 2.0 * math.pi)
+    return np.where(turn > 2.0 * math.pi - TURN_SLACK, 0.0, turn)
+
+
+def _turn_one(angle: float) -> float:
+    turn = angle % (2.0 * math.pi)
+    return 0.0 if turn > 2.0 * math.pi - TURN_SLACK else turn
+
+
+def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
+    """Shortest turn-straight-turn path from (p, course h0) to (q, course h1) and its time in wind,
+    broadcasting arrays.
+
+    A course that is NaN is free: no turn at that end. Returns (time, geometry) where geometry holds
+    the signed radii ``r0``, ``r1`` (> 0: a left turn), the straight course ``gamma``, its length
+    ``line`` and the two turns ``sweep0``, ``sweep1`` (rad).
+    """
+    px, py, h0, qx, qy, h1 = np.broadcast_arrays(*(np.asarray(a, float) for a in (px, py, h0, qx, qy, h1)))
+    free0, free1 = np.isnan(h0), np.isnan(h1)
+    h0z, h1z = np.where(free0, 0.0, h0), np.where(free1, 0.0, h1)
+    l0x, l0y = _left(h0z)
+    l1x, l1y = _left(h1z)
+    best = np.full(px.shape, np.inf)
+    geo = {k: np.zeros(px.shape) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")}
+    words = [(1.0, 1.0)] if radius == 0.0 else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)]
+    for s0, s1 in words:
+        r0 = np.where(free0, 0.0, s0 * radius)
+        r1 = np.where(free1, 0.0, s1 * radius)
+        dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
+        dist = np.hypot(dx, dy)
+        beta = np.arctan2(dy, dx)
+        same = dist < 1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = np.where(same, 0.0, (r1 - r0) / np.where(same, 1.0, dist))
+        ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9))
+        xc = np.clip(x, -1.0, 1.0)
+        gamma = np.where(same, h1z, beta - np.arcsin(xc))
+        gamma = np.where(free0 & free1, beta, gamma)
+        line = np.where(same, 0.0, dist * np.sqrt(1.0 - xc * xc))
+        sweep0 = np.where(free0, 0.0, s0 * _turn(s0 * (gamma - h0z)))
+        sweep1 = np.where(free1, 0.0, s1 * _turn(s1 * (np.where(free1, gamma, h1z) - gamma)))
+        length = np.where(ok, np.abs(r0 * sweep0) + line + np.abs(r1 * sweep1), np.inf)
+        better = length < best - WORD_TIE
+        best = np.where(better, length, best)
+        for k, v in (("r0", r0), ("r1", r1), ("gamma", gamma), ("line", line), ("sweep0", sweep0),
+                     ("sweep1", sweep1)):
+            geo[k] = np.where(better, v, geo[k])
+    start = np.where(free0, geo["gamma"], h0z)
+    time = (arc_times(airspeed, wind, np.abs(geo["r0"]), start, geo["sweep0"])
+            + line_times(airspeed, wind, geo["line"], geo["gamma"])
+            + arc_times(airspeed, wind, np.abs(geo["r1"]), geo["gamma"], geo["sweep1"]))
+    return time, geo
+
+
+def dubins_one(airspeed: float, wind: Wind, radius: float, px: float, py: float, h0: float, qx: float, qy: float,
+               h1: float) -> tuple[float, tuple[float, float, float, float, float, float]]:
+    """:func:`dubins` for a single leg, in plain floats (the agents time one leg per order).
+    Returns (time, (r0, r1, gamma, line, sweep0, sweep1)); the two agree to rounding."""
+    free0, free1 = math.isnan(h0), math.isnan(h1)
+    h0z, h1z = (0.0 if free0 else h0), (0.0 if free1 else h1)
+    l0x, l0y = -math.sin(h0z), math.cos(h0z)
+    l1x, l1y = -math.sin(h1z), math.cos(h1z)
+    best, geo = math.inf, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for s0, s1 in ((1.0, 1.0),) if radius == 0.0 else ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)):
+        r0 = 0.0 if free0 else s0 * radius
+        r1 = 0.0 if free1 else s1 * radius
+        dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
+        dist = math.hypot(dx, dy)
+        if dist < 1e-9:
+            if abs(r1 - r0) > 1e-9:
+                continue
+            x, gamma, line = 0.0, h1z, 0.0
+        else:
+            x = (r1 - r0) / dist
+            if abs(x) > 1.0:
+                continue
+            gamma, line = math.atan2(dy, dx) - math.asin(x), dist * math.sqrt(1.0 - x * x)
+        if free0 and free1:
+            gamma = math.atan2(dy, dx)
+        sweep0 = 0.0 if free0 else s0 * _turn_one(s0 * (gamma - h0z))
+        sweep1 = 0.0 if free1 else s1 * _turn_one(s1 * (h1z - gamma))
+        length = abs(r0 * sweep0) + line + abs(r1 * sweep1)
+        if length < best - WORD_TIE:
+            best, geo = length, (r0, r1, gamma, line, sweep0, sweep1)
+    r0, r1, gamma, line, sweep0, sweep1 = geo
+    time = (arc_time_one(airspeed, wind, abs(r0), gamma if free0 else h0z, sweep0)
+            + line_time_one(airspeed, wind, line, gamma)
+            + arc_time_one(airspeed, wind, abs(r1), gamma, sweep1))
+    return time, geo
+
+
+def dubins_course(course: float | None) -> float:
+    """A course as :func:`dubins` takes it: NaN for a free one (None)."""
+    return math.nan if course is None else course
+
+
+def turn_radius(drone: Drone, wind: Wind) -> float:
+    """The radius of every turn of a leg (see :meth:`Drone.turn_radius`)."""
+    return drone.turn_radius(wind)
+
+
+def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
+                 course1: float | None) -> float:
+    """Flight time of the leg from p (leaving on course0) to q (arriving on course1): the time
+    :func:`dubins_one` gives the path :func:`~patrol.agents.timing.paths.leg_path` builds."""
+    time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course0), q.x, q.y,
+                         dubins_course(course1))
+    return time

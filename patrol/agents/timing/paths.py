@@ -1,0 +1,313 @@
+"""Paths: the ground tracks a drone flies, as straight lines and circular arcs held at constant airspeed.
+
+A task's path (the figure-eight, the drop approach, the survey lawnmower), the take-off's climb, the
+landing's glide, and the turn-straight-turn leg between two of them; each knows its duration in wind
+(:mod:`.legs` integrates the time along it). The simulator flies these very segments.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
+from .legs import arc_time_one, dubins_course, dubins_one, ground_speed_one, leg_time, turn_radius
+
+DROP_APPROACH = 120.0
+"""Straight approach into the wind before the release point, m."""
+DROP_CLIMBOUT = 40.0
+"""Straight climb-out after the release point, m."""
+SWEEP_SLACK = 0.05
+"""m: a rectangle this little wider than whole sweeps needs no extra sweep (corners that went
+through degrees on the bus come back a few millimetres off)."""
+
+
+@dataclass(frozen=True)
+class Line:
+    start: Point
+    end: Point
+
+    @property
+    def length(self) -> float:
+        return math.hypot(self.end.x - self.start.x, self.end.y - self.start.y)
+
+    def duration(self, airspeed: float, wind: Wind) -> float:
+        return leg_time(airspeed, wind, self.start, self.end)
+
+
+@dataclass(frozen=True)
+class Arc:
+    """An arc of circle; angles in radians counter-clockwise from east, ``sweep`` > 0 counter-clockwise."""
+
+    center: Point
+    radius: float
+    start_angle: float
+    sweep: float
+
+    @property
+    def length(self) -> float:
+        return abs(self.sweep) * self.radius
+
+    def point(self, angle: float) -> Point:
+        return Point(self.center.x + self.radius * math.cos(angle), self.center.y + self.radius * math.sin(angle))
+
+    @property
+    def start(self) -> Point:
+        return self.point(self.start_angle)
+
+    @property
+    def end(self) -> Point:
+        return self.point(self.start_angle + self.sweep)
+
+    def duration(self, airspeed: float, wind: Wind) -> float:
+        """Integral of ds / ground speed along the arc."""
+        side = math.copysign(1.0, self.sweep)
+        # Course along a counter-clockwise arc is angle + 90 deg; clockwise, angle - 90 deg.
+        return arc_time_one(airspeed, wind, self.radius, self.start_angle + side * math.pi / 2, self.sweep)
+
+
+Segment = Line | Arc
+
+
+@dataclass(frozen=True)
+class TaskPath:
+    """Where a task starts and ends, and what is flown in between.
+
+    ``fixed`` is an explicit duration (a point task: entry = exit, no geometry, no course).
+    """
+
+    entry: Point
+    exit: Point
+    segments: tuple[Segment, ...] = ()
+    fixed: float | None = None
+    entry_course: float | None = None
+    """Course (rad, counter-clockwise from east) the task must be entered on; None: any."""
+    exit_course: float | None = None
+
+    def duration(self, airspeed: float, wind: Wind) -> float:
+        if self.fixed is not None:
+            return self.fixed
+        return _path_duration(self.segments, airspeed, wind)
+
+
+@lru_cache(maxsize=8192)
+def _path_duration(segments: tuple, airspeed: float, wind: Wind) -> float:
+    """Agents ask for the same task's duration at every decision: computed once."""
+    return sum(s.duration(airspeed, wind) for s in segments)
+
+
+def _unit(dx: float, dy: float) -> tuple[float, float]:
+    n = math.hypot(dx, dy)
+    return (dx / n, dy / n) if n > 0 else (0.0, 1.0)
+
+
+def into_wind(wind: Wind) -> tuple[float, float]:
+    """Unit direction facing the wind (where the air comes from); north when there is no wind."""
+    if wind.speed < 1e-9:
+        return 0.0, 1.0
+    return _unit(-wind.east, -wind.north)
+
+
+def eight_axis(wind: Wind) -> tuple[float, float]:
+    """Direction from an eight's crossing point to its first loop: along the wind, east without wind."""
+    if wind.speed < 1e-9:
+        return 1.0, 0.0
+    return _unit(wind.east, wind.north)
+
+
+@dataclass(frozen=True)
+class Eight:
+    """A figure-eight as Paparazzi's ``eight`` places it: two loops of ``radius`` whose centres lie
+    2 radius either side of the crossing point ``center`` (where ``turn_around`` is moved to), joined by
+    the two lines tangent to both loops through the crossing point."""
+
+    center: Point
+    radius: float
+    axis: tuple[float, float]
+
+    @property
+    def turn_around(self) -> Point:
+        """The first loop's centre (Paparazzi's ``turn_around`` waypoint)."""
+        ax, ay = self.axis
+        return Point(self.center.x + 2 * self.radius * ax, self.center.y + 2 * self.radius * ay)
+
+    @property
+    def other_loop(self) -> Point:
+        ax, ay = self.axis
+        return Point(self.center.x - 2 * self.radius * ax, self.center.y - 2 * self.radius * ay)
+
+    def path(self) -> tuple[Segment, ...]:
+        """One whole figure, from the crossing point back to it with the same heading."""
+        r, (ax, ay) = self.radius, self.axis
+        d = 2.0 * r
+        alpha = math.asin(r / d)
+        tangent = math.sqrt(d * d - r * r)
+        theta = math.atan2(ay, ax)
+        c1, c2 = self.turn_around, self.other_loop
+        t = self.center
+
+        def at(angle: float, dist: float) -> Point:
+            return Point(t.x + dist * math.cos(angle), t.y + dist * math.sin(angle))
+
+        p_in, p_out = at(theta + alpha, tangent), at(theta - alpha, tangent)
+        q_in, q_out = at(theta + math.pi - alpha, tangent), at(theta + math.pi + alpha, tangent)
+        sweep = math.pi + 2 * alpha
+        # Heading theta+alpha, c1 lies on the right: clockwise round c1, then anticlockwise round c2.
+        a1 = math.atan2(p_in.y - c1.y, p_in.x - c1.x)
+        a2 = math.atan2(q_in.y - c2.y, q_in.x - c2.x)
+        return (
+            Line(t, p_in),
+            Arc(c1, r, a1, -sweep),
+            Line(p_out, q_in),
+            Arc(c2, r, a2, sweep),
+            Line(q_out, t),
+        )
+
+
+def eight_of(target: Target, wind: Wind) -> Eight:
+    return Eight(target.center, target.radius or EIGHT_RADIUS, eight_axis(wind))
+
+
+@dataclass(frozen=True)
+class Drop:
+    """A paint-ball drop: a straight approach into the wind through the release point, then a climb-out."""
+
+    target: Point
+    direction: tuple[float, float]
+    approach: float = DROP_APPROACH
+    climbout: float = DROP_CLIMBOUT
+
+    @property
+    def start(self) -> Point:
+        ux, uy = self.direction
+        return Point(self.target.x - self.approach * ux, self.target.y - self.approach * uy)
+
+    @property
+    def end(self) -> Point:
+        ux, uy = self.direction
+        return Point(self.target.x + self.climbout * ux, self.target.y + self.climbout * uy)
+
+    def path(self) -> tuple[Segment, ...]:
+        return (Line(self.start, self.target), Line(self.target, self.end))
+
+
+def drop_of(target: Target, wind: Wind) -> Drop:
+    return Drop(target.center, into_wind(wind))
+
+
+@dataclass(frozen=True)
+class Survey:
+    """A lawnmower over the rectangle sw-ne, as Paparazzi's ``survey_rectangle`` (orientation NS):
+    north-south sweeps ``grid`` apart, the first ``grid/2`` inside the west edge, joined by
+    half-circles of radius ``grid/2`` beyond the rectangle's edges."""
+
+    sw: Point
+    ne: Point
+    grid: float
+
+    @property
+    def sweeps(self) -> list[float]:
+        width = self.ne.x - self.sw.x
+        n = max(1, math.ceil((width - SWEEP_SLACK) / self.grid))
+        return [self.sw.x + self.grid * (i + 0.5) for i in range(n)]
+
+    def path(self) -> tuple[Segment, ...]:
+        segments: list[Segment] = []
+        xs = self.sweeps
+        half = self.grid / 2.0
+        for i, x in enumerate(xs):
+            north = i % 2 == 0
+            y0, y1 = (self.sw.y, self.ne.y) if north else (self.ne.y, self.sw.y)
+            segments.append(Line(Point(x, y0), Point(x, y1)))
+            if i + 1 < len(xs):
+                # Turn east: clockwise over the north edge, counter-clockwise under the south edge.
+                center = Point(x + half, y1)
+                segments.append(Arc(center, half, math.pi, -math.pi if north else math.pi))
+        return tuple(segments)
+
+    @property
+    def start(self) -> Point:
+        return Point(self.sweeps[0], self.sw.y)
+
+    @property
+    def end(self) -> Point:
+        xs = self.sweeps
+        return Point(xs[-1], self.ne.y if len(xs) % 2 == 1 else self.sw.y)
+
+
+def survey_of(target: Target) -> Survey:
+    assert target.sw is not None and target.ne is not None
+    return Survey(target.sw, target.ne, target.grid or SURVEY_GRID)
+
+
+@lru_cache(maxsize=4096)
+def task_path(target: Target, wind: Wind) -> TaskPath:
+    """The entry, exit (with their courses) and path of a target's task in this wind (computed once
+    per target and wind: frozen values in, a frozen value out)."""
+    if target.duration is not None:
+        c = target.center
+        return TaskPath(c, c, (), target.duration)
+    if target.kind is Kind.IDENTIFY:
+        eight = eight_of(target, wind)
+        path = eight.path()
+        course = math.atan2(path[0].end.y - path[0].start.y, path[0].end.x - path[0].start.x)
+        return TaskPath(eight.center, eight.center, path, None, course, course)
+    if target.kind is Kind.DROP:
+        drop = drop_of(target, wind)
+        course = math.atan2(drop.direction[1], drop.direction[0])
+        return TaskPath(drop.start, drop.end, drop.path(), None, course, course)
+    survey = survey_of(target)
+    last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
+    return TaskPath(survey.start, survey.end, survey.path(), None, math.pi / 2, last)
+
+
+def takeoff_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
+    """Take-off from HOME into the wind, climbing to cruise height (or the drone's explicit duration)."""
+    home = mission.home
+    if drone.takeoff is not None:
+        return TaskPath(home, home, (), drone.takeoff)
+    ux, uy = into_wind(wind)
+    climb_time = mission.height / drone.climb_rate
+    dist = ground_speed_one(drone.airspeed, wind, ux, uy) * climb_time
+    end = Point(home.x + dist * ux, home.y + dist * uy)
+    return TaskPath(home, end, (Line(home, end),), None, None, math.atan2(uy, ux))
+
+
+def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
+    """Final glide into the wind from cruise height to touch down at HOME (or the explicit duration)."""
+    home = mission.home
+    if drone.landing is not None:
+        return TaskPath(home, home, (), drone.landing)
+    ux, uy = into_wind(wind)
+    glide_time = mission.height / drone.descent_rate
+    dist = ground_speed_one(drone.airspeed, wind, ux, uy) * glide_time
+    start = Point(home.x - dist * ux, home.y - dist * uy)
+    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None)
+
+
+def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
+             course1: float | None) -> tuple[Segment, ...]:
+    """The leg from p (leaving on course0) to q (arriving on course1), as arcs and a line (the path
+    :func:`~.legs.leg_duration` times)."""
+    radius = turn_radius(drone, wind)
+    _, (r0, r1, gamma, line, sw0, sw1) = dubins_one(drone.airspeed, wind, radius, p.x, p.y, dubins_course(course0),
+                                                    q.x, q.y, dubins_course(course1))
+    segments: list[Segment] = []
+    lx, ly = -math.sin(gamma), math.cos(gamma)
+    if r0 and sw0:
+        c0 = Point(p.x - r0 * math.sin(course0), p.y + r0 * math.cos(course0))
+        segments.append(Arc(c0, abs(r0), math.atan2(p.y - c0.y, p.x - c0.x), sw0))
+        a = Point(c0.x - r0 * lx, c0.y - r0 * ly)
+    else:
+        a = p
+    if r1 and sw1:
+        c1 = Point(q.x - r1 * math.sin(course1), q.y + r1 * math.cos(course1))
+        b = Point(c1.x - r1 * lx, c1.y - r1 * ly)
+    else:
+        b = q
+    if line > 0:
+        segments.append(Line(a, b))
+    if r1 and sw1:
+        segments.append(Arc(c1, abs(r1), math.atan2(b.y - c1.y, b.x - c1.x), sw1))
+    return tuple(segments)

@@ -1,0 +1,165 @@
+"""The time table: the whole TIME_{k,i,j} of a problem, as arrays for the solvers.
+
+TIME_{k,i,j} (mission-model.md, section 6) is the time for drone k to fly from the point where task
+i ends to the point where task j starts, at its ground speed on that leg, plus the duration of task
+j for drone k.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..mission import Kind
+from ..problem import Problem
+from .legs import dubins, dubins_course, dubins_one, turn_radius
+from .paths import landing_path, takeoff_path, task_path
+
+
+@dataclass(frozen=True, eq=False)
+class TimeTable:
+    """TIME_{k,i,j} for a :class:`~patrol.agents.problem.Problem`, indexed by drone and target position.
+
+    Drone k's cost for the route j1..jn is ``start[k,j1] + arc[k,j1,j2] + ... + land[k,jn]``
+    (``empty[k]`` for no target: 0 on the ground, the way home in the air). Every entry includes the
+    duration of the task it arrives at; ``start`` includes the rest of the current task and take-off.
+    """
+
+    drone_ids: tuple[int, ...]
+    target_ids: tuple[str, ...]
+    start: np.ndarray
+    arc: np.ndarray
+    land: np.ndarray
+    empty: np.ndarray
+    endurance: np.ndarray
+    balls: np.ndarray
+    allowed: np.ndarray
+    """(M, N) bool: the drone's payload allows the target (camera; a drop needs a ball)."""
+    is_drop: np.ndarray
+
+    @property
+    def n_drones(self) -> int:
+        return len(self.drone_ids)
+
+    @property
+    def n_targets(self) -> int:
+        return len(self.target_ids)
+
+    def matrix(self, k: int) -> np.ndarray:
+        """(N+2, N+2) times for drone k with node N its start and node N+1 its landing."""
+        n = self.n_targets
+        m = np.full((n + 2, n + 2), np.inf)
+        m[:n, :n] = self.arc[k]
+        m[n, :n] = self.start[k]
+        m[:n, n + 1] = self.land[k]
+        m[n, n + 1] = self.empty[k]
+        return m
+
+    def route_cost(self, k: int, route) -> float:
+        """Cost of drone k flying target indices ``route`` in order."""
+        if len(route) == 0:
+            return float(self.empty[k])
+        cost = self.start[k, route[0]]
+        for a, b in zip(route[:-1], route[1:]):
+            cost += self.arc[k, a, b]
+        return float(cost + self.land[k, route[-1]])
+
+    def groups(self) -> list[list[int]]:
+        """Drones whose times are identical (same airspeed, same start), so work can be shared."""
+        out: list[list[int]] = []
+        for k in range(self.n_drones):
+            for g in out:
+                j = g[0]
+                if (self.empty[j] == self.empty[k] and np.array_equal(self.start[j], self.start[k])
+                        and np.array_equal(self.land[j], self.land[k]) and np.array_equal(self.arc[j], self.arc[k])):
+                    g.append(k)
+                    break
+            else:
+                out.append([k])
+        return out
+
+
+def time_table(problem: Problem) -> TimeTable:
+    """Compute TIME_{k,i,j} for every drone of ``problem`` over its pending targets."""
+    ends = task_ends(problem)
+    mission, wind = problem.mission, problem.wind
+    m, n = len(problem.drones), len(problem.pending)
+    arc = np.empty((m, n, n))
+    shared: dict[tuple[float, float], np.ndarray] = {}
+    for k, state in enumerate(problem.drones):
+        drone = mission.drone(state.id)
+        key = (drone.airspeed, drone.max_bank)
+        if key not in shared:
+            legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ends.exit_x[:, None],
+                             ends.exit_y[:, None], ends.exit_course[:, None], ends.entry_x[None, :],
+                             ends.entry_y[None, :], ends.entry_course[None, :])
+            between = legs + ends.durations[k][None, :]
+            np.fill_diagonal(between, np.inf)
+            shared[key] = between
+        arc[k] = shared[key]
+    return TimeTable(
+        drone_ids=tuple(d.id for d in problem.drones),
+        target_ids=tuple(problem.pending),
+        start=ends.start, arc=arc, land=ends.land, empty=ends.empty,
+        endurance=np.array([d.endurance for d in problem.drones], float),
+        balls=np.array([d.balls for d in problem.drones], int),
+        allowed=ends.allowed, is_drop=ends.is_drop,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class TaskEnds:
+    """What a time table holds apart from the legs between targets: each drone's time to its first
+    target and from its last one home (the reactive rule needs only these, for one drone)."""
+
+    entry_x: np.ndarray
+    entry_y: np.ndarray
+    entry_course: np.ndarray
+    exit_x: np.ndarray
+    exit_y: np.ndarray
+    exit_course: np.ndarray
+    durations: np.ndarray
+    """(M, N) each target's task duration for each drone."""
+    start: np.ndarray
+    land: np.ndarray
+    empty: np.ndarray
+    allowed: np.ndarray
+    is_drop: np.ndarray
+
+
+def task_ends(problem: Problem) -> TaskEnds:
+    """:class:`TaskEnds` of every drone of ``problem`` over its pending targets (see :class:`TimeTable`)."""
+    mission, wind = problem.mission, problem.wind
+    targets = [mission.target(t) for t in problem.pending]
+    paths = [task_path(t, wind) for t in targets]
+    n, m = len(targets), len(problem.drones)
+    ex = np.array([p.entry.x for p in paths]); ey = np.array([p.entry.y for p in paths])
+    eh = np.array([dubins_course(p.entry_course) for p in paths])
+    xx = np.array([p.exit.x for p in paths]); xy = np.array([p.exit.y for p in paths])
+    xh = np.array([dubins_course(p.exit_course) for p in paths])
+    start = np.empty((m, n)); land = np.empty((m, n)); empty = np.empty(m); durations = np.empty((m, n))
+    allowed = np.zeros((m, n), bool)
+    is_drop = np.array([t.kind is Kind.DROP for t in targets], bool)
+    needs_camera = np.array([t.kind.needs_camera for t in targets], bool)
+    for k, state in enumerate(problem.drones):
+        drone = mission.drone(state.id)
+        va = drone.airspeed
+        radius = turn_radius(drone, wind)
+        durations[k] = [p.duration(va, wind) for p in paths]
+        lp = landing_path(mission, drone, wind)
+        landing = lp.duration(va, wind)
+        lh = dubins_course(lp.entry_course)
+        land[k] = dubins(va, wind, radius, xx, xy, xh, lp.entry.x, lp.entry.y, lh)[0] + landing
+        if state.airborne:
+            origin, course, head = state.position, dubins_course(state.course), state.ready_in
+            empty[k] = head + dubins_one(va, wind, radius, origin.x, origin.y, course, lp.entry.x, lp.entry.y,
+                                         lh)[0] + landing
+        else:
+            tp = takeoff_path(mission, drone, wind)
+            origin, course = tp.exit, dubins_course(tp.exit_course)
+            head = state.ready_in + tp.duration(va, wind)
+            empty[k] = 0.0
+        start[k] = head + dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0] + durations[k]
+        allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
+    return TaskEnds(ex, ey, eh, xx, xy, xh, durations, start, land, empty, allowed, is_drop)
