@@ -6,9 +6,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .agents.mission import Mission, load_mission
+from .agents.problem import DroneState
 from .agents.protocol import EVENT, ORDER, STATE
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
-from .agents.timing import landing_path, leg_path, takeoff_path, task_path
+from .agents.timing import schedule
 from .outcome import Outcome
 
 
@@ -39,23 +40,12 @@ def _polyline(segments, step: float = 5.0):
 
 
 def planned_tracks(mission: Mission, routes: dict[int, tuple[str, ...]]) -> dict[int, list]:
-    """For each drone, the polylines of its planned flight: take-off, legs, tasks, landing."""
-    wind = mission.wind
+    """For each drone, the polylines of its planned flight from HOME: take-off, legs, tasks, landing."""
     out: dict[int, list] = {}
     for drone_id, route in routes.items():
         drone = mission.drone(drone_id)
-        tp = takeoff_path(mission, drone, wind)
-        pieces = [_polyline(tp.segments)]
-        here, course = tp.exit, tp.exit_course
-        for tid in route:
-            path = task_path(mission.target(tid), wind)
-            pieces.append(_polyline(leg_path(drone, wind, here, course, path.entry, path.entry_course)))
-            pieces.append(_polyline(path.segments))
-            here, course = path.exit, path.exit_course
-        lp = landing_path(mission, drone, wind)
-        pieces.append(_polyline(leg_path(drone, wind, here, course, lp.entry, lp.entry_course)))
-        pieces.append(_polyline(lp.segments))
-        out[drone_id] = pieces
+        phases = schedule(mission, mission.wind, drone, DroneState.at_home(mission, drone), route, segments=True)
+        out[drone_id] = [_polyline(p.segments or ()) for p in phases]
     return out
 
 

@@ -7,9 +7,10 @@ from hypothesis import strategies as st
 
 from patrol.agents.mission import EIGHT_RADIUS, Drone, Kind, Mission, Point, Target, Wind, default_mission
 from patrol.agents.problem import DroneState, Problem
-from patrol.agents.timing import (Arc, Eight, Line, Survey, dubins, dubins_one, ground_speed, into_wind,
-                                  landing_path, leg_duration, leg_path, leg_time, takeoff_path, task_path,
-                                  time_table)
+from patrol.agents.plan import route_time
+from patrol.agents.timing import (Arc, Eight, Line, PhaseKind, Survey, dubins, dubins_one, finish_time,
+                                  ground_speed, into_wind, landing_path, leg_duration, leg_path, leg_time, schedule,
+                                  takeoff_path, task_path, time_table)
 
 
 def test_ground_speed_formula():
@@ -151,6 +152,60 @@ def test_online_start_is_the_end_of_the_current_task():
     assert table.empty[0] == pytest.approx(
         35.0 + leg_duration(d1, m.wind, here, 1.0, land.entry, land.entry_course) + m.height / 1.5)
     assert table.balls.tolist() == [0] and table.endurance.tolist() == [900.0]
+
+
+def _problems():
+    m = _mission()
+    online = Problem(m, (DroneState(1, Point(500, 500), balls=1, endurance=900.0, ready_in=35.0, airborne=True,
+                                    course=1.0),
+                         DroneState(2, Point(-100, 0), balls=2, endurance=900.0, ready_in=4.0, airborne=True)),
+                     ("A", "B", "C"))
+    return [Problem.initial(m), online]
+
+
+@pytest.mark.parametrize("which", [0, 1])
+@pytest.mark.parametrize("route", [(), ("B",), ("C", "A"), ("A", "B", "C"), ("B", "C", "A")])
+def test_schedule_is_back_to_back_and_adds_up_to_the_route_time_and_the_table(which, route):
+    p = _problems()[which]
+    m, table = p.mission, time_table(p)
+    for k, state in enumerate(p.drones):
+        drone = m.drone(state.id)
+        phases = schedule(m, p.wind, drone, state, route)
+        if not route and not state.airborne:
+            assert phases == () and route_time(p, state.id, route) == 0.0 == table.empty[k]
+            continue
+        kinds = [PhaseKind.LEG, PhaseKind.TASK] * len(route) + [PhaseKind.LEG, PhaseKind.LANDING]
+        assert [ph.kind for ph in phases] == ([] if state.airborne else [PhaseKind.TAKEOFF]) + kinds
+        assert [ph.target.id for ph in phases if ph.kind is PhaseKind.TASK] == list(route)
+        assert phases[0].start == state.ready_in
+        assert all(a.end == b.start for a, b in zip(phases, phases[1:]))
+        total = state.ready_in + sum(ph.duration for ph in phases)
+        assert total == pytest.approx(phases[-1].end, abs=1e-9)
+        assert total == pytest.approx(route_time(p, state.id, route), abs=1e-9)
+        cost = table.route_cost(k, [table.target_ids.index(t) for t in route])
+        assert total == pytest.approx(cost, abs=1e-9)
+
+
+def test_a_leg_and_its_task_take_the_finish_time():
+    p = _problems()[1]
+    m, state = p.mission, p.drones[0]
+    drone = m.drone(state.id)
+    leg, task = schedule(m, p.wind, drone, state, ("A",))[:2]
+    assert leg.duration + task.duration == pytest.approx(
+        finish_time(drone, p.wind, state.position, state.course, task_path(m.target("A"), p.wind)), abs=1e-9)
+
+
+def test_the_schedule_s_ground_path_is_one_unbroken_track_timed_like_its_phases():
+    m = _mission()
+    drone = m.drone(1)
+    start = DroneState.at_home(m, drone)
+    phases = schedule(m, m.wind, drone, start, ("A", "B", "C"), segments=True)
+    assert all(ph.segments is None for ph in schedule(m, m.wind, drone, start, ("A", "B", "C")))
+    track = [seg for ph in phases for seg in ph.segments]
+    _continuous(track)
+    assert track[0].start == m.home and track[-1].end == m.home
+    for ph in phases:
+        assert sum(seg.duration(drone.airspeed, m.wind) for seg in ph.segments) == pytest.approx(ph.duration, rel=1e-9)
 
 
 def _course_of(seg, at_end):

@@ -1,8 +1,8 @@
 """Plans (each drone's ordered targets), their cost, and an independent validator.
 
 A plan's times come from the timing model through the :class:`TimeTable`; :func:`validate`
-recomputes them leg by leg from the geometry instead, so a solver bug in the table or in the
-bookkeeping of a route cannot hide behind the same code.
+recomputes them leg by leg from the geometry instead (the timing model's schedule), so a solver bug
+in the table or in the bookkeeping of a route cannot hide behind the same code.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 
 from .mission import Kind
 from .problem import Problem
-from .timing import TimeTable, landing_path, leg_duration, takeoff_path, task_path, time_table
+from .timing import TimeTable, schedule, time_table
 
 
 @dataclass(frozen=True)
@@ -68,25 +68,9 @@ class Plan:
 
 
 def route_time(problem: Problem, drone_id: int, route: Sequence[str]) -> float:
-    """A drone's time for ``route``, recomputed leg by leg from the geometry (not from a TimeTable)."""
-    mission, wind = problem.mission, problem.wind
-    state = problem.state(drone_id)
-    drone = mission.drone(drone_id)
-    va = drone.airspeed
-    if not route and not state.airborne:
-        return 0.0
-    t = state.ready_in
-    here, course = state.position, state.course
-    if not state.airborne:
-        takeoff = takeoff_path(mission, drone, wind)
-        t += takeoff.duration(va, wind)
-        here, course = takeoff.exit, takeoff.exit_course
-    for target_id in route:
-        path = task_path(mission.target(target_id), wind)
-        t += leg_duration(drone, wind, here, course, path.entry, path.entry_course) + path.duration(va, wind)
-        here, course = path.exit, path.exit_course
-    landing = landing_path(mission, drone, wind)
-    return t + leg_duration(drone, wind, here, course, landing.entry, landing.entry_course) + landing.duration(va, wind)
+    """A drone's time for ``route``, recomputed leg by leg from the geometry (the schedule, not a TimeTable)."""
+    phases = schedule(problem.mission, problem.wind, problem.mission.drone(drone_id), problem.state(drone_id), route)
+    return phases[-1].end if phases else 0.0
 
 
 def validate(problem: Problem, plan: Plan, tol: float = 1e-6) -> list[str]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .mission import Mission, MissionError, Point, Wind
+from .mission import Drone, Mission, MissionError, Point, Wind
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,11 @@ class DroneState:
                 problems.append((name, f"must be a finite number >= 0, got {v!r}"))
         if problems:
             raise MissionError(problems).within(f"drone {self.id}")
+
+    @classmethod
+    def at_home(cls, mission: Mission, drone: Drone) -> "DroneState":
+        """Before take-off: on the ground at HOME, with its full battery and balls."""
+        return cls(drone.id, mission.home, balls=drone.balls, endurance=drone.endurance)
 
 
 @dataclass(frozen=True)
@@ -78,9 +83,7 @@ class Problem:
     @classmethod
     def initial(cls, mission: Mission) -> "Problem":
         """Before take-off: every drone at HOME, full, every target pending."""
-        drones = tuple(
-            DroneState(d.id, mission.home, balls=d.balls, endurance=d.endurance) for d in mission.drones
-        )
+        drones = tuple(DroneState.at_home(mission, d) for d in mission.drones)
         return cls(mission, drones, tuple(t.id for t in mission.targets))
 
     def state(self, drone_id: int) -> DroneState:

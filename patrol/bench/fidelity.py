@@ -16,19 +16,18 @@ from typing import Mapping, Sequence, TextIO
 
 from ..agents.environment.orders import PATROL_NAMES, commands
 from ..agents.flightplan import write_flight_plan
-from ..agents.mission import Kind, Mission
-from ..agents.timing import landing_path, leg_duration, takeoff_path, task_path
+from ..agents.mission import Mission
+from ..agents.problem import DroneState
+from ..agents.timing import PhaseKind, PlannedPhase, schedule
+from ..agents.vocabulary import ORDER_OF_KIND, Order
 from ..sim.scenario import Scenario
 from ..sim.simulator import Simulator
-
-ORDER = {Kind.IDENTIFY: "EIGHT", Kind.DROP: "DROP", Kind.SCAN: "SCAN"}
 
 
 @dataclass
 class Phase:
     drone: int
-    what: str
-    """``takeoff``, ``leg``, ``task`` or ``landing``."""
+    what: PhaseKind
     label: str
     predicted: float
     flown: float | None = None
@@ -64,24 +63,19 @@ class Flight:
 
 
 def predicted_phases(mission: Mission, drone_id: int, route: Sequence[str]) -> list[Phase]:
-    """The timing model's take-off, legs, tasks and landing for ``route`` (as ``plan.route_time``)."""
-    wind, drone = mission.wind, mission.drone(drone_id)
-    va = drone.airspeed
-    takeoff = takeoff_path(mission, drone, wind)
-    phases = [Phase(drone_id, "takeoff", "take-off", takeoff.duration(va, wind))]
-    here, course = takeoff.exit, takeoff.exit_course
-    for target_id in route:
-        path = task_path(mission.target(target_id), wind)
-        phases.append(Phase(drone_id, "leg", f"leg to {target_id}",
-                            leg_duration(drone, wind, here, course, path.entry, path.entry_course)))
-        phases.append(Phase(drone_id, "task", f"{target_id} {mission.target(target_id).kind.value}",
-                            path.duration(va, wind)))
-        here, course = path.exit, path.exit_course
-    landing = landing_path(mission, drone, wind)
-    phases.append(Phase(drone_id, "leg", "leg to landing",
-                        leg_duration(drone, wind, here, course, landing.entry, landing.entry_course)))
-    phases.append(Phase(drone_id, "landing", "landing", landing.duration(va, wind)))
-    return phases
+    """The timing model's take-off, legs, tasks and landing for ``route`` from HOME (its schedule)."""
+    drone = mission.drone(drone_id)
+    return [Phase(drone_id, p.kind, _label(p), p.duration)
+            for p in schedule(mission, mission.wind, drone, DroneState.at_home(mission, drone), route)]
+
+
+def _label(phase: PlannedPhase) -> str:
+    target = phase.target
+    if phase.kind is PhaseKind.LEG:
+        return f"leg to {target.id if target else 'landing'}"
+    if target is not None:
+        return f"{target.id} {target.kind.value}"
+    return "take-off" if phase.kind is PhaseKind.TAKEOFF else "landing"
 
 
 def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, scenario: Scenario | None = None,
@@ -96,7 +90,8 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
         route = list(routes.get(d.id, ()))
         if not route:
             continue
-        orders = [("TOFF", None)] + [(ORDER[mission.target(t).kind], mission.target(t)) for t in route] + [("LAND", None)]
+        targets = [mission.target(t) for t in route]
+        orders = [(Order.TOFF, None)] + [(ORDER_OF_KIND[t.kind], t) for t in targets] + [(Order.LAND, None)]
         drones[d.id] = _Drone(d.id, orders, predicted_phases(mission, d.id, route))
     started = time.perf_counter()
 
@@ -116,18 +111,19 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
             if dr is None or dr.done:
                 continue
             phase = dr.phases[dr.index] if dr.index < len(dr.phases) else None
-            begins = (what == "entry" and phase is not None and phase.what == "leg"
+            begins = (what == "entry" and phase is not None and phase.what is PhaseKind.LEG
                       or what == "stage" and detail[1] == 1 and blocks.get(detail[0]) in (PATROL_NAMES.drop,
                                                                                           PATROL_NAMES.land))
-            if what == "block" and blocks.get(detail[0]) == PATROL_NAMES.standby and phase and phase.what == "takeoff":
+            if (what == "block" and blocks.get(detail[0]) == PATROL_NAMES.standby and phase
+                    and phase.what is PhaseKind.TAKEOFF):
                 phase.flown, dr.mark, dr.index = t - dr.mark, t, dr.index + 1
                 order(dr)
-            elif begins and phase is not None and phase.what == "leg":
+            elif begins and phase is not None and phase.what is PhaseKind.LEG:
                 phase.flown, dr.mark, dr.index = t - dr.mark, t, dr.index + 1
-            elif what == "result" and phase is not None and phase.what == "task":
+            elif what == "result" and phase is not None and phase.what is PhaseKind.TASK:
                 phase.flown, dr.mark, dr.index = t - dr.mark, t, dr.index + 1
                 order(dr)
-            elif what == "landed" and phase is not None and phase.what == "landing":
+            elif what == "landed" and phase is not None and phase.what is PhaseKind.LANDING:
                 phase.flown, dr.index, dr.done, dr.landed_at = t - dr.mark, dr.index + 1, True, t
             elif what == "crash":
                 dr.done = True
@@ -157,7 +153,7 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
         err = f"{100 * p.error:+7.2f}%" if p.error is not None else f"{'-':>8}"
         print(f"{p.drone:>5}  {p.label:<22} {p.predicted:11.2f} {flown} {err}", file=out)
     figures: dict = {}
-    for what in ("takeoff", "leg", "task", "landing"):
+    for what in PhaseKind:
         errs = [abs(p.error) for p in flight.phases if p.what == what and p.error is not None]
         if errs:
             figures[what] = {"n": len(errs), "max": max(errs), "mean": sum(errs) / len(errs)}

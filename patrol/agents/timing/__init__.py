@@ -23,7 +23,7 @@ from .legs import QUADRATURE, dubins, dubins_one, ground_speed, leg_duration, le
 from .paths import (DROP_APPROACH, DROP_CLIMBOUT, SWEEP_SLACK, Arc, Drop, Eight, Line, Segment, Survey, TaskPath,
                     drop_of, eight_axis, eight_of, into_wind, landing_path, leg_path, survey_of, takeoff_path,
                     task_path)
-from .schedule import finish_time
+from .schedule import PhaseKind, PlannedPhase, Start, finish_time, schedule
 from .table import TaskEnds, TimeTable, task_ends, time_table
 
 __all__ = [
@@ -31,6 +31,6 @@ __all__ = [
     "DROP_APPROACH", "DROP_CLIMBOUT", "SWEEP_SLACK", "Arc", "Drop", "Eight", "Line", "Segment", "Survey", "TaskPath",
     "drop_of", "eight_axis", "eight_of", "into_wind", "landing_path", "leg_path", "survey_of", "takeoff_path",
     "task_path",
-    "finish_time",
+    "PhaseKind", "PlannedPhase", "Start", "finish_time", "schedule",
     "TaskEnds", "TimeTable", "task_ends", "time_table",
 ]
