@@ -4,7 +4,7 @@ import sys
 import pytest
 
 from patrol.agents.geo import LocalFrame
-from patrol.agents.mission import (Kind, MissionError, Wind, default_mission, dumps_mission, load_mission,
+from patrol.agents.mission import (Drone, Kind, MissionError, Wind, default_mission, dumps_mission, load_mission,
                                    loads_mission)
 
 GOOD = """
@@ -136,3 +136,14 @@ def test_cli_reports_bad_mission_with_exit_code_2_and_no_traceback(tmp_path):
     assert "Traceback" not in run.stderr
     assert "targets[2] (B).kind: unknown kind 'bomb'" in run.stderr
     assert "drones[1].airspeed: must be positive" in run.stderr
+
+
+def test_can_do_needs_a_camera_for_identify_and_scan_and_a_ball_left_for_a_drop():
+    m = loads_mission(GOOD)
+    drone = m.drone(1)
+    identify, drop, scan = m.target("A"), m.target("B"), m.target("C")
+    assert drone.can_do(identify) and drone.can_do(scan) and drone.can_do(drop)
+    assert not drone.can_do(drop, balls=0) and drone.can_do(identify, balls=0)
+    no_camera = Drone(2, 14.0, 1800, camera=False, balls=0)
+    assert not no_camera.can_do(identify) and not no_camera.can_do(scan) and not no_camera.can_do(drop)
+    assert no_camera.can_do(drop, balls=2)
