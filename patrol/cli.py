@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from .agents.mission import Mission, MissionError, default_mission, load_mission
+from .agents.mission import Mission, MissionError
+from .agents.missionfile import default_mission, load_mission
 from .args import bus, seconds, speed
 
 
@@ -28,7 +29,7 @@ def _out(text: str) -> None:
 
 
 def cmd_generate(args) -> int:
-    from .agents.mission import dumps_mission
+    from .agents.missionfile import dumps_mission
     from .bench.instances import generate
 
     try:

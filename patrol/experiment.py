@@ -7,7 +7,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .agents.mission import default_mission
+from .agents.missionfile import default_mission
 
 # The paper's per-drone mission times (s); None for the drone that crashed.
 PAPER = {

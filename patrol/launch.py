@@ -16,7 +16,8 @@ from pathlib import Path
 
 from .agents.bus import IvyBus
 from .agents.flightplan import write_flight_plan
-from .agents.mission import Mission, dumps_mission
+from .agents.mission import Mission
+from .agents.missionfile import dumps_mission
 from .agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, REACTIVE
 from .agents.reactive.journal import Journal, JournaledReactive
 from .outcome import Outcome

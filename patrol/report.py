@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .agents.mission import Mission, load_mission
+from .agents.mission import Mission
+from .agents.missionfile import load_mission
 from .agents.protocol import EVENT, ORDER, STATE
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
 from .agents.timing import landing_path, leg_path, takeoff_path, task_path

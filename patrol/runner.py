@@ -15,7 +15,8 @@ from pathlib import Path
 from .agents.deliberative.agent import Deliberative
 from .agents.environment.core import Environment
 from .agents.flightplan import write_flight_plan
-from .agents.mission import Mission, dumps_mission
+from .agents.mission import Mission
+from .agents.missionfile import dumps_mission
 from .agents.protocol import EVENT
 from .agents.reactive.journal import Journal, JournaledReactive
 from .outcome import Outcome

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from patrol.agents.mission import loads_mission
+from patrol.agents.missionfile import loads_mission
 
 
 def patrol(*args, timeout=300):

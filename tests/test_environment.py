@@ -4,7 +4,7 @@ import pytest
 
 from patrol.agents.environment.core import Environment
 from patrol.agents.flightplan import write_flight_plan
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import (AP_STATUS, CONFIG, EVENT, FLIGHT_PARAM, JUMP_TO_BLOCK, MOVE_WAYPOINT, NAV_STATUS,
                                     ORDER, STATE, format_answer)
 

@@ -7,7 +7,8 @@ import pytest
 
 from patrol.agents.flightplan import (FlightPlanError, mission_flight_plan, parse_flight_plan, patrol_plan_path,
                                       read_flight_plan, write_flight_plan)
-from patrol.agents.mission import Point, default_mission
+from patrol.agents.mission import Point
+from patrol.agents.missionfile import default_mission
 
 
 def test_patrol_plan_ids_are_the_contract():

@@ -4,8 +4,8 @@ import sys
 import pytest
 
 from patrol.agents.geo import LocalFrame
-from patrol.agents.mission import (Drone, Kind, MissionError, Wind, default_mission, dumps_mission, load_mission,
-                                   loads_mission)
+from patrol.agents.mission import Drone, Kind, MissionError, Wind
+from patrol.agents.missionfile import default_mission, dumps_mission, load_mission, loads_mission
 
 GOOD = """
 lat0 = 43.539

@@ -7,7 +7,7 @@ import pytest
 from patrol.agents import protocol as P
 from patrol.agents.environment.orders import OrderNames, commands
 from patrol.agents.flightplan import patrol_plan_path, read_flight_plan
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.timing import drop_of, eight_of, landing_path, takeoff_path
 
 

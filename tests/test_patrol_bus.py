@@ -5,7 +5,7 @@ import io
 import pytest
 
 from patrol.agents.bus import free_bus
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT
 from patrol.agents.reactive.journal import Journal
 from patrol.launch import Patrol, launch, watch

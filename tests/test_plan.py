@@ -1,4 +1,4 @@
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.plan import Plan, route_time, validate
 from patrol.agents.problem import DroneState, Problem
 from patrol.agents.timing import time_table

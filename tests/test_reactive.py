@@ -3,7 +3,7 @@
 import pytest
 
 from patrol.agents.deliberative.agent import Deliberative
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, decode_routes, encode_routes
 from patrol.agents.reactive import Reactive
 from patrol.agents.reactive.journal import Journal, JournaledReactive

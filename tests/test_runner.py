@@ -2,7 +2,7 @@
 
 import pytest
 
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.reactive import MODES
 from patrol.report import make_report
 from patrol.runner import run_mission

@@ -2,7 +2,8 @@
 
 import pytest
 
-from patrol.agents.mission import Wind, default_mission
+from patrol.agents.mission import Wind
+from patrol.agents.missionfile import default_mission
 from patrol.cli import main
 from patrol.sim.scenario import Crash, Failure, LinkLoss, ScenarioError, WindChange, load_scenario, scenario_from_dict
 

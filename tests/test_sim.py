@@ -9,7 +9,7 @@ import pytest
 from patrol.agents import protocol as P
 from patrol.agents.environment.orders import commands
 from patrol.agents.flightplan import read_flight_plan, write_flight_plan
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.bench.fidelity import fly, plan_default
 from patrol.sim.aircraft import CompiledPlan
 from patrol.sim.scenario import Scenario, load_scenario, scenario_from_dict

@@ -12,7 +12,7 @@ from patrol.agents import protocol as P
 from patrol.agents.bus import IvyBus, free_bus
 from patrol.agents.environment.orders import commands
 from patrol.agents.flightplan import read_flight_plan
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.sim.shell import AGENT_NAME
 from patrol.sim.simulator import EPOCH
 

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 
 from patrol.agents.deliberative import solve
 from patrol.agents.deliberative.exact import held_karp
-from patrol.agents.mission import default_mission
+from patrol.agents.missionfile import default_mission
 from patrol.agents.plan import validate
 from patrol.agents.problem import Problem
 from patrol.agents.timing import time_table

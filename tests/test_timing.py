@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from patrol.agents.mission import EIGHT_RADIUS, Drone, Kind, Mission, Point, Target, Wind, default_mission
+from patrol.agents.mission import EIGHT_RADIUS, Drone, Kind, Mission, Point, Target, Wind
+from patrol.agents.missionfile import default_mission
 from patrol.agents.problem import DroneState, Problem
 from patrol.agents.timing import (Arc, Eight, Line, Survey, dubins, dubins_one, ground_speed, into_wind,
                                   landing_path, leg_duration, leg_path, leg_time, takeoff_path, task_path,

@@ -20,6 +20,11 @@ def utm_zone(lon: float) -> int:
     return int((lon + 180.0) // 6.0) % 60 + 1
 
 
+def _real(value: object) -> bool:
+    """A finite number (a mission file may put anything there: a string is a bad value, not a crash)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 @dataclass(frozen=True)
 class LocalFrame:
     """Metres east/north of a reference point, in the UTM zone of that point."""
@@ -28,9 +33,9 @@ class LocalFrame:
     lon0: float
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.lat0) and -80.0 <= self.lat0 <= 84.0):
+        if not (_real(self.lat0) and -80.0 <= self.lat0 <= 84.0):
             raise ValueError(f"lat0 must be a latitude within UTM's range [-80, 84], got {self.lat0}")
-        if not (math.isfinite(self.lon0) and -180.0 <= self.lon0 <= 180.0):
+        if not (_real(self.lon0) and -180.0 <= self.lon0 <= 180.0):
             raise ValueError(f"lon0 must be a longitude in [-180, 180], got {self.lon0}")
 
     @property

@@ -1,20 +1,18 @@
-"""The mission: HOME, wind, the drones of the patrol and the targets, and loading mission files.
+"""The mission: HOME, wind, the drones of the patrol and the targets.
 
 Every type validates itself on construction and raises :class:`MissionError`, which carries *all*
-the problems found (field, reason), so that a hand-written mission file is fixed in one pass.
+the problems found (field, reason), so that a hand-written mission file is fixed in one pass (the
+file format, which relies on these checks, is :mod:`patrol.agents.missionfile`).
 """
 
 from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cached_property
-from importlib import resources
-from pathlib import Path
-from typing import Any, Iterable
+from typing import Iterable
 
 from .geo import LocalFrame
 
@@ -53,6 +51,11 @@ def _finite(problems, name, value, *, positive=False, nonnegative=False) -> None
         problems.append((name, f"must be positive, got {value!r}"))
     elif nonnegative and value < 0:
         problems.append((name, f"must not be negative, got {value!r}"))
+
+
+def _string(problems, name, value) -> None:
+    if not isinstance(value, str):
+        problems.append((name, f"must be a string, got {value!r}"))
 
 
 @dataclass(frozen=True)
@@ -148,6 +151,7 @@ class Drone:
         _finite(problems, "max_bank", self.max_bank, positive=True)
         if isinstance(self.max_bank, (int, float)) and not 5 <= self.max_bank <= 80:
             problems.append(("max_bank", f"must be between 5 and 80 degrees, got {self.max_bank!r}"))
+        _string(problems, "name", self.name)
         _raise_if(problems)
 
     def turn_radius(self, wind: "Wind") -> float:
@@ -287,6 +291,7 @@ class Mission:
             problems.append(("lat0/lon0", str(e)))
         _finite(problems, "ground_alt", self.ground_alt)
         _finite(problems, "height", self.height, positive=True)
+        _string(problems, "name", self.name)
         problems += _cross_check(self.drones, self.targets, self.wind)
         _raise_if(problems)
 
@@ -305,295 +310,3 @@ class Mission:
             if t.id == target_id:
                 return t
         raise KeyError(f"no target {target_id!r} in the mission")
-
-
-# --------------------------------------------------------------------------------------------
-# Mission files (TOML). The format is documented in docs/mission-format.md and in the annotated
-# default mission, patrol/missions/default.toml.
-
-_TOP_KEYS = {"name", "lat0", "lon0", "ground_alt", "height", "home", "wind", "drones", "targets"}
-_DRONE_KEYS = {"id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-               "climb_rate", "descent_rate", "max_bank"}
-_TARGET_KEYS = {"id", "kind", "x", "y", "lat", "lon", "sw", "ne", "radius", "grid", "duration"}
-
-
-class _Reader:
-    """Reads one TOML table, collecting problems instead of stopping at the first."""
-
-    def __init__(self, table: Any, where: str, allowed: set[str], problems: list):
-        self.where, self.problems = where, problems
-        if not isinstance(table, dict):
-            self.problem("", f"must be a table, got {table!r}")
-            table = {}
-        self.table = table
-        for key in sorted(set(table) - allowed):
-            self.problem(key, f"unknown field (expected one of {', '.join(sorted(allowed))})")
-
-    def problem(self, key: str, reason: str) -> None:
-        name = ".".join(p for p in (self.where, key) if p)
-        self.problems.append((name, reason))
-
-    def number(self, key: str, default: Any = ..., *, integer: bool = False) -> Any:
-        if key not in self.table:
-            if default is ...:
-                self.problem(key, "missing")
-            return None if default is ... else default
-        value = self.table[key]
-        ok = isinstance(value, int) if integer else isinstance(value, (int, float))
-        if isinstance(value, bool) or not ok:
-            self.problem(key, f"must be {'an integer' if integer else 'a number'}, got {value!r}")
-            return None
-        return value if integer else float(value)
-
-    def boolean(self, key: str, default: bool) -> bool | None:
-        value = self.table.get(key, default)
-        if not isinstance(value, bool):
-            self.problem(key, f"must be true or false, got {value!r}")
-            return None
-        return value
-
-    def string(self, key: str, default: Any = ...) -> Any:
-        if key not in self.table:
-            if default is ...:
-                self.problem(key, "missing")
-                return None
-            return default
-        value = self.table[key]
-        if isinstance(value, int) and not isinstance(value, bool):
-            value = str(value)
-        if not isinstance(value, str):
-            self.problem(key, f"must be a string, got {value!r}")
-            return None
-        return value
-
-
-def _point(table: dict, where: str, frame: LocalFrame | None, problems: list) -> Point | None:
-    """A position given either as x/y metres or as lat/lon degrees."""
-    has_xy = "x" in table or "y" in table
-    has_ll = "lat" in table or "lon" in table
-    r = _Reader({k: table[k] for k in ("x", "y", "lat", "lon") if k in table}, where, {"x", "y", "lat", "lon"}, problems)
-    if has_xy and has_ll:
-        r.problem("", "give the position either as x/y or as lat/lon, not both")
-        return None
-    if not has_xy and not has_ll:
-        r.problem("", "needs a position: x and y (m), or lat and lon (deg)")
-        return None
-    if has_xy:
-        x, y = r.number("x"), r.number("y")
-        if x is None or y is None:
-            return None
-        try:
-            return Point(x, y)
-        except MissionError as e:
-            problems.extend(e.within(where).problems if where else e.problems)
-            return None
-    lat, lon = r.number("lat"), r.number("lon")
-    if lat is None or lon is None or frame is None:
-        return None
-    if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
-        r.problem("lat/lon", f"not a valid latitude/longitude: {lat!r}, {lon!r}")
-        return None
-    return Point(*frame.to_xy(lat, lon))
-
-
-def _build(problems: list, where: str, make):
-    try:
-        return make()
-    except MissionError as e:
-        problems.extend(e.within(where).problems)
-        return None
-
-
-def mission_from_dict(data: dict, source: str = "") -> Mission:
-    """Build a :class:`Mission` from parsed TOML, reporting every problem at once."""
-    problems: list[tuple[str, str]] = []
-    top = _Reader(data, "", _TOP_KEYS, problems)
-    lat0, lon0 = top.number("lat0"), top.number("lon0")
-    frame = None
-    if lat0 is not None and lon0 is not None:
-        try:
-            frame = LocalFrame(lat0, lon0)
-        except ValueError as e:
-            problems.append(("lat0/lon0", str(e)))
-
-    home = None
-    if "home" not in data:
-        problems.append(("home", "missing (the position all drones take off from and land at)"))
-    elif not isinstance(data["home"], dict):
-        problems.append(("home", f"must be a table with x/y or lat/lon, got {data['home']!r}"))
-    else:
-        home = _point(data["home"], "home", frame, problems)
-
-    wind = Wind()
-    if "wind" in data:
-        w = _Reader(data["wind"], "wind", {"east", "north"}, problems)
-        east, north = w.number("east", 0.0), w.number("north", 0.0)
-        if east is not None and north is not None:
-            wind = _build(problems, "wind", lambda: Wind(east, north)) or Wind()
-
-    drones: list[Drone] = []
-    raw_drones = data.get("drones", [])
-    if not isinstance(raw_drones, list):
-        problems.append(("drones", "must be an array of tables ([[drones]])"))
-        raw_drones = []
-    for i, raw in enumerate(raw_drones, 1):
-        where = f"drones[{i}]"
-        r = _Reader(raw, where, _DRONE_KEYS, problems)
-        values = dict(
-            id=r.number("id", integer=True), airspeed=r.number("airspeed"), endurance=r.number("endurance"),
-            camera=r.boolean("camera", False), balls=r.number("balls", 0, integer=True),
-            takeoff=r.number("takeoff", None), landing=r.number("landing", None),
-            climb_rate=r.number("climb_rate", 2.0), descent_rate=r.number("descent_rate", 1.5),
-            max_bank=r.number("max_bank", 60.0), name=r.string("name", ""),
-        )
-        optional = {"takeoff", "landing"}
-        if any(v is None for k, v in values.items() if k not in optional) or any(
-            k in r.table and values[k] is None for k in optional
-        ):
-            continue
-        d = _build(problems, where, lambda: Drone(**values))
-        if d is not None:
-            drones.append(d)
-
-    targets: list[Target] = []
-    raw_targets = data.get("targets", [])
-    if not isinstance(raw_targets, list):
-        problems.append(("targets", "must be an array of tables ([[targets]])"))
-        raw_targets = []
-    kinds = {k.value: k for k in Kind}
-    for i, raw in enumerate(raw_targets, 1):
-        r = _Reader(raw, f"targets[{i}]", _TARGET_KEYS, problems)
-        tid = r.string("id")
-        where = f"targets[{i}]" + (f" ({tid})" if tid else "")
-        r.where = where
-        kind_name = r.string("kind")
-        if kind_name is None:
-            continue
-        kind = kinds.get(kind_name)
-        if kind is None:
-            r.problem("kind", f"unknown kind {kind_name!r} (expected identify, drop or scan)")
-            continue
-        position = sw = ne = None
-        if kind is Kind.SCAN:
-            for corner in ("sw", "ne"):
-                if corner not in r.table:
-                    r.problem(corner, "missing (a scan needs its sw and ne corners)")
-                elif not isinstance(r.table[corner], dict):
-                    r.problem(corner, f"must be a table like {{ x = 0, y = 0 }}, got {r.table[corner]!r}")
-                else:
-                    p = _point(r.table[corner], f"{where}.{corner}", frame, problems)
-                    sw, ne = (p, ne) if corner == "sw" else (sw, p)
-            if any(k in r.table for k in ("x", "y", "lat", "lon")):
-                r.problem("x/y", "a scan is placed by its sw and ne corners, not a position")
-            if sw is None or ne is None:
-                continue
-        else:
-            for corner in ("sw", "ne"):
-                if corner in r.table:
-                    r.problem(corner, f"only a scan has corners, not a {kind.value}")
-            position = _point(r.table, where, frame, problems)
-            if position is None:
-                continue
-        values = dict(radius=r.number("radius", None), grid=r.number("grid", None),
-                      duration=r.number("duration", None))
-        if tid is None or any(k in r.table and v is None for k, v in values.items()):
-            continue
-        t = _build(problems, where, lambda: Target(id=tid, kind=kind, position=position, sw=sw, ne=ne, **values))
-        if t is not None:
-            targets.append(t)
-
-    ground_alt, height = top.number("ground_alt", 0.0), top.number("height", 50.0)
-    name = top.string("name", "")
-    if problems:
-        # Still report what can be seen across drones and targets (duplicates, payload, wind).
-        problems += _cross_check(tuple(drones), tuple(targets), wind) if raw_drones else []
-        raise MissionError(_dedup(problems))
-    mission = _build(problems, "", lambda: Mission(
-        lat0=lat0, lon0=lon0, home=home, drones=tuple(drones), targets=tuple(targets), wind=wind,
-        ground_alt=ground_alt, height=height, name=name or source))
-    if problems:
-        raise MissionError(_dedup(problems))
-    return mission
-
-
-def _dedup(problems: list[tuple[str, str]]) -> list[tuple[str, str]]:
-    out: list[tuple[str, str]] = []
-    for p in problems:
-        if p not in out:
-            out.append(p)
-    return [(f.lstrip("."), r) for f, r in out]
-
-
-def load_mission(path: str | Path) -> Mission:
-    """Read a mission file (TOML); a :class:`MissionError` names every problem found."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise MissionError([(str(path), f"cannot read the mission file: {e.strerror or e}")]) from None
-    except UnicodeDecodeError:
-        raise MissionError([(str(path), "not a text file (expected UTF-8 TOML)")]) from None
-    return loads_mission(text, source=path.stem)
-
-
-def loads_mission(text: str, source: str = "") -> Mission:
-    """Parse a mission from TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise MissionError([(source, f"not valid TOML: {e}")]) from None
-    return mission_from_dict(data, source=source)
-
-
-DEFAULT_MISSION = "default.toml"
-
-
-def default_mission() -> Mission:
-    """The paper's Table 2 mission on the MAV07 field (shipped with the package)."""
-    text = resources.files("patrol.missions").joinpath(DEFAULT_MISSION).read_text(encoding="utf-8")
-    return loads_mission(text, source="default")
-
-
-def default_mission_path() -> Path:
-    return Path(str(resources.files("patrol.missions").joinpath(DEFAULT_MISSION)))
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return repr(v)
-    return str(v)
-
-
-def dumps_mission(mission: Mission) -> str:
-    """The mission as a TOML mission file (positions as x/y); :func:`loads_mission` reads it back."""
-    lines = []
-    if mission.name:
-        lines.append(f"name = {_toml_value(mission.name)}")
-    lines += [f"lat0 = {mission.lat0!r}", f"lon0 = {mission.lon0!r}",
-              f"ground_alt = {mission.ground_alt!r}", f"height = {mission.height!r}", "",
-              "[home]", f"x = {mission.home.x!r}", f"y = {mission.home.y!r}", "",
-              "[wind]", f"east = {mission.wind.east!r}", f"north = {mission.wind.north!r}"]
-    for d in mission.drones:
-        lines += ["", "[[drones]]"]
-        for key in ("id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-                    "climb_rate", "descent_rate", "max_bank"):
-            v = getattr(d, key)
-            if v is not None and v != "":
-                lines.append(f"{key} = {_toml_value(v)}")
-    for t in mission.targets:
-        lines += ["", "[[targets]]", f"id = {_toml_value(t.id)}", f"kind = {_toml_value(t.kind.value)}"]
-        if t.kind is Kind.SCAN:
-            assert t.sw is not None and t.ne is not None
-            lines.append(f"sw = {{ x = {t.sw.x!r}, y = {t.sw.y!r} }}")
-            lines.append(f"ne = {{ x = {t.ne.x!r}, y = {t.ne.y!r} }}")
-        else:
-            assert t.position is not None
-            lines += [f"x = {t.position.x!r}", f"y = {t.position.y!r}"]
-        for key in ("radius", "grid", "duration"):
-            if getattr(t, key) is not None:
-                lines.append(f"{key} = {getattr(t, key)!r}")
-    return "\n".join(lines) + "\n"

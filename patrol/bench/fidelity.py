@@ -139,7 +139,7 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
 
 def plan_default(time_limit: float = 5.0):
     from ..agents.deliberative import solve
-    from ..agents.mission import default_mission
+    from ..agents.missionfile import default_mission
     from ..agents.problem import Problem
 
     mission = default_mission()

@@ -22,7 +22,8 @@ from typing import TextIO
 
 from ..agents import protocol as P
 from ..agents.bus import IvyBus, free_bus
-from ..agents.mission import Kind, Mission, default_mission
+from ..agents.mission import Kind, Mission
+from ..agents.missionfile import default_mission
 
 
 def fleet(n: int) -> Mission:
