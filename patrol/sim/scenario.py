@@ -4,12 +4,11 @@ A scenario file (TOML, docs/simulator.md) lists task failures (a target's first 
 whichever drone flies them), crashes and link losses (at a time, or right after a drone's k-th task),
 and wind changes (at a time). Like mission files, a bad one is reported whole: every problem with
 its field. The paper's scenarios 0-5 for the default mission ship with the package
-(``scenario0`` ... ``scenario5``).
+(``scenario0`` ... ``scenario5``). They are read with the mission files' :class:`Reader`.
 """
 
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -17,6 +16,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from ..agents.mission import Mission, Wind
+from ..agents.missionfile import Reader
 
 
 class ScenarioError(ValueError):
@@ -93,50 +93,12 @@ class Scenario:
 _TOP = {"name", "description", "fail", "crash", "link_loss", "wind"}
 
 
-def _number(problems, where, table, key, *, integer=False, minimum=None, required=True):
-    if key not in table:
-        if required:
-            problems.append((f"{where}.{key}", "missing"))
-        return None
-    v = table[key]
-    ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-    if isinstance(v, bool) or not ok:
-        problems.append((f"{where}.{key}", f"must be {'an integer' if integer else 'a number'}, got {v!r}"))
-        return None
-    if not math.isfinite(v):
-        problems.append((f"{where}.{key}", f"must be finite, got {v!r}"))
-        return None
-    if minimum is not None and v < minimum:
-        problems.append((f"{where}.{key}", f"must be at least {minimum}, got {v!r}"))
-        return None
-    return v
-
-
-def _tables(problems, data, key) -> list[tuple[str, dict]]:
-    raw = data.get(key, [])
-    if not isinstance(raw, list):
-        problems.append((key, f"must be an array of tables ([[{key}]])"))
-        return []
-    out = []
-    for i, t in enumerate(raw, 1):
-        if not isinstance(t, dict):
-            problems.append((f"{key}[{i}]", f"must be a table, got {t!r}"))
-        else:
-            out.append((f"{key}[{i}]", t))
-    return out
-
-
-def _unknown(problems, where, table, allowed) -> None:
-    for k in sorted(set(table) - allowed):
-        problems.append((f"{where}.{k}" if where else k, f"unknown field (expected one of {', '.join(sorted(allowed))})"))
-
-
-def _trigger(problems, where, t) -> dict | None:
-    drone = _number(problems, where, t, "drone", integer=True, minimum=1)
-    at = _number(problems, where, t, "at", minimum=0, required=False)
-    after = _number(problems, where, t, "after_tasks", integer=True, minimum=1, required=False)
-    if ("at" in t) == ("after_tasks" in t):
-        problems.append((where, "give exactly one of `at` (s) or `after_tasks` (a count)"))
+def _trigger(r: Reader) -> dict | None:
+    drone = r.number("drone", integer=True, minimum=1)
+    at = r.number("at", None, minimum=0)
+    after = r.number("after_tasks", None, integer=True, minimum=1)
+    if ("at" in r.table) == ("after_tasks" in r.table):
+        r.problem("", "give exactly one of `at` (s) or `after_tasks` (a count)")
         return None
     if drone is None or (at is None and after is None):
         return None
@@ -146,47 +108,45 @@ def _trigger(problems, where, t) -> dict | None:
 def scenario_from_dict(data: dict[str, Any], source: str = "") -> Scenario:
     """A :class:`Scenario` from parsed TOML, every problem reported at once."""
     problems: list[tuple[str, str]] = []
-    _unknown(problems, "", data, _TOP)
-    name = data.get("name", Path(source).stem if source else "scenario")
-    description = data.get("description", "")
+    top = Reader(data, "", _TOP, problems)
+    name = top.value("name", Path(source).stem if source else "scenario")
+    description = top.value("description", "")
     for key, value in (("name", name), ("description", description)):
         if not isinstance(value, str):
-            problems.append((key, f"must be a string, got {value!r}"))
+            top.problem(key, f"must be a string, got {value!r}")
     failures, crashes, losses, winds = [], [], [], []
     seen: set[str] = set()
-    for where, t in _tables(problems, data, "fail"):
-        _unknown(problems, where, t, {"target", "times"})
-        target = t.get("target")
-        if not isinstance(target, str):
-            problems.append((f"{where}.target", f"must be a target id (a string), got {target!r}" if "target" in t
-                             else "missing"))
+    for where, t in top.tables("fail"):
+        r = Reader(t, where, {"target", "times"}, problems)
+        target = r.value("target")
+        if target is not None and not isinstance(target, str):
+            r.problem("target", f"must be a target id (a string), got {target!r}")
             target = None
-        elif target in seen:
-            problems.append((f"{where}.target", f"target {target!r} is listed twice"))
-        seen.add(target)
-        times = _number(problems, where, t, "times", integer=True, minimum=1)
+        elif target is not None:
+            if target in seen:
+                r.problem("target", f"target {target!r} is listed twice")
+            seen.add(target)
+        times = r.number("times", integer=True, minimum=1)
         if target is not None and times is not None:
             failures.append(Failure(target, times))
-    for where, t in _tables(problems, data, "crash"):
-        _unknown(problems, where, t, {"drone", "at", "after_tasks"})
-        trig = _trigger(problems, where, t)
+    for where, t in top.tables("crash"):
+        trig = _trigger(Reader(t, where, {"drone", "at", "after_tasks"}, problems))
         if trig:
             crashes.append(Crash(**trig))
-    for where, t in _tables(problems, data, "link_loss"):
-        _unknown(problems, where, t, {"drone", "at", "after_tasks", "duration"})
-        trig = _trigger(problems, where, t)
-        duration = _number(problems, where, t, "duration", required=False)
+    for where, t in top.tables("link_loss"):
+        r = Reader(t, where, {"drone", "at", "after_tasks", "duration"}, problems)
+        trig = _trigger(r)
+        duration = r.number("duration", None)
         if duration is not None and duration <= 0:
-            problems.append((f"{where}.duration", f"must be positive, got {duration!r}"))
+            r.problem("duration", f"must be positive, got {duration!r}")
         elif trig:
             losses.append(LinkLoss(**trig, duration=None if duration is None else float(duration)))
-    for where, t in _tables(problems, data, "wind"):
-        _unknown(problems, where, t, {"at", "east", "north"})
-        at = _number(problems, where, t, "at", minimum=0)
-        east = _number(problems, where, t, "east", required=False)
-        north = _number(problems, where, t, "north", required=False)
+    for where, t in top.tables("wind"):
+        r = Reader(t, where, {"at", "east", "north"}, problems)
+        at = r.number("at", minimum=0)
+        east, north = r.number("east", None), r.number("north", None)
         if at is not None and "east" not in t and "north" not in t:
-            problems.append((where, "a wind change needs `east` and/or `north` (m/s, the vector the air moves to)"))
+            r.problem("", "a wind change needs `east` and/or `north` (m/s, the vector the air moves to)")
         elif at is not None and (east is not None or "east" not in t) and (north is not None or "north" not in t):
             winds.append(WindChange(float(at), Wind(float(east or 0.0), float(north or 0.0))))
     if problems:
