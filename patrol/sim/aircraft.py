@@ -49,7 +49,6 @@ FUNCTIONS = ("GetPosAlt", "GetAltRef", "GetPosX", "GetPosY", "WaypointAlt", "Way
              "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere")
 BUILTIN_NAMES = ("ground_alt", "stage_time", "block_time", "datalink_time", "TRUE", "FALSE", "kill_throttle",
                  "nav_radius", "DEFAULT_CIRCLE_RADIUS")
-MOTIONS = ("go", "circle", "eight", "survey_rectangle", "attitude", "home")
 INSTANT = ("set", "call", "call_once", "deroute", "return")
 _EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun")
 
@@ -98,7 +97,7 @@ class CompiledPlan:
 
     def _stage(self, s: Stage) -> CompiledStage:
         exprs: dict[str, Callable] = {}
-        if s.kind not in MOTIONS + INSTANT:
+        if s.kind not in MOTIONS and s.kind not in INSTANT:
             return CompiledStage(s, exprs, self._note(s.line, s.kind, "stage not simulated; skipped"))
         if s.kind == "survey_rectangle" and s.get("orientation", "NS") != "NS":
             return CompiledStage(s, exprs, self._note(s.line, s.kind, "only NS surveys are simulated; skipped"))
@@ -302,106 +301,129 @@ class Aircraft:
             self.stage = stage
 
     def _build(self, cs: CompiledStage, t: float) -> Motion:
-        s, e = cs.stage, cs.exprs
+        """The motion of a motion stage, built by its kind's builder (``MOTIONS``), begun where the aircraft is."""
         here = Point(self.air.x, self.air.y)
         course = None if self.on_ground else self.air.course_and_speed(self.wind)[0]
-        drone, wind = self.drone, self.wind
-        radius_min = drone.turn_radius(wind)
-
-        def number(key: str, default: float) -> float:
-            return float(e[key](self._env)) if key in e else default
-
-        def vertical(m: Motion, wp_alt: float) -> Motion:
-            m.vmode = s.get("vmode", "alt")
-            if "alt" in e:
-                m.alt = number("alt", wp_alt)
-            elif "height" in e:
-                m.alt = self.ground_alt + number("height", 0.0)
-            else:
-                m.alt = wp_alt
-            m.throttle = number("throttle", 1.0)
-            m.climb = number("climb", 0.0)
-            return m
-
-        if s.kind == "attitude":
-            return vertical(Motion(None, roll=math.radians(number("roll", 0.0)), horizontal="ATTITUDE"), self.air.alt)
-        if s.kind == "go":
-            wp = self.wp_ids[s.attrs["wp"]]
-            target = self._point(s.attrs["wp"])
-            inputs = {wp}
-            if s.get("hmode") == "route" and "from" in s.attrs:
-                start = self._point(s.attrs["from"])
-                inputs.add(self.wp_ids[s.attrs["from"]])
-                route = Line(start, target)
-                c = math.atan2(target.y - start.y, target.x - start.x)
-                near = math.dist((here.x, here.y), (start.x, start.y)) < ON_ROUTE
-                if near and (course is None or abs(wrap(course - c)) < 0.35):
-                    lead = (route,)
-                else:
-                    lead = leg_path(drone, wind, here, course, start, c) + (route,)
-                m = vertical(Motion(Follower(lead), horizontal="ROUTE", target=target), self.waypoints[wp][2])
-                if m.vmode == "glide":
-                    m.glide = (route, self.waypoints[self.wp_ids[s.attrs["from"]]][2], self.waypoints[wp][2])
-            else:
-                arrive = self._aligned_arrival(s.attrs["wp"])
-                lead = () if math.dist((here.x, here.y), (target.x, target.y)) < 1.0 and arrive is None \
-                    else leg_path(drone, wind, here, course, target, arrive)
-                m = vertical(Motion(Follower(lead), target=target), self.waypoints[wp][2])
-                if arrive is not None:
-                    inputs.add(self.wp_ids[self.plan.blocks[self.block][self.stage + 1].stage.attrs["wp"]])
-            m.inputs = frozenset(inputs)
-        elif s.kind in ("circle", "home"):
-            name = s.attrs.get("wp", HOME)
-            center = self._point(name)
-            r = number("radius", DEFAULT_CIRCLE_RADIUS)
-            if abs(r) < radius_min:
-                self._warn(("radius", self.block), f"circle radius {abs(r):.1f} m is tighter than its turn "
-                                                   f"radius {radius_min:.1f} m: flown at the turn radius")
-            radius = max(abs(r), radius_min)
-            lead, arc = self._onto_circle(here, course, center, radius, clockwise=r > 0)
-            inputs = {self.wp_ids[name], s.attrs.get("radius")}
-            m = vertical(Motion(Follower(lead, (arc,), repeat=True), horizontal="CIRCLE", target=center,
-                                inputs=frozenset(inputs)), self.waypoints[self.wp_ids[name]][2])
-        elif s.kind == "eight":
-            center, turn = self._point(s.attrs["center"]), self._point(s.attrs["turn_around"])
-            r = number("radius", DEFAULT_CIRCLE_RADIUS)
-            if r < radius_min:
-                self._warn(("radius", self.block), f"eight radius {r:.1f} m is tighter than its turn radius "
-                                                   f"{radius_min:.1f} m")
-            if r <= 0:
-                r = radius_min
-            dx, dy = turn.x - center.x, turn.y - center.y
-            n = math.hypot(dx, dy)
-            eight = Eight(center, abs(r), (dx / n, dy / n) if n > 1e-6 else (1.0, 0.0))
-            pattern = eight.path()
-            first = pattern[0]
-            entry = math.atan2(first.end.y - first.start.y, first.end.x - first.start.x)
-            lead = leg_path(drone, wind, here, course, center, entry)
-            inputs = {self.wp_ids[s.attrs["center"]], self.wp_ids[s.attrs["turn_around"]], s.attrs["radius"]}
-            m = vertical(Motion(Follower(lead, pattern, repeat=True), horizontal="CIRCLE", task="identify",
-                                geometry=(center,), target=center, inputs=frozenset(inputs)),
-                         self.waypoints[self.wp_ids[s.attrs["center"]]][2])
-        else:  # survey_rectangle
-            a, b = self._point(s.attrs["wp1"]), self._point(s.attrs["wp2"])
-            sw, ne = Point(min(a.x, b.x), min(a.y, b.y)), Point(max(a.x, b.x), max(a.y, b.y))
-            grid = number("grid", 100.0)
-            if grid / 2 < radius_min:
-                self._warn(("grid", self.block), f"survey turns of {grid / 2:.1f} m are tighter than its turn "
-                                                 f"radius {radius_min:.1f} m")
-            if grid <= 0:
-                grid = 2 * radius_min
-            survey = Survey(sw, ne, grid)
-            pattern = survey.path()
-            last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
-            lead = leg_path(drone, wind, here, course, survey.start, math.pi / 2)
-            back = leg_path(drone, wind, survey.end, last, survey.start, math.pi / 2)
-            inputs = {self.wp_ids[s.attrs["wp1"]], self.wp_ids[s.attrs["wp2"]], s.attrs["grid"]}
-            m = vertical(Motion(Follower(lead, pattern, repeat=True, back=back), horizontal="ROUTE", task="scan",
-                                geometry=(sw, ne), target=survey.start, inputs=frozenset(inputs)),
-                         self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
-        for what, frac in m.follower.begin(here.x, here.y):
-            self._follower_event(what, t)
+        m = MOTIONS[cs.stage.kind](self, cs, here, course)
+        if m.follower is not None:
+            for what, _ in m.follower.begin(here.x, here.y):
+                self._follower_event(what, t)
         return m
+
+    def _number(self, cs: CompiledStage, key: str, default: float) -> float:
+        return float(cs.exprs[key](self._env)) if key in cs.exprs else default
+
+    def _vertical(self, cs: CompiledStage, m: Motion, wp_alt: float) -> Motion:
+        """The stage's vertical mode on ``m``: its alt, else its height above ground, else ``wp_alt``."""
+        m.vmode = cs.stage.get("vmode", "alt")
+        if "alt" in cs.exprs:
+            m.alt = self._number(cs, "alt", wp_alt)
+        elif "height" in cs.exprs:
+            m.alt = self.ground_alt + self._number(cs, "height", 0.0)
+        else:
+            m.alt = wp_alt
+        m.throttle = self._number(cs, "throttle", 1.0)
+        m.climb = self._number(cs, "climb", 0.0)
+        return m
+
+    def _attitude(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """Wings at the stage's roll, no path."""
+        return self._vertical(cs, Motion(None, roll=math.radians(self._number(cs, "roll", 0.0)),
+                                         horizontal="ATTITUDE"), self.air.alt)
+
+    def _go(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """A route from ``from`` to ``wp`` (reached by a leg unless already on it), or a leg to ``wp``
+        arriving on the next stage's route."""
+        s, drone, wind = cs.stage, self.drone, self.wind
+        wp = self.wp_ids[s.attrs["wp"]]
+        target = self._point(s.attrs["wp"])
+        inputs = {wp}
+        if s.get("hmode") == "route" and "from" in s.attrs:
+            start = self._point(s.attrs["from"])
+            inputs.add(self.wp_ids[s.attrs["from"]])
+            route = Line(start, target)
+            c = math.atan2(target.y - start.y, target.x - start.x)
+            near = math.dist((here.x, here.y), (start.x, start.y)) < ON_ROUTE
+            if near and (course is None or abs(wrap(course - c)) < 0.35):
+                lead = (route,)
+            else:
+                lead = leg_path(drone, wind, here, course, start, c) + (route,)
+            m = self._vertical(cs, Motion(Follower(lead), horizontal="ROUTE", target=target), self.waypoints[wp][2])
+            if m.vmode == "glide":
+                m.glide = (route, self.waypoints[self.wp_ids[s.attrs["from"]]][2], self.waypoints[wp][2])
+        else:
+            arrive = self._aligned_arrival(s.attrs["wp"])
+            lead = () if math.dist((here.x, here.y), (target.x, target.y)) < 1.0 and arrive is None \
+                else leg_path(drone, wind, here, course, target, arrive)
+            m = self._vertical(cs, Motion(Follower(lead), target=target), self.waypoints[wp][2])
+            if arrive is not None:
+                inputs.add(self.wp_ids[self.plan.blocks[self.block][self.stage + 1].stage.attrs["wp"]])
+        m.inputs = frozenset(inputs)
+        return m
+
+    def _circle(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """``circle`` (and ``home``, round HOME): onto the circle, then round it, never tighter than
+        the aircraft can turn."""
+        s = cs.stage
+        radius_min = self.drone.turn_radius(self.wind)
+        name = s.attrs.get("wp", HOME)
+        center = self._point(name)
+        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        if abs(r) < radius_min:
+            self._warn(("radius", self.block), f"circle radius {abs(r):.1f} m is tighter than its turn "
+                                               f"radius {radius_min:.1f} m: flown at the turn radius")
+        radius = max(abs(r), radius_min)
+        lead, arc = self._onto_circle(here, course, center, radius, clockwise=r > 0)
+        inputs = {self.wp_ids[name], s.attrs.get("radius")}
+        return self._vertical(cs, Motion(Follower(lead, (arc,), repeat=True), horizontal="CIRCLE", target=center,
+                                         inputs=frozenset(inputs)), self.waypoints[self.wp_ids[name]][2])
+
+    def _eight(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """The leg to the crossing point on the figure's entry course, then eights (the first is the task)."""
+        s, drone, wind = cs.stage, self.drone, self.wind
+        radius_min = drone.turn_radius(wind)
+        center, turn = self._point(s.attrs["center"]), self._point(s.attrs["turn_around"])
+        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        if r < radius_min:
+            self._warn(("radius", self.block), f"eight radius {r:.1f} m is tighter than its turn radius "
+                                               f"{radius_min:.1f} m")
+        if r <= 0:
+            r = radius_min
+        dx, dy = turn.x - center.x, turn.y - center.y
+        n = math.hypot(dx, dy)
+        eight = Eight(center, abs(r), (dx / n, dy / n) if n > 1e-6 else (1.0, 0.0))
+        pattern = eight.path()
+        first = pattern[0]
+        entry = math.atan2(first.end.y - first.start.y, first.end.x - first.start.x)
+        lead = leg_path(drone, wind, here, course, center, entry)
+        inputs = {self.wp_ids[s.attrs["center"]], self.wp_ids[s.attrs["turn_around"]], s.attrs["radius"]}
+        return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="CIRCLE", task="identify",
+                                         geometry=(center,), target=center, inputs=frozenset(inputs)),
+                              self.waypoints[self.wp_ids[s.attrs["center"]]][2])
+
+    def _survey(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """``survey_rectangle``: the leg to the first sweep, then the lawnmower, again and again (the
+        first whole survey is the task)."""
+        s, drone, wind = cs.stage, self.drone, self.wind
+        radius_min = drone.turn_radius(wind)
+        a, b = self._point(s.attrs["wp1"]), self._point(s.attrs["wp2"])
+        sw, ne = Point(min(a.x, b.x), min(a.y, b.y)), Point(max(a.x, b.x), max(a.y, b.y))
+        grid = self._number(cs, "grid", 100.0)
+        if grid / 2 < radius_min:
+            self._warn(("grid", self.block), f"survey turns of {grid / 2:.1f} m are tighter than its turn "
+                                             f"radius {radius_min:.1f} m")
+        if grid <= 0:
+            grid = 2 * radius_min
+        survey = Survey(sw, ne, grid)
+        pattern = survey.path()
+        last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
+        lead = leg_path(drone, wind, here, course, survey.start, math.pi / 2)
+        back = leg_path(drone, wind, survey.end, last, survey.start, math.pi / 2)
+        inputs = {self.wp_ids[s.attrs["wp1"]], self.wp_ids[s.attrs["wp2"]], s.attrs["grid"]}
+        return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True, back=back), horizontal="ROUTE",
+                                         task="scan", geometry=(sw, ne), target=survey.start,
+                                         inputs=frozenset(inputs)),
+                              self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
 
     def _aligned_arrival(self, wp_name: str) -> float | None:
         """The course to arrive on at ``wp_name``: the next stage's, if it is a route from there."""
@@ -536,3 +558,10 @@ class Aircraft:
             course = math.atan2(seg.end.y - seg.start.y, seg.end.x - seg.start.x)
         alt = m.glide[2] if m.glide else (m.alt if m.vmode != "throttle" else self.air.alt)
         return point, alt, course
+
+
+MOTIONS: dict[str, Callable[[Aircraft, CompiledStage, Point, float | None], Motion]] = {
+    "attitude": Aircraft._attitude, "go": Aircraft._go, "circle": Aircraft._circle, "home": Aircraft._circle,
+    "eight": Aircraft._eight, "survey_rectangle": Aircraft._survey,
+}
+"""The motion stages simulated, each kind with its builder (the stage, where the aircraft is, its course)."""
