@@ -1,9 +1,28 @@
-"""Argument types of the command line, one each: a mistake becomes argparse's clear usage error."""
+"""What every sub-command of the command line shares: argument types, one each (a mistake becomes
+argparse's clear usage error), :class:`UsageError` and :func:`load`.
+
+``patrol.cli`` and the sub-commands it adds (``patrol.sim.cli``, ``patrol.bench.cli``) all import
+these from here, so that none of them imports ``patrol.cli`` back.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
+
+from .agents.mission import Mission
+from .agents.missionfile import default_mission, load_mission
+
+
+class UsageError(Exception):
+    """A mistake of the user's, reported in one clear message (exit code 2)."""
+
+
+def load(path: str | None) -> Mission:
+    """The mission of a file, or the embedded default mission when no file is given."""
+    if path is None or path == "default":
+        return default_mission()
+    return load_mission(path)
 
 
 def seconds(text: str) -> float:

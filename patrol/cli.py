@@ -7,20 +7,12 @@ import json
 import sys
 from pathlib import Path
 
-from .agents.mission import Mission, MissionError
-from .agents.missionfile import default_mission, load_mission
-from .args import bus, seconds, speed
+from .agents.mission import MissionError
+from .args import UsageError, bus, load, seconds, speed
 
 
-class UsageError(Exception):
-    """A mistake of the user's, reported in one clear message (exit code 2)."""
-
-
-def load(path: str | None) -> Mission:
-    """The mission of a file, or the embedded default mission when no file is given."""
-    if path is None or path == "default":
-        return default_mission()
-    return load_mission(path)
+MODE_HELP = ("how the reactive agent decides: online re-plans after every change (default), offline plans once "
+             "before take-off and follows that plan while it can, reactive never plans")
 
 
 def _out(text: str) -> None:
@@ -186,10 +178,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .agents.reactive import MODES
 
-    p = sub.add_parser("run", help="fly a mission: simulator and the three agents as processes on an Ivy bus")
+    p = sub.add_parser("run", help="fly a mission: simulator and the three agents as processes on an Ivy bus",
+                       description="Fly a mission in the simulator: the simulator and the environment, reactive and "
+                                   "deliberative agents, each a process on one Ivy bus, with a scenario's "
+                                   "failures, crashes, link losses and wind changes; then report the run (per-drone "
+                                   "times, map and Gantt chart in the run folder).")
     p.add_argument("--mission", help="mission file (default: the embedded default mission)")
     p.add_argument("--scenario", default="scenario0", help="scenario file or name, scenario0..scenario5 (default 0)")
-    p.add_argument("--mode", choices=MODES, default="online")
+    p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
     p.add_argument("--speed", type=speed, default=20.0, help="simulation speed factor (default 20)")
     p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
     p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
@@ -207,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--lost-after", type=seconds, default=10.0, metavar="S",
                            help="no telemetry for this long (mission s): the aircraft is lost (default 10)")
         elif name == "reactive":
-            p.add_argument("--mode", choices=MODES, default="online")
+            p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
             p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")
         else:
             p.add_argument("--method", choices=("greedy", "exact", "lns", "auto"), default="auto")
@@ -258,8 +254,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # Run as ``python -m patrol.cli``: use the module ``patrol.cli`` itself, so that the errors the
-    # sub-commands raise (imported from there) are the ones ``main`` catches.
-    from patrol.cli import main as _main
-
-    sys.exit(_main())
+    sys.exit(main())

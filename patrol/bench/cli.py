@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..args import seconds
+from ..args import UsageError, seconds
 
 CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if there, else run and written"
 
@@ -78,7 +78,6 @@ def _add_latency(bsub) -> None:
 
 
 def cmd_latency(args) -> int:
-    from ..cli import UsageError
     from .latency import measure
 
     if not 1 <= args.drones <= 50 or args.targets < 1 or args.speed <= 0:
@@ -88,7 +87,6 @@ def cmd_latency(args) -> int:
 
 
 def _jobs(args) -> int:
-    from ..cli import UsageError
 
     if args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
@@ -102,7 +100,6 @@ def _report(figures: dict, as_json: bool) -> int:
 
 
 def cmd_table1(args) -> int:
-    from ..cli import UsageError
     from .instances import parse_name
     from .table1 import BEYOND, PAPER, table1
 
@@ -117,7 +114,6 @@ def cmd_table1(args) -> int:
 
 
 def cmd_fig9(args) -> int:
-    from ..cli import UsageError
     from .instances import parse_name
     from .table1 import fig9
 
@@ -139,7 +135,6 @@ def cmd_scale(args) -> int:
 
 
 def cmd_mtsplib(args) -> int:
-    from ..cli import UsageError
     from .runs import find_shared
     from .scale import mtsplib_instances, versus
 
@@ -166,7 +161,6 @@ def cmd_fidelity(args) -> int:
 
 
 def cmd_sim_lag(args) -> int:
-    from ..cli import UsageError
     from .simlag import bench_sim_lag
 
     if args.aircraft < 1 or args.aircraft > 255:

@@ -10,7 +10,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from ..args import bus, seconds, speed
+from ..args import UsageError, bus, load, seconds, speed
 
 
 def add_parsers(sub) -> None:
@@ -38,7 +38,6 @@ def add_parsers(sub) -> None:
 
 def _bus(text: str | None) -> str:
     from ..agents.bus import check_bus, default_bus
-    from ..cli import UsageError
 
     try:
         return check_bus(text or default_bus())
@@ -47,7 +46,6 @@ def _bus(text: str | None) -> str:
 
 
 def _scenario(name, mission):
-    from ..cli import UsageError
     from .scenario import ScenarioError, load_scenario
 
     try:
@@ -61,7 +59,6 @@ def cmd_sim(args) -> int:
     import logging
 
     from ..agents.flightplan import FlightPlanError, write_flight_plan
-    from ..cli import UsageError, load
     from .shell import run, status_line
     from .simulator import Simulator
 
@@ -93,7 +90,6 @@ def cmd_sim(args) -> int:
 
 def cmd_bus_monitor(args) -> int:
     from ..agents.bus import IvyBus
-    from ..cli import UsageError
 
     bus = _bus(args.bus)
     try:
