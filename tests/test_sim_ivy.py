@@ -1,6 +1,8 @@
 """``patrol sim`` in its own process on a real Ivy bus, seen and commanded by an external ivy-python agent."""
 
 import math
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -145,3 +147,29 @@ def test_an_external_agent_sees_commands_and_watches_the_aircraft_fly(sim_proces
     proc.terminate()
     proc.wait(timeout=10)
     assert log.read_text().count("ignored") == 6
+
+
+@pytest.mark.bus
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_signal_stops_the_simulator_cleanly_and_leaves_no_folder(tmp_path, signum):
+    """Stopped by a supervisor, ``patrol sim`` leaves the bus and removes its patrol-sim-* folder."""
+    bus, tmp = free_bus(), tmp_path / "tmp"
+    tmp.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "-b", bus, "--status", "0"], cwd=ROOT,
+                            env={**os.environ, "TMPDIR": str(tmp)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    peer = IvyBus("test_agent", bus)
+    peer.start()
+    try:
+        assert peer.wait_for(AGENT_NAME, timeout=20), "the simulator never joined the bus"
+        assert any(p.name.startswith("patrol-sim-") for p in tmp.iterdir())  # its folder, while it runs
+        proc.send_signal(signum)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        peer.stop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 0, out
+    assert "patrol sim: stopped" in out and "Traceback" not in out
+    assert list(tmp.iterdir()) == []

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import math
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
+from contextlib import contextmanager
 from datetime import datetime
 from pathlib import Path
+from typing import Iterator
 
 from ..args import UsageError, bus, load, seconds, speed
 
@@ -55,6 +59,19 @@ def _scenario(name, mission):
         raise UsageError("\n".join(lines)) from None
 
 
+@contextmanager
+def _stopped_by_signals() -> Iterator[threading.Event]:
+    """An event set by SIGTERM or SIGHUP, which then stop ``patrol sim`` as Ctrl-C does: it leaves the
+    bus and removes its folder (the default action would kill it on the spot and leave both behind)."""
+    stopped = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stopped.set()) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield stopped
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def cmd_sim(args) -> int:
     import logging
 
@@ -66,7 +83,7 @@ def cmd_sim(args) -> int:
     bus = _bus(args.bus)
     mission = load(args.mission)
     scenario = _scenario(args.scenario, mission)
-    with tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
+    with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
         try:
             path = Path(args.flight_plan) if args.flight_plan else write_flight_plan(mission, Path(tmp) / "flight_plan.xml")
             sim = Simulator(mission, scenario, path)
@@ -76,8 +93,11 @@ def cmd_sim(args) -> int:
               f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}", flush=True)
         try:
             lag = run(sim, bus, args.speed, duration=args.duration, status_every=args.status or None,
-                      say=lambda s: print(s, flush=True))
+                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set)
         except KeyboardInterrupt:
+            print("patrol sim: stopped", flush=True)
+            return 0
+        if stopped.is_set():
             print("patrol sim: stopped", flush=True)
             return 0
         print(status_line(sim), flush=True)
