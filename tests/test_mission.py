@@ -1,10 +1,13 @@
+import math
 import subprocess
 import sys
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from patrol.agents.geo import LocalFrame
-from patrol.agents.mission import Drone, Kind, MissionError, Wind
+from patrol.agents.mission import Drone, Kind, Mission, MissionError, Point, Target, Wind
 from patrol.agents.missionfile import default_mission, dumps_mission, load_mission, loads_mission
 
 GOOD = """
@@ -147,3 +150,44 @@ def test_can_do_needs_a_camera_for_identify_and_scan_and_a_ball_left_for_a_drop(
     no_camera = Drone(2, 14.0, 1800, camera=False, balls=0)
     assert not no_camera.can_do(identify) and not no_camera.can_do(scan) and not no_camera.can_do(drop)
     assert no_camera.can_do(drop, balls=2)
+
+
+def _real(lo: float, hi: float):
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def missions(draw) -> Mission:
+    """Any mission within the model's bounds; every camera drone turns within 30 m in the wind, so the
+    default eight (40 m) and survey turns (30 m) and the radii and grids drawn are all flyable."""
+    position = st.builds(Point, _real(-1e5, 1e5), _real(-1e5, 1e5))
+    ids = st.text("ABCXYZabc019_.-", min_size=1, max_size=6)
+    targets = []
+    for tid in draw(st.lists(ids, max_size=8, unique=True)):
+        kind = draw(st.sampled_from(Kind))
+        duration = draw(st.none() | _real(0, 1e4))
+        if kind is Kind.SCAN:
+            sw = draw(position)
+            ne = Point(sw.x + draw(_real(1, 1e4)), sw.y + draw(_real(1, 1e4)))
+            targets.append(Target(tid, kind, sw=sw, ne=ne, grid=draw(st.none() | _real(60, 1e3)), duration=duration))
+        else:
+            radius = draw(st.none() | _real(40, 1e3)) if kind is Kind.IDENTIFY else None
+            targets.append(Target(tid, kind, position=draw(position), radius=radius, duration=duration))
+    drops = sum(t.kind is Kind.DROP for t in targets)
+    drones = []
+    for i, ac_id in enumerate(draw(st.lists(st.integers(1, 255), min_size=1, max_size=5, unique=True))):
+        drones.append(Drone(
+            ac_id, draw(_real(8, 16)), draw(_real(1, 1e5)), camera=i == 0 or draw(st.booleans()),
+            balls=draw(st.integers(0, 3)) + (drops if i == 0 else 0), takeoff=draw(st.none() | _real(0, 600)),
+            landing=draw(st.none() | _real(0, 600)), climb_rate=draw(_real(0.1, 10)),
+            descent_rate=draw(_real(0.1, 10)), max_bank=draw(_real(55, 80)), name=draw(st.text(max_size=8))))
+    speed, angle = draw(_real(0, 3)), draw(_real(0, 6.3))
+    return Mission(lat0=draw(_real(-80, 84)), lon0=draw(_real(-180, 180)), home=draw(position),
+                   drones=tuple(drones), targets=tuple(targets),
+                   wind=Wind(speed * math.cos(angle), speed * math.sin(angle)), ground_alt=draw(_real(-500, 5000)),
+                   height=draw(_real(1, 1000)), name=draw(st.text(max_size=12)))
+
+
+@given(missions())
+def test_a_mission_dumped_then_loaded_is_the_same_mission(mission):
+    assert loads_mission(dumps_mission(mission)) == mission

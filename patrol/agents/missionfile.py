@@ -254,11 +254,19 @@ def default_mission() -> Mission:
     return loads_mission(text, source="default")
 
 
+def _toml_char(c: str) -> str:
+    """One character of a TOML basic string: quote and backslash escaped, control characters but tab
+    as ``\\uXXXX`` (a name with a newline must still read back)."""
+    if c in '"\\':
+        return "\\" + c
+    return f"\\u{ord(c):04x}" if (c < " " and c != "\t") or c == "\x7f" else c
+
+
 def _toml_value(v: object) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return '"' + "".join(map(_toml_char, v)) + '"'
     if isinstance(v, float):
         return repr(v)
     return str(v)
