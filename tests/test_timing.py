@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from patrol.agents.mission import EIGHT_RADIUS, Drone, Kind, Mission, Point, Target, Wind, default_mission
+from patrol.agents.mission import EIGHT_RADIUS, Drone, Kind, Mission, Point, Target, Wind
+from patrol.agents.missionfile import default_mission
 from patrol.agents.problem import DroneState, Problem
 from patrol.agents.plan import route_time
 from patrol.agents.timing import (Arc, Eight, Line, PhaseKind, Survey, dubins, dubins_one, finish_time,
