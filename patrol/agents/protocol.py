@@ -12,7 +12,11 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from enum import Enum
 from typing import Any, Iterable
+
+from .mission import Kind
+from .vocabulary import Event, Order, Phase, Verdict
 
 TOKEN = re.compile(r"^[^\s]+$")
 
@@ -21,62 +25,104 @@ class BadMessage(ValueError):
     """A line that does not fit its message definition."""
 
 
-@dataclass(frozen=True)
 class Field:
+    """A field of a message: its name, its unit (as pprzlink or docs/messages.md give it), and how its
+    value is printed on the bus and read back (:class:`BadMessage` for text that is not such a value)."""
+
     name: str
-    type: type = float
+    unit: str
+
+    def encode(self, value: Any) -> str:
+        raise NotImplementedError
+
+    def decode(self, text: str) -> Any:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Real(Field):
+    """A finite number, printed with ``format`` (how OCaml agents print it: the message definition's
+    ``format``, else ``%f``)."""
+
+    name: str
     format: str = "%f"
-    """How OCaml agents print it (the message definition's ``format``, else ``%f`` / ``%d``)."""
     unit: str = ""
 
     def encode(self, value: Any) -> str:
-        if self.type is float:
-            v = float(value)
-            if not math.isfinite(v):
-                raise BadMessage(f"{self.name}: {value!r} is not a finite number")
-            return self.format % v
-        if self.type is int:
-            if isinstance(value, bool) or int(value) != value:
-                raise BadMessage(f"{self.name}: {value!r} is not an integer")
-            return str(int(value))
+        v = float(value)
+        if not math.isfinite(v):
+            raise BadMessage(f"{self.name}: {value!r} is not a finite number")
+        return self.format % v
+
+    def decode(self, text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise BadMessage(f"{self.name}: {text!r} is not a number") from None
+        if not math.isfinite(v):
+            raise BadMessage(f"{self.name}: {text!r} is not a finite number")
+        return v
+
+
+@dataclass(frozen=True)
+class Integer(Field):
+    """An integer, printed ``%d``; read back also from OCaml's integral floats (``12.``)."""
+
+    name: str
+    unit: str = ""
+
+    def encode(self, value: Any) -> str:
+        if isinstance(value, bool) or int(value) != value:
+            raise BadMessage(f"{self.name}: {value!r} is not an integer")
+        return str(int(value))
+
+    def decode(self, text: str) -> int:
+        try:
+            return int(text)
+        except ValueError:
+            try:
+                v = float(text)  # OCaml prints some integers as floats ("12.")
+            except ValueError:
+                raise BadMessage(f"{self.name}: {text!r} is not an integer") from None
+            if not v.is_integer():
+                raise BadMessage(f"{self.name}: {text!r} is not an integer") from None
+            return int(v)
+
+
+@dataclass(frozen=True)
+class Word(Field):
+    """Any one word (no blanks)."""
+
+    name: str
+    unit: str = ""
+
+    def encode(self, value: Any) -> str:
         text = str(value)
         if not TOKEN.match(text):
             raise BadMessage(f"{self.name}: {text!r} must be one word (no blanks)")
         return text
 
-    def decode(self, text: str) -> Any:
-        if self.type is float:
-            try:
-                v = float(text)
-            except ValueError:
-                raise BadMessage(f"{self.name}: {text!r} is not a number") from None
-            if not math.isfinite(v):
-                raise BadMessage(f"{self.name}: {text!r} is not a finite number")
-            return v
-        if self.type is int:
-            try:
-                return int(text)
-            except ValueError:
-                try:
-                    v = float(text)  # OCaml prints some integers as floats ("12.")
-                except ValueError:
-                    raise BadMessage(f"{self.name}: {text!r} is not an integer") from None
-                if not v.is_integer():
-                    raise BadMessage(f"{self.name}: {text!r} is not an integer") from None
-                return int(v)
+    def decode(self, text: str) -> str:
         return text
 
 
-def F(name: str, fmt: str = "%f", unit: str = "") -> Field:
-    return Field(name, float, fmt, unit)
+@dataclass(frozen=True)
+class Choice(Field):
+    """One of the words of an enum (the mission's vocabulary); read back as the enum's member."""
 
+    name: str
+    choices: type[Enum]
+    unit: str = ""
 
-def I(name: str, unit: str = "") -> Field:
-    return Field(name, int, "%d", unit)
+    def encode(self, value: Any) -> str:
+        return self.decode(value.value if isinstance(value, self.choices) else str(value)).value
 
-
-def S(name: str) -> Field:
-    return Field(name, str, "%s")
+    def decode(self, text: str) -> Enum:
+        try:
+            return self.choices(text)
+        except ValueError:
+            words = " ".join(m.value for m in self.choices)
+            raise BadMessage(f"{self.name}: {text!r} is not one of {words}") from None
 
 
 class Message(dict):
@@ -101,6 +147,7 @@ class Definition:
     fields: tuple[Field, ...]
     sender: str | None = None
     doc: str = ""
+    """What it means, in the words of docs/messages.md (a test holds the two together)."""
 
     def format(self, *values: Any, sender: str | None = None, **named: Any) -> str:
         """The bus line, e.g. ``FLIGHT_PARAM.format(1, 0.0, ..., sender="ground")``."""
@@ -144,44 +191,44 @@ class Definition:
 # Paparazzi ground messages (server -> agents, sender "ground"), in msgs.xml field order.
 
 GROUND = "ground"
-NEW_AIRCRAFT = Definition("NEW_AIRCRAFT", (S("ac_id"),), GROUND)
-AIRCRAFT_DIE = Definition("AIRCRAFT_DIE", (S("ac_id"),))
+NEW_AIRCRAFT = Definition("NEW_AIRCRAFT", (Word("ac_id"),), GROUND)
+AIRCRAFT_DIE = Definition("AIRCRAFT_DIE", (Word("ac_id"),))
 FLIGHT_PARAM = Definition("FLIGHT_PARAM", (
-    S("ac_id"), F("roll", unit="deg"), F("pitch", unit="deg"), F("heading", unit="deg"),
-    F("lat", "%.7f", "deg"), F("long", "%.7f", "deg"), F("speed", unit="m/s"), F("course", "%.1f", "deg"),
-    F("alt", unit="m"), F("climb", unit="m/s"), F("agl", unit="m"), F("unix_time", unit="s"),
-    I("itow", "ms"), F("airspeed", unit="m/s")), GROUND)
+    Word("ac_id"), Real("roll", unit="deg"), Real("pitch", unit="deg"), Real("heading", unit="deg"),
+    Real("lat", "%.7f", "deg"), Real("long", "%.7f", "deg"), Real("speed", unit="m/s"),
+    Real("course", "%.1f", "deg"), Real("alt", unit="m"), Real("climb", unit="m/s"), Real("agl", unit="m"),
+    Real("unix_time", unit="s (Unix time)"), Integer("itow", "ms"), Real("airspeed", unit="m/s")), GROUND)
 NAV_STATUS = Definition("NAV_STATUS", (
-    S("ac_id"), I("cur_block"), I("cur_stage"), F("block_time", "%.0f", "s"), F("stage_time", "%.0f", "s"),
-    F("target_lat", "%.7f", "deg"), F("target_long", "%.7f", "deg"), F("target_climb", unit="m/s"),
-    F("target_alt", unit="m"), F("target_course", unit="deg"), F("dist_to_wp", unit="m")), GROUND)
+    Word("ac_id"), Integer("cur_block"), Integer("cur_stage"), Real("block_time", "%.0f", "s"),
+    Real("stage_time", "%.0f", "s"), Real("target_lat", "%.7f", "deg"), Real("target_long", "%.7f", "deg"),
+    Real("target_climb", unit="m/s"), Real("target_alt", unit="m"), Real("target_course", unit="deg"),
+    Real("dist_to_wp", unit="m")), GROUND)
 AP_STATUS = Definition("AP_STATUS", (
-    S("ac_id"), S("ap_mode"), S("lat_mode"), S("horiz_mode"), S("gaz_mode"), S("gps_mode"), S("kill_mode"),
-    I("flight_time", "s"), S("state_filter_mode")), GROUND)
+    Word("ac_id"), Word("ap_mode"), Word("lat_mode"), Word("horiz_mode"), Word("gaz_mode"), Word("gps_mode"),
+    Word("kill_mode"), Integer("flight_time", "s"), Word("state_filter_mode")), GROUND)
 ENGINE_STATUS = Definition("ENGINE_STATUS", (
-    S("ac_id"), F("throttle", "%.1f", "%"), F("throttle_accu", "%.1f", "%"), F("rpm", "%.1f"), F("temp"),
-    F("bat", "%.2f", "V"), F("amp", "%.1f", "A"), F("charge", "%.2f", "Ah")), GROUND)
+    Word("ac_id"), Real("throttle", "%.1f", "%"), Real("throttle_accu", "%.1f", "%"), Real("rpm", "%.1f", "rpm"),
+    Real("temp", unit="C"), Real("bat", "%.2f", "V"), Real("amp", "%.1f", "A"), Real("charge", "%.2f", "Ah")),
+    GROUND)
 WAYPOINT_MOVED = Definition("WAYPOINT_MOVED", (
-    S("ac_id"), I("wp_id"), F("lat", "%.7f", "deg"), F("long", "%.7f", "deg"), F("alt", unit="m"),
-    F("ground_alt", unit="m")), GROUND)
+    Word("ac_id"), Integer("wp_id"), Real("lat", "%.7f", "deg"), Real("long", "%.7f", "deg"), Real("alt", unit="m"),
+    Real("ground_alt", unit="m")), GROUND)
 WIND = Definition("WIND", (
-    S("ac_id"), F("dir", unit="deg, wind comes from, clockwise from north"), F("wspeed", unit="m/s"),
-    F("mean_aspeed", unit="m/s"), F("stddev", unit="m/s")), GROUND)
-TELEMETRY_STATUS = Definition("TELEMETRY_STATUS", (
-    S("ac_id"), S("link_id"), F("time_since_last_msg", unit="s"), I("rx_bytes"), I("rx_msgs"),
-    F("rx_bytes_rate", "%.1f"), I("tx_msgs"), I("uplink_lost_time"), I("uplink_msgs"), I("downlink_msgs"),
-    I("downlink_rate"), F("ping_time", "%.2f")), GROUND)
+    Word("ac_id"), Real("dir", unit="deg_wind"), Real("wspeed", unit="m/s"), Real("mean_aspeed", unit="m/s"),
+    Real("stddev", unit="m/s")), GROUND)
+"""``dir`` is where the wind comes from, clockwise from north (pprzlink's ``deg_wind``)."""
 # Ground -> server commands, accepted from any sender.
-JUMP_TO_BLOCK = Definition("JUMP_TO_BLOCK", (S("ac_id"), I("block_id")))
+JUMP_TO_BLOCK = Definition("JUMP_TO_BLOCK", (Word("ac_id"), Integer("block_id")))
 MOVE_WAYPOINT = Definition("MOVE_WAYPOINT", (
-    S("ac_id"), I("wp_id"), F("lat", "%.7f", "deg"), F("long", "%.7f", "deg"), F("alt", unit="m")))
-DL_SETTING = Definition("DL_SETTING", (S("ac_id"), I("index"), F("value")))
+    Word("ac_id"), Integer("wp_id"), Real("lat", "%.7f", "deg"), Real("long", "%.7f", "deg"), Real("alt", unit="m")))
+DL_SETTING = Definition("DL_SETTING", (Word("ac_id"), Integer("index"), Real("value")))
 # Request / answer pairs: "<asker> <pid>_<n> NAME_REQ fields" -> "<pid>_<n> <answerer> NAME fields".
 AIRCRAFTS_REQ = Definition("AIRCRAFTS_REQ", ())
-AIRCRAFTS = Definition("AIRCRAFTS", (S("ac_list"),))
-CONFIG_REQ = Definition("CONFIG_REQ", (S("ac_id"),))
+AIRCRAFTS = Definition("AIRCRAFTS", (Word("ac_list"),))
+CONFIG_REQ = Definition("CONFIG_REQ", (Word("ac_id"),))
 CONFIG = Definition("CONFIG", (
-    S("ac_id"), S("flight_plan"), S("airframe"), S("radio"), S("settings"), S("default_gui_color"), S("ac_name")))
+    Word("ac_id"), Word("flight_plan", "url"), Word("airframe", "url"), Word("radio", "url"), Word("settings", "url"),
+    Word("default_gui_color"), Word("ac_name")))
 
 
 def format_request(asker: str, request_id: str, definition: Definition, *values: Any) -> str:
@@ -228,36 +275,38 @@ DELIBERATIVE = "patrol_deliberative"
 PAYLOAD = "patrol_payload"
 """The sender of task outcomes: a vision / payload agent in the field, the simulator here."""
 
-EVENTS = ("READY", "FLYING", "SUCCESS", "FAIL", "LOST_AC", "LANDED")
-ORDERS = ("TOFF", "EIGHT", "DROP", "SCAN", "LAND")
-
 TASK_RESULT = Definition("PATROL_TASK_RESULT", (
-    S("ac_id"), S("target"), S("kind"), S("result"), F("time", "%.3f", "s")), PAYLOAD,
-    "end of an identify, drop or scan: result SUCCESS or FAIL; target is the target id")
+    Word("ac_id"), Word("target"), Choice("kind", Kind), Choice("result", Verdict), Real("time", "%.3f", "s")),
+    PAYLOAD, "end of an identify, drop or scan on `target` (a mission target id): `result` is `SUCCESS` or `FAIL`")
 EVENT = Definition("PATROL_EVENT", (
-    I("seq"), I("ac_id"), S("event"), S("target"), F("time", "%.3f", "s")), ENVIRONMENT,
-    "what happened to a drone: READY FLYING SUCCESS FAIL LOST_AC LANDED; target or -")
+    Integer("seq"), Integer("ac_id"), Choice("event", Event), Word("target"), Real("time", "%.3f", "s")),
+    ENVIRONMENT, "what happened to a drone: `READY`, `FLYING`, `SUCCESS`, `FAIL`, `LOST_AC`, `LANDED`; "
+    "`target` the task's, or `-`")
 ORDER = Definition("PATROL_ORDER", (
-    I("seq"), I("ac_id"), S("order"), S("target"), F("lat1", "%.7f"), F("lon1", "%.7f"), F("lat2", "%.7f"),
-    F("lon2", "%.7f"), F("param", "%.1f"), F("time", "%.3f", "s")), REACTIVE,
-    "TOFF, EIGHT(lat1/lon1, param = eight radius), DROP(lat1/lon1), SCAN(sw = 1, ne = 2, param = grid), LAND")
+    Integer("seq"), Integer("ac_id"), Choice("order", Order), Word("target"), Real("lat1", "%.7f", "deg"),
+    Real("lon1", "%.7f", "deg"), Real("lat2", "%.7f", "deg"), Real("lon2", "%.7f", "deg"), Real("param", "%.1f", "m"),
+    Real("time", "%.3f", "s")), REACTIVE,
+    "`TOFF`; `EIGHT` (lat1/lon1 the target, param the eight radius or 0 for the default); `DROP` (lat1/lon1 "
+    "the target); `SCAN` (lat1/lon1 the south-west corner, lat2/lon2 the north-east one, param the grid or 0); "
+    "`LAND`")
 STATE = Definition("PATROL_STATE", (
-    I("ac_id"), S("status"), F("lat", "%.7f"), F("lon", "%.7f"), F("alt", "%.1f"), F("course", "%.1f"),
-    F("speed", "%.2f"), S("task"), S("target"), F("task_end", "%.3f", "s"), I("balls"),
-    F("endurance", "%.1f", "s"), F("time", "%.3f", "s")), ENVIRONMENT,
-    "a drone as the environment sees it; task_end is the expected end of its current task")
+    Integer("ac_id"), Choice("status", Phase), Real("lat", "%.7f", "deg"), Real("lon", "%.7f", "deg"),
+    Real("alt", "%.1f", "m"), Real("course", "%.1f", "deg"), Real("speed", "%.2f", "m/s"), Word("task"),
+    Word("target"), Real("task_end", "%.3f", "s"), Integer("balls"), Real("endurance", "%.1f", "s"),
+    Real("time", "%.3f", "s")), ENVIRONMENT,
+    "a drone as the environment sees it, once a second and at each event")
 PLAN_REQUEST = Definition("PATROL_PLAN_REQ", (
-    I("version"), F("deadline", "%.3f", "s"), F("time", "%.3f", "s"), F("wind_east", "%.3f"),
-    F("wind_north", "%.3f"), S("pending"), S("drones")), REACTIVE,
-    "plan the pending targets (csv or -) for the drones (id:x:y:ready_in:balls:endurance:airborne;...)")
+    Integer("version"), Real("deadline", "%.3f", "s"), Real("time", "%.3f", "s"), Real("wind_east", "%.3f", "m/s"),
+    Real("wind_north", "%.3f", "m/s"), Word("pending"), Word("drones")), REACTIVE,
+    "plan `pending` (target ids, comma-separated, `-` for none) for `drones` "
+    "(`id:x:y:course:ready_in:balls:endurance:airborne;...`)")
 PLAN = Definition("PATROL_PLAN", (
-    I("version"), F("makespan", "%.3f", "s"), F("lower_bound", "%.3f", "s"), I("optimal"), S("routes")),
-    DELIBERATIVE, "a plan for the state of that version: routes id:T1,T2;id:;...")
-PLAN_STOP = Definition("PATROL_PLAN_STOP", (I("version"),), REACTIVE, "stop deliberating on that version")
-WIND_CHANGE = Definition("PATROL_WIND", (F("east", "%.3f", "m/s"), F("north", "%.3f", "m/s"), F("time", "%.3f", "s")),
-                         ENVIRONMENT, "the wind (moving to east / north) changed")
-
-OURS = (TASK_RESULT, EVENT, ORDER, STATE, PLAN_REQUEST, PLAN, PLAN_STOP, WIND_CHANGE)
+    Integer("version"), Real("makespan", "%.3f", "s"), Real("lower_bound", "%.3f", "s"), Integer("optimal"),
+    Word("routes")), DELIBERATIVE, "a plan for the state of request `version`")
+PLAN_STOP = Definition("PATROL_PLAN_STOP", (Integer("version"),), REACTIVE, "stop deliberating on that request")
+WIND_CHANGE = Definition("PATROL_WIND", (
+    Real("east", "%.3f", "m/s"), Real("north", "%.3f", "m/s"), Real("time", "%.3f", "s")), ENVIRONMENT,
+    "the wind changed")
 
 
 def encode_list(items: Iterable[str]) -> str:

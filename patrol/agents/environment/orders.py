@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 from ..flightplan import FlightPlan
 from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
-from ..protocol import DL_SETTING, ENVIRONMENT, JUMP_TO_BLOCK, MOVE_WAYPOINT, ORDERS
+from ..protocol import DL_SETTING, ENVIRONMENT, JUMP_TO_BLOCK, MOVE_WAYPOINT
 from ..timing import drop_of, eight_of, landing_path, takeoff_path
+from ..vocabulary import Order
 
 STANDBY_RADIUS = 60.0
 """Radius of the Standby circle when the plan's is not a plain number, m."""
@@ -63,8 +64,8 @@ def commands(order: str, ac_id: int | str, mission: Mission, wind: Wind, drone: 
     ``wind`` is the wind the environment believes (the mission's, or the ground station's estimate);
     ValueError for an unknown order, a missing or mismatched target, or a name the plan lacks.
     """
-    if order not in ORDERS:
-        raise ValueError(f"unknown order {order!r} (expected one of {', '.join(ORDERS)})")
+    if order not in tuple(Order):
+        raise ValueError(f"unknown order {order!r} (expected one of {', '.join(Order)})")
     if order in _KIND:
         if target is None:
             raise ValueError(f"{order} needs a target")
