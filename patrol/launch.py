@@ -108,7 +108,7 @@ class Patrol:
         """What the journal says happened (the reactive agent's state, replayed)."""
         log = Journal(self.journal)
         try:
-            core = JournaledReactive(self.mission, self.mode, log).core
+            core = JournaledReactive(self.mission, self.mode, log)
         finally:
             log.close()
         return Outcome.of(core, self.scenario, wall=wall, run_dir=self.run_dir)

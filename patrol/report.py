@@ -73,7 +73,7 @@ def make_report(run_dir: Path) -> Report:
         if mode is None:
             raise ReportError(f"{run_dir / 'journal.sqlite'} is empty")
         try:
-            core = JournaledReactive(mission, mode, journal).core
+            core = JournaledReactive(mission, mode, journal)
         except JournalError as e:
             raise ReportError(str(e)) from None
         rows = journal.rows()

@@ -97,7 +97,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     bus.publish(env.start(0.0), 0.0, env_part)
     bus.publish(reactive.start(0.0), 0.0, reactive_part)
     now = 0.0
-    while now < max_time and not reactive.core.finished:
+    while now < max_time and not reactive.finished:
         now += STEP
         for t, line in sim.advance(now):
             bus.publish([line], t, sim_part)
@@ -108,5 +108,5 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
             e = EVENT.parse(line)
             events.append((e.time, e.ac_id, e.event, e.target))
     journal.close()
-    return Outcome.of(reactive.core, scenario.name, events=events, wall=time.perf_counter() - started,
+    return Outcome.of(reactive, scenario.name, events=events, wall=time.perf_counter() - started,
                       run_dir=run_dir)

@@ -133,13 +133,13 @@ def test_journal_resume_rebuilds_the_same_state(tmp_path):
     req = [l for l in a.settle(25.0) if l.split()[1] == PLAN_REQUEST.name][0]
     a.handle(planner.handle(req, 25.0)[0], 25.0)
     a.handle(ev("FLYING", 2, t=26.0), 26.0)
-    before = (set(a.core.pending), {d: (x.status, x.target) for d, x in a.core.drones.items()}, a.core.seq)
+    before = (set(a.pending), {d: (x.status, x.target) for d, x in a.drones.items()}, a.seq)
     a.journal.close()
     b = JournaledReactive(m, "online", Journal(path))
     assert b.resumed and b.unsent == []
-    after = (set(b.core.pending), {d: (x.status, x.target) for d, x in b.core.drones.items()}, b.core.seq)
+    after = (set(b.pending), {d: (x.status, x.target) for d, x in b.drones.items()}, b.seq)
     assert after == before
     # Resumed, it goes on from there: the next FLYING gets a target no other drone has.
     out = orders(b.handle(ev("FLYING", 3, t=27.0), 27.0))
-    doing = {x.target for x in b.core.drones.values()}
-    assert out[0].target not in before[0] - set(b.core.pending) - {out[0].target} and len(doing - {None}) == 3
+    others = {x.target for d, x in b.drones.items() if d != 3}
+    assert out[0].target in before[0] and out[0].target not in others and None not in others | {out[0].target}

@@ -155,11 +155,12 @@ class Drone:
         ground speed (airspeed + wind) and its bank limit."""
         return (self.airspeed + wind.speed) ** 2 / (9.81 * math.tan(math.radians(self.max_bank)))
 
-    def can_do(self, target: "Target") -> bool:
-        """Whether the payload allows the target at all (a drop still needs a ball left)."""
+    def can_do(self, target: "Target", balls: int | None = None) -> bool:
+        """Whether the payload allows the target at all (a drop still needs a ball left: of ``balls``, by
+        default the drone's own)."""
         if target.kind.needs_camera:
             return self.camera
-        return self.balls > 0
+        return (self.balls if balls is None else balls) > 0
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 A plain object: bus lines in, bus lines out (no I/O, no clock of its own), so the same code runs
 over the real Ivy bus and in the in-process simulation. The rules are the paper's (mission-model.md
-section 4):
+section 4), one table in :mod:`.rules`; this object looks them up and performs their actions:
 
 - READY: take off.
 - FLYING, SUCCESS: the deliberation's next target for the drone if a plan came in and still fits
@@ -30,29 +30,28 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+from ..core import AgentCore
 from ..mission import Kind, Mission, Point, Wind
 from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage,
-                        decode_routes, encode_drones, encode_list)
-from ..timing import landing_path, leg_duration, takeoff_path, task_path
+                        Message, decode_routes, encode_drones, encode_list)
+from ..timing import finish_time, landing_path, takeoff_path, task_path
+from ..vocabulary import ORDER_OF_KIND, DroneStatus, Order
 from .decision import soonest_target
+from .rules import RULES, Action
 
 MODES = ("online", "offline", "reactive")
-ORDER_OF = {Kind.IDENTIFY: "EIGHT", Kind.DROP: "DROP", Kind.SCAN: "SCAN"}
-LAND = "LAND"
 HOLD_MARGIN = 20.0
 """Seconds a holding drone keeps between its landing and the plan's last one."""
 log = logging.getLogger("patrol.reactive")
 
 
 @dataclass
-class Drone:
+class DroneView:
     """What the reactive agent knows of one drone."""
 
     id: int
-    status: str = "waiting"
-    """waiting (for READY), taking_off, flying, holding (online: the plan has nothing for it yet, but
-    targets it could do are pending), landing, landed, lost."""
+    status: DroneStatus = DroneStatus.WAITING
     target: str | None = None
     """The target of its current task; None while taking off, landing or between tasks."""
     task_end: float = 0.0
@@ -68,18 +67,20 @@ class Drone:
 
     @property
     def in_patrol(self) -> bool:
-        return self.status in ("waiting", "taking_off", "flying", "holding")
+        return self.status.in_patrol
 
 
 @dataclass(frozen=True)
-class Plan:
+class HeldPlan:
+    """The latest plan the deliberation sent, as the agent follows it."""
+
     version: int
     routes: dict[int, tuple[str, ...]]
     ends: float
     """When the plan has the last drone land (mission s)."""
 
 
-class Reactive:
+class Reactive(AgentCore):
     """Pendings, drones and the latest plan; ``handle`` applies the rule of each message."""
 
     subscriptions = (EVENT.pattern(), STATE.pattern(), PLAN.pattern(), WIND_CHANGE.pattern())
@@ -92,7 +93,7 @@ class Reactive:
         self.wind: Wind = mission.wind
         self.pending: set[str] = {t.id for t in mission.targets}
         self.done: list[str] = []
-        self.drones = {d.id: Drone(d.id, balls=d.balls, endurance=d.endurance) for d in mission.drones}
+        self.drones = {d.id: DroneView(d.id, balls=d.balls, endurance=d.endurance) for d in mission.drones}
         self.version = 0
         self.asked: int | None = None
         self._stale = False
@@ -101,10 +102,9 @@ class Reactive:
         """The open plan request, said again to a deliberative agent that joins the bus later."""
         self._asked_at: dict[int, float] = {}
         """When each plan request was made: a plan's makespan counts from then."""
-        self.plan: Plan | None = None
+        self.plan: HeldPlan | None = None
         self.seq = 0
-        self.clock = 0.0
-        """The latest mission time read in a message."""
+        self.clock: float = 0.0
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
         """Where and on which course each drone's last ordered task ends."""
@@ -168,78 +168,66 @@ class Reactive:
     @property
     def finished(self) -> bool:
         """Every drone has landed or is lost."""
-        return all(d.status in ("landed", "lost") for d in self.drones.values())
+        return all(d.status.final for d in self.drones.values())
 
     def mission_times(self) -> dict[int, float | None]:
         """Per drone, take-off to landing (s); None for a lost drone or one that never flew."""
         out: dict[int, float | None] = {}
         for d in self.drones.values():
-            ok = d.status == "landed" and d.started is not None and d.finished is not None
+            ok = d.status is DroneStatus.LANDED and d.started is not None and d.finished is not None
             out[d.id] = d.finished - d.started if ok else None
         return out
 
     # -- messages -------------------------------------------------------------------------------
 
-    def _event(self, e) -> list[str]:
+    def _event(self, e: Message) -> list[str]:
+        """The rule of the drone's status and the event (:data:`.rules.RULES`): its new status, its actions."""
         drone = self.drones.get(e.ac_id)
         if drone is None:
             log.warning("event %s for drone %s, not in the mission: ignored", e.event, e.ac_id)
             return []
+        rule = RULES.get((drone.status, e.event))
+        if rule is None:
+            log.warning("%s for drone %s, which is %s: ignored", e.event, drone.id, drone.status)
+            return []
+        if rule.of_task and (drone.target is None or e.target != drone.target):
+            log.warning("%s of %s from drone %s, which is doing %s: ignored", e.event, e.target, drone.id,
+                        drone.target)
+            return []
         # A repeated event carries the time it first happened: decisions take the time it is now.
-        now, kind = max(e.time, self.clock), e.event
+        now = max(e.time, self.clock)
+        self.version += 1
+        drone.status = rule.status
         out: list[str] = []
-        if kind == "READY":
-            if drone.status != "waiting":
-                return []
-            self.version += 1
-            drone.status, drone.started = "taking_off", now
-            drone.task_end = now + self._takeoff_time(drone)
-            out.append(self._order(drone, "TOFF", None, now))
-        elif kind == "FLYING":
-            if drone.status != "taking_off":
-                return []
-            self.version += 1
-            drone.status = "flying"
-            out += self._next(drone, now, use_plan=True)
-        elif kind in ("SUCCESS", "FAIL"):
-            if drone.status != "flying" or drone.target is None:
-                log.warning("%s for drone %s, which has no task: ignored", kind, drone.id)
-                return []
-            if e.target != drone.target:
-                log.warning("%s of %s from drone %s, which is doing %s: ignored", kind, e.target, drone.id,
-                            drone.target)
-                return []
-            self.version += 1
+        for action in rule.actions:
+            out += self._perform(action, drone, now)
+        return out + self._release(now)
+
+    def _perform(self, action: Action, drone: DroneView, now: float) -> list[str]:
+        """One action of a rule; the lines it sends."""
+        if action is Action.TAKE_OFF:
+            drone.started, drone.task_end = now, now + self._takeoff_time(drone)
+            return [self._order(drone, Order.TOFF, None, now)]
+        if action is Action.COMPLETE:
             target, drone.target = drone.target, None
-            if kind == "SUCCESS":
-                self.done.append(target)
-                if self.mission.target(target).kind is Kind.DROP:
-                    drone.balls = max(0, drone.balls - 1)
-                out += self._next(drone, now, use_plan=True)
-            else:
-                self.pending.add(target)
-                out += self._next(drone, now, use_plan=False)
-        elif kind == "LOST_AC":
-            if not drone.in_patrol and drone.status != "landing":
-                return []
-            self.version += 1
+            self.done.append(target)
+            if self.mission.target(target).kind is Kind.DROP:
+                drone.balls = max(0, drone.balls - 1)
+        elif action is Action.GIVE_BACK:
             if drone.target is not None:
                 self.pending.add(drone.target)
-            drone.status, drone.target, drone.finished = "lost", None, now
-        elif kind == "LANDED":
-            if drone.status != "landing":
-                return []
-            self.version += 1
-            drone.status, drone.finished = "landed", now
-        else:
-            log.warning("unknown event %s: ignored", kind)
-            return []
-        out += self._release(now)
-        if self.mode == "online" and kind != "LANDED":
-            self._stale = True
-        return out
+            drone.target = None
+        elif action is Action.NEXT_FROM_PLAN:
+            return self._next(drone, now, use_plan=True)
+        elif action is Action.NEXT_FROM_RULE:
+            return self._next(drone, now, use_plan=False)
+        elif action is Action.LEAVE:
+            drone.finished = now
+        elif action is Action.REPLAN:
+            self._stale = self._stale or self.mode == "online"
+        return []
 
-    def _state(self, s) -> list[str]:
+    def _state(self, s: Message) -> list[str]:
         self.clock = max(self.clock, s.time)
         drone = self.drones.get(s.ac_id)
         if drone is None:
@@ -247,18 +235,18 @@ class Reactive:
         drone.endurance, drone.seen = s.endurance, s.time
         if s.target == drone.target and drone.target is not None and s.task_end > 0:
             drone.task_end = s.task_end
-        return self._release(self.clock) if drone.status == "holding" else []
+        return self._release(self.clock) if drone.status is DroneStatus.HOLDING else []
 
-    def _plan(self, p, now: float) -> list[str]:
+    def _plan(self, p: Message, now: float) -> list[str]:
         if self.mode == "reactive":
             return []
         if self.plan is not None and p.version < self.plan.version:
             return []  # an older deliberation than the one we hold
         ends = self._asked_at.get(p.version, self.clock) + p.makespan
-        self.plan = Plan(p.version, decode_routes(p.routes), ends)
+        self.plan = HeldPlan(p.version, decode_routes(p.routes), ends)
         return self._release(self.clock)
 
-    def _wind(self, w) -> list[str]:
+    def _wind(self, w: Message) -> list[str]:
         self.wind = Wind(w.east, w.north)
         self.version += 1
         self._stale = self._stale or self.mode == "online"
@@ -266,18 +254,18 @@ class Reactive:
 
     # -- decisions ------------------------------------------------------------------------------
 
-    def _next(self, drone: Drone, now: float, use_plan: bool) -> list[str]:
+    def _next(self, drone: DroneView, now: float, use_plan: bool) -> list[str]:
         """The drone's next order: a target (the plan's if it fits, else the rule's) or LAND."""
         target = self._from_plan(drone) if use_plan else None
         if target is None:
             target = self._from_rule(drone, now)
             if target is not None:
                 self.decisions["rule"] += 1
-        elif target == LAND:
+        elif target is Order.LAND:
             if self._may_hold(drone, now):
                 # Online, a drone the plan has no use for yet stays up (it goes on flying its last
                 # stage) while there is work it could do: the next plan may need it, after a failure.
-                drone.status = "holding"
+                drone.status = DroneStatus.HOLDING
                 return []
             target = None
         else:
@@ -286,22 +274,17 @@ class Reactive:
             return self._land(drone, now)
         self.pending.discard(target)
         here, course = self._end_of_task(drone, now)
-        path = task_path(self.mission.target(target), self.wind)
-        d = self.mission.drone(drone.id)
-        drone.task_end = now + leg_duration(d, self.wind, here, course, path.entry, path.entry_course) + \
-            path.duration(d.airspeed, self.wind)
+        t = self.mission.target(target)
+        drone.task_end = now + finish_time(self.mission.drone(drone.id), self.wind, here, course, task_path(t, self.wind))
         drone.target = target
-        return [self._order(drone, ORDER_OF[self.mission.target(target).kind], target, now)]
+        return [self._order(drone, ORDER_OF_KIND[t.kind], target, now)]
 
-    def _could_do(self, drone: Drone) -> bool:
+    def _could_do(self, drone: DroneView) -> bool:
+        """Whether any pending target is one its payload allows, with the balls it has left."""
         d = self.mission.drone(drone.id)
-        for t in self.pending:
-            kind = self.mission.target(t).kind
-            if (d.camera if kind.needs_camera else drone.balls > 0):
-                return True
-        return False
+        return any(d.can_do(self.mission.target(t), drone.balls) for t in self.pending)
 
-    def _may_hold(self, drone: Drone, now: float) -> bool:
+    def _may_hold(self, drone: DroneView, now: float) -> bool:
         """Whether the drone can hold a while: there is work it could do, and landing a little later
         would still not make it the last to land (the plan's end, less a margin)."""
         if not self._could_do(drone) or self.plan is None:
@@ -313,23 +296,23 @@ class Reactive:
         holding longer would make them land last."""
         out: list[str] = []
         for drone in self.drones.values():
-            if drone.status != "holding":
+            if drone.status is not DroneStatus.HOLDING:
                 continue
             if not self._may_hold(drone, now):
                 out += self._land(drone, now)
                 continue
             target = self._from_plan(drone)
-            if target not in (None, LAND):
-                drone.status = "flying"
+            if target not in (None, Order.LAND):
+                drone.status = DroneStatus.FLYING
                 out += self._next(drone, now, use_plan=True)
         return out
 
-    def _land(self, drone: Drone, now: float) -> list[str]:
-        drone.status = "landing"
+    def _land(self, drone: DroneView, now: float) -> list[str]:
+        drone.status = DroneStatus.LANDING
         drone.task_end = now + self._landing_time(drone, now)
-        return [self._order(drone, "LAND", None, now)]
+        return [self._order(drone, Order.LAND, None, now)]
 
-    def _from_plan(self, drone: Drone) -> str | None:
+    def _from_plan(self, drone: DroneView) -> str | Order | None:
         """The plan's next target for the drone; ``LAND`` if the plan fits and has nothing more for it;
         None when there is no plan to follow (none, or it does not fit, or offline it is used up)."""
         plan = self.plan
@@ -341,9 +324,9 @@ class Reactive:
         for t in plan.routes.get(drone.id, ()):
             if t in self.pending:
                 return t
-        return LAND if self.mode == "online" else None
+        return Order.LAND if self.mode == "online" else None
 
-    def _fits(self, plan: Plan, planned: set[str]) -> bool:
+    def _fits(self, plan: HeldPlan, planned: set[str]) -> bool:
         """A plan still fits if it covers every pending target and gives none to a drone that left."""
         if not self.pending <= planned:
             return False
@@ -353,7 +336,7 @@ class Reactive:
                 return False
         return True
 
-    def _from_rule(self, drone: Drone, now: float) -> str | None:
+    def _from_rule(self, drone: DroneView, now: float) -> str | None:
         candidates = set(self.pending)
         if self.mode == "offline" and self.plan is not None:
             # Offline, the rule only takes what the plan cannot give any more: failed targets and
@@ -366,13 +349,13 @@ class Reactive:
 
     # -- the state, as the planner sees it ------------------------------------------------------
 
-    def _end_of_task(self, drone: Drone, now: float) -> tuple[Point, float | None]:
+    def _end_of_task(self, drone: DroneView, now: float) -> tuple[Point, float | None]:
         """Where, and on which course, the drone's current task (or take-off) ends."""
         d = self.mission.drone(drone.id)
         if drone.target is not None:
             path = task_path(self.mission.target(drone.target), self.wind)
             return path.exit, path.exit_course
-        if drone.status in ("waiting", "taking_off"):
+        if drone.status in (DroneStatus.WAITING, DroneStatus.TAKING_OFF):
             path = takeoff_path(self.mission, d, self.wind)
             return path.exit, path.exit_course
         # Between tasks (an order is being chosen right at the end of the last one): where it ended.
@@ -382,10 +365,10 @@ class Reactive:
         path = takeoff_path(self.mission, d, self.wind)
         return path.exit, path.exit_course
 
-    def _planning_state(self, drone: Drone, now: float) -> DroneState:
+    def _planning_state(self, drone: DroneView, now: float) -> DroneState:
         left = max(0.0, drone.task_end - now)
         endurance = max(0.0, drone.endurance - (now - drone.seen))
-        if drone.status == "waiting":
+        if drone.status is DroneStatus.WAITING:
             return DroneState(drone.id, self.mission.home, balls=drone.balls, endurance=endurance)
         here, course = self._end_of_task(drone, now)
         balls = drone.balls
@@ -400,11 +383,12 @@ class Reactive:
         if self.asked is not None:
             out.append(PLAN_STOP.format(self.asked))
             self.asked = self._request = None
-        drones = [d for d in self.drones.values() if d.status in ("waiting", "taking_off", "flying", "holding")]
+        drones = [d for d in self.drones.values() if d.in_patrol]
         if not drones or not self.pending:
             return out
         states = [self._planning_state(d, now) for d in drones]
-        busy = [d.task_end if d.status != "holding" else now for d in drones if d.status != "waiting"]
+        busy = [d.task_end if d.status is not DroneStatus.HOLDING else now
+                for d in drones if d.status is not DroneStatus.WAITING]
         deadline = min(busy) if busy else now + 10.0
         self.asked = self.version
         self._asked_at[self.version] = now
@@ -413,17 +397,16 @@ class Reactive:
         out.append(self._request)
         return out
 
-    def _takeoff_time(self, drone: Drone) -> float:
+    def _takeoff_time(self, drone: DroneView) -> float:
         d = self.mission.drone(drone.id)
         return takeoff_path(self.mission, d, self.wind).duration(d.airspeed, self.wind)
 
-    def _landing_time(self, drone: Drone, now: float) -> float:
+    def _landing_time(self, drone: DroneView, now: float) -> float:
         d = self.mission.drone(drone.id)
         here, course = self._end_of_task(drone, now)
-        path = landing_path(self.mission, d, self.wind)
-        return leg_duration(d, self.wind, here, course, path.entry, path.entry_course) + path.duration(d.airspeed, self.wind)
+        return finish_time(d, self.wind, here, course, landing_path(self.mission, d, self.wind))
 
-    def _order(self, drone: Drone, order: str, target: str | None, now: float) -> str:
+    def _order(self, drone: DroneView, order: Order, target: str | None, now: float) -> str:
         self.seq += 1
         lat1 = lon1 = lat2 = lon2 = param = 0.0
         if target is not None:

@@ -46,13 +46,14 @@ class Journal:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.db = sqlite3.connect(str(self.path), isolation_level=None, check_same_thread=False)
+        self.db.row_factory = sqlite3.Row  # rows are read by column name
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript(SCHEMA)
 
     def meta(self, key: str) -> str | None:
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
-        return row[0] if row else None
+        return row["value"] if row else None
 
     def set_meta(self, **values: str) -> None:
         with self.db:
@@ -70,7 +71,8 @@ class Journal:
         self.db.executemany("INSERT INTO journal (wall, time, direction, name, line) VALUES (?, ?, ?, ?, ?)", rows)
         self.db.execute("COMMIT")
 
-    def rows(self, direction: str | None = None, name: str | None = None):
+    def rows(self, direction: str | None = None, name: str | None = None) -> list[sqlite3.Row]:
+        """The journal's rows (id, wall, time, direction, name, line), in the order written."""
         sql, args = "SELECT id, wall, time, direction, name, line FROM journal", []
         where = []
         if direction:
@@ -87,16 +89,18 @@ class Journal:
         self.db.close()
 
 
-class JournaledReactive:
-    """A reactive agent whose every input and output goes through a journal first."""
+class JournaledReactive(Reactive):
+    """A reactive agent whose every input and output goes through a journal first.
+
+    The same core (every hook it does not journal is the core's own); ``start``, ``settle`` and
+    ``handle`` write what they take in and decide before it is sent."""
 
     def __init__(self, mission: Mission, mode: str, journal: Journal):
-        self.journal = journal
         known = journal.meta("mode")
         if known is not None and known != mode:
             raise JournalError(f"{journal.path} is a journal of a mission run in {known} mode, not {mode}")
-        self.core = Reactive(mission, mode)
-        self.subscriptions = self.core.subscriptions
+        super().__init__(mission, mode)
+        self.journal = journal
         self.resumed = bool(journal.rows())
         self.unsent: list[str] = []
         if self.resumed:
@@ -107,44 +111,35 @@ class JournaledReactive:
     def _replay(self) -> list[str]:
         """Rebuild the state from the journal; returns what had been decided but not sent."""
         rows = self.journal.rows()
-        sent = [r[5] for r in rows if r[3] == "out"]
-        decided = self.core.start(rows[0][2])
-        for _, _, now, direction, _, line in rows:
-            if direction == "in":
-                decided += self.core.settle(now) if line == SETTLE else self.core.handle(line, now)
+        sent = [r["line"] for r in rows if r["direction"] == "out"]
+        decided = super().start(rows[0]["time"])
+        for r in rows:
+            if r["direction"] == "in":
+                now, line = r["time"], r["line"]
+                decided += super().settle(now) if line == SETTLE else super().handle(line, now)
         if decided[: len(sent)] != sent:
             raise JournalError(f"{self.journal.path}: replaying it does not give the orders it holds; "
                                "was it written by another version or for another mission?")
         return decided[len(sent):]
 
-    def warm(self) -> None:
-        self.core.warm()
-
-    @property
-    def clock(self) -> float:
-        """The latest mission time the agent has read: the shell's clock follows it."""
-        return self.core.clock
-
     def start(self, now: float) -> list[str]:
         if self.resumed:
             out, self.unsent = self.unsent, []
         else:
-            out = self.core.start(now)
+            out = super().start(now)
         self.journal.write("out", now, out)
         return out
 
     def settle(self, now: float) -> list[str]:
-        out = self.core.settle(now)
+        out = super().settle(now)
         if out:
             self.journal.write("in", now, [SETTLE], then=out)
         return out
 
-    def joined(self, agent: str, now: float) -> list[str]:
-        return self.core.joined(agent, now)  # a line said again: it is in the journal already
-
     def handle(self, line: str, now: float) -> list[str]:
         # Nothing leaves the agent before the line and its answers are written, together: an agent
-        # stopped in between has sent nothing, and the environment says the line again.
-        out = self.core.handle(line, now)
+        # stopped in between has sent nothing, and the environment says the line again. (``joined``
+        # is the core's: the line it says again is in the journal already.)
+        out = super().handle(line, now)
         self.journal.write("in", now, [line], then=out)
         return out

@@ -21,7 +21,7 @@ def serve(mission: Mission, bus: str, mode: str, journal: Path, speed: float = 1
     stop_on_signals(stop)
     core = JournaledReactive(mission, mode, Journal(journal))
     if core.resumed:
-        log.info("resumed from %s: %d pending, %d sent again", journal, len(core.core.pending), len(core.unsent))
+        log.info("resumed from %s: %d pending, %d sent again", journal, len(core.pending), len(core.unsent))
     log.info("reactive agent (%s) on %s, journal %s", mode, bus, journal)
     try:
         run(core, IvyBus(REACTIVE, bus), MissionClock(speed), stop, wait_for=(ENVIRONMENT,))
