@@ -10,8 +10,10 @@ from __future__ import annotations
 import re
 import time
 from collections import deque
+from collections.abc import Iterable
 from pathlib import Path
 
+from .agents.core import AgentCore
 from .agents.deliberative.agent import Deliberative
 from .agents.environment.core import Environment
 from .agents.flightplan import write_flight_plan
@@ -28,9 +30,9 @@ STEP = 0.5
 
 
 class _Part:
-    def __init__(self, name: str, core, patterns):
+    def __init__(self, name: str, core: AgentCore) -> None:
         self.name, self.core = name, core
-        self.patterns = [re.compile(p) for p in patterns]
+        self.patterns = [re.compile(p) for p in core.subscriptions]
 
     def wants(self, line: str) -> bool:
         return any(p.match(line) for p in self.patterns)
@@ -39,13 +41,13 @@ class _Part:
 class InProcessBus:
     """Delivers lines among parts the way Ivy would, in order, until nothing is left to deliver."""
 
-    def __init__(self, parts: list[_Part]):
+    def __init__(self, parts: list[_Part]) -> None:
         self.parts = parts
         self.seen: list[tuple[float, str]] = []
 
-    def publish(self, lines, now: float, source: _Part | None) -> None:
-        """Deliver ``lines`` and all they lead to; each time nothing is left to deliver, the parts
-        that settle (the reactive agent) are told, as their shells do when their inbox is empty."""
+    def publish(self, lines: Iterable[str], now: float, source: _Part | None) -> None:
+        """Deliver ``lines`` and all they lead to; each time nothing is left to deliver, the parts are
+        told to settle, as their shells do when their inbox is empty."""
         queue = deque((line, source) for line in lines)
         while queue:
             while queue:
@@ -55,14 +57,16 @@ class InProcessBus:
                     if part is not sender and part.wants(line):
                         queue.extend((out, part) for out in part.core.handle(line, now))
             for part in self.parts:
-                if hasattr(part.core, "settle"):
-                    queue.extend((out, part) for out in part.core.settle(now))
+                queue.extend((out, part) for out in part.core.settle(now))
 
 
-class _SimPart:
-    """The simulator seen as a part of the bus: commands in, immediate answers out."""
+class _SimPart(AgentCore):
+    """The simulator seen as a part of the bus: commands in, immediate answers out (its telemetry
+    comes from ``Simulator.advance``, at the times it carries)."""
 
-    def __init__(self, sim):
+    subscriptions = SIM_SUBSCRIPTIONS
+
+    def __init__(self, sim: Simulator) -> None:
         self.sim = sim
 
     def handle(self, line: str, now: float) -> list[str]:
@@ -89,19 +93,19 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     env = Environment(mission, request_prefix="env")
     reactive = JournaledReactive(mission, mode, journal)
     planner = Deliberative(mission, method="auto", max_time=planning_time)
-    sim_part = _Part("sim", _SimPart(sim), SIM_SUBSCRIPTIONS)
-    env_part = _Part("environment", env, env.subscriptions)
-    reactive_part = _Part("reactive", reactive, reactive.subscriptions)
-    parts = [sim_part, env_part, reactive_part, _Part("deliberative", planner, planner.subscriptions)]
+    sim_part = _Part("sim", _SimPart(sim))
+    parts = [sim_part, _Part("environment", env), _Part("reactive", reactive), _Part("deliberative", planner)]
     bus = InProcessBus(parts)
-    bus.publish(env.start(0.0), 0.0, env_part)
-    bus.publish(reactive.start(0.0), 0.0, reactive_part)
+    for part in parts:
+        bus.publish(part.core.start(0.0), 0.0, part)
+    ticking = [part for part in parts if part.core.ticks]
     now = 0.0
     while now < max_time and not reactive.core.finished:
         now += STEP
         for t, line in sim.advance(now):
             bus.publish([line], t, sim_part)
-        bus.publish(env.tick(now), now, env_part)
+        for part in ticking:
+            bus.publish(part.core.tick(now), now, part)
     events = []
     for _, line in bus.seen:
         if line.split()[1:2] == [EVENT.name]:

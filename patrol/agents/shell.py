@@ -13,7 +13,10 @@ import signal
 import threading
 import time
 
+from typing import Callable, Iterable
+
 from .bus import IvyBus
+from .core import AgentCore
 
 log = logging.getLogger("patrol.shell")
 
@@ -22,7 +25,7 @@ class MissionClock:
     """Mission time: the latest time seen in a message, moved on by wall time x speed since then
     (and standing still until a first time has been seen: the mission has not started)."""
 
-    def __init__(self, speed: float = 1.0):
+    def __init__(self, speed: float = 1.0) -> None:
         self.speed = speed
         self.seen: float | None = None
         self.wall = time.monotonic()
@@ -39,24 +42,22 @@ class MissionClock:
 
 def stop_on_signals(stop: threading.Event) -> None:
     """SIGTERM and SIGINT end the loop cleanly (the launcher stops agents with SIGTERM)."""
-    def handler(signum, frame):
+    def handler(signum: int, frame: object) -> None:
         stop.set()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, handler)
 
 
-def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: float = 0.2,
-        wait_for: tuple[str, ...] = (), on_line=None) -> None:
+def run(core: AgentCore, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: float = 0.2,
+        wait_for: tuple[str, ...] = (), on_line: Callable[[str], object] | None = None) -> None:
     """Serve ``core`` on ``bus`` until ``stop`` is set.
 
     ``wait_for``: agents that must be on the bus before the core's first lines are sent (Ivy drops
-    what is sent before the handshake). A core with a ``clock`` (mission time it read from the
-    messages) sets the shell's clock; a core with ``joined(agent, now)`` hears of agents that join
-    the bus after it started; a core with ``settle(now)`` is called each time the inbox is empty
-    (the lines that came together have all been handled).
+    what is sent before the handshake). The core's ``clock`` (mission time it read from the messages)
+    sets the shell's clock; ``joined`` hears of agents that join the bus after it started; ``settle``
+    is called each time the inbox is empty (the lines that came together have all been handled).
     """
-    if hasattr(core, "warm"):
-        core.warm()
+    core.warm()
     for pattern in core.subscriptions:
         bus.subscribe(pattern)
     bus.start()
@@ -64,18 +65,16 @@ def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: flo
         if wait_for and not bus.wait_for(*wait_for, timeout=30.0):
             log.warning("%s: still waiting for %s; going on", bus.name, ", ".join(sorted(set(wait_for) - bus.peers)))
         changes, present = bus.peer_changes, bus.peers
-        if hasattr(core, "start"):
-            _send(bus, core.start(clock.now()))
-        ticking, next_tick = hasattr(core, "tick"), time.monotonic()
-        settling, joining = hasattr(core, "settle"), hasattr(core, "joined")
+        _send(bus, core.start(clock.now()))
+        next_tick = time.monotonic()
         while not stop.is_set():
-            if joining and bus.peer_changes != changes:
+            if bus.peer_changes != changes:
                 changes, now_present = bus.peer_changes, bus.peers
                 for agent in sorted(now_present - present):
                     _send(bus, core.joined(agent, clock.now()))
                 present = now_present
             # A core without a tick has nothing to do until a line comes: wait the whole tick.
-            wait = min(tick, next_tick - time.monotonic()) if ticking else tick
+            wait = min(tick, next_tick - time.monotonic()) if core.ticks else tick
             line = bus.get(timeout=max(0.0, wait))
             if line is not None:
                 if on_line is not None:
@@ -84,14 +83,14 @@ def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: flo
                     _send(bus, core.handle(line, clock.now()))
                 except Exception:  # a bug must not take the agent down: log it with the line
                     log.exception("%s: failed on %r", bus.name, line[:120])
-                if getattr(core, "clock", None):
+                if core.clock:  # None or 0.0: the mission has not started
                     clock.observe(core.clock)
-                if settling and bus.waiting() == 0:
+                if bus.waiting() == 0:
                     try:
                         _send(bus, core.settle(clock.now()))
                     except Exception:
                         log.exception("%s: settling failed", bus.name)
-            if ticking and time.monotonic() >= next_tick:
+            if core.ticks and time.monotonic() >= next_tick:
                 next_tick = time.monotonic() + tick
                 try:
                     _send(bus, core.tick(clock.now()))
@@ -101,7 +100,7 @@ def run(core, bus: IvyBus, clock: MissionClock, stop: threading.Event, tick: flo
         bus.stop()
 
 
-def _send(bus: IvyBus, lines) -> None:
+def _send(bus: IvyBus, lines: Iterable[str]) -> None:
     for line in lines:
         if bus.send(line) == 0:
             log.debug("nobody listens to %s", line[:60])

@@ -12,6 +12,7 @@ import logging
 import threading
 from typing import Callable
 
+from ..core import AgentCore
 from ..mission import Mission, MissionError, Point, Wind
 from ..plan import Plan
 from ..problem import DroneState, Problem
@@ -21,12 +22,12 @@ from .solve import solve
 log = logging.getLogger("patrol.deliberative")
 
 
-class Deliberative:
+class Deliberative(AgentCore):
     """Plan requests in, plans out."""
 
     subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern())
 
-    def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0):
+    def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0) -> None:
         self.mission, self.method, self.max_time = mission, method, max_time
 
     def problem(self, line: str):

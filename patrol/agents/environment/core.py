@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
+from ..core import AgentCore
 from ..flightplan import FlightPlan, FlightPlanError, read_flight_plan
 from ..mission import Kind, Mission, Point, Target, Wind
 from ..protocol import (AIRCRAFT_DIE, AIRCRAFTS, AIRCRAFTS_REQ, AP_STATUS, CONFIG, CONFIG_REQ, ENGINE_STATUS,
@@ -75,8 +76,10 @@ class Aircraft:
     repeats: int = 0
 
 
-class Environment:
+class Environment(AgentCore):
     """Ground messages and orders in; events, states and ground commands out."""
+
+    ticks = True
 
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
                  state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0,

@@ -15,6 +15,7 @@ import sqlite3
 import time
 from pathlib import Path
 
+from ..core import AgentCore
 from ..mission import Mission
 from .core import Reactive
 
@@ -87,7 +88,7 @@ class Journal:
         self.db.close()
 
 
-class JournaledReactive:
+class JournaledReactive(AgentCore):
     """A reactive agent whose every input and output goes through a journal first."""
 
     def __init__(self, mission: Mission, mode: str, journal: Journal):
