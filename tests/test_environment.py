@@ -1,4 +1,4 @@
-"""The environment agent's logic, fed with Paparazzi ground lines (no bus)."""
+"""The environment agent as the bus sees it (link and tracker together), fed with Paparazzi ground lines."""
 
 import pytest
 
@@ -7,6 +7,7 @@ from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.mission import default_mission
 from patrol.agents.protocol import (AP_STATUS, CONFIG, EVENT, FLIGHT_PARAM, JUMP_TO_BLOCK, MOVE_WAYPOINT, NAV_STATUS,
                                     ORDER, STATE, format_answer)
+from patrol.agents.vocabulary import Event, Order, Phase
 
 MISSION = default_mission()
 EPOCH = 1_000_000.0
@@ -32,7 +33,7 @@ def env(tmp_path):
         ac = line.split()[-1]
         e.handle(format_answer(f"42_{i}", "ground", CONFIG, ac, f"file://{plan}", "file:///dev/null",
                                "file:///dev/null", "file:///dev/null", "#ff0000", f"ac{ac}"), 0.0)
-    assert all(a.flight_plan is not None for a in e.aircraft.values())
+    assert all(e.link.carries_out(n) for n in (1, 2, 3))
     return e
 
 
@@ -46,8 +47,8 @@ def telemetry(e, ac, t, block, mode="AUTO2", kill="OFF"):
 
 def test_ready_then_takeoff_order_becomes_ground_commands(env):
     out = telemetry(env, 1, 0.0, 0)  # block 0: Holding point
-    assert events(out) == [(1, "READY", "-")]
-    order = ORDER.format(1, 1, "TOFF", "-", 0, 0, 0, 0, 0, 0.0)
+    assert events(out) == [(1, Event.READY, "-")]
+    order = ORDER.format(1, 1, Order.TOFF, "-", 0, 0, 0, 0, 0, 0.0)
     cmds = env.handle(order, 0.0)
     assert names(cmds)[-1] == STATE.name and "JUMP_TO_BLOCK" in names(cmds)
     jump = JUMP_TO_BLOCK.parse([c for c in cmds if " JUMP_TO_BLOCK " in c][0])
@@ -56,7 +57,7 @@ def test_ready_then_takeoff_order_becomes_ground_commands(env):
     assert {m.wp_id for m in moves} == {2, 3}  # STDBY and CLIMB
     assert env.handle(order, 0.0) == []  # the same order again (a repeat): carried out once
     out = telemetry(env, 1, 30.0, 2)  # Standby: take-off done
-    assert events(out) == [(1, "FLYING", "-")]
+    assert events(out) == [(1, Event.FLYING, "-")]
 
 
 def test_an_event_is_repeated_until_an_order_answers_it(env):
@@ -66,7 +67,7 @@ def test_an_event_is_repeated_until_an_order_answers_it(env):
     telemetry(env, 2, 5.5, 0)
     again = [l for l in env.tick(5.5) if l.split()[1] == EVENT.name]
     assert again == first  # nobody answered within 5 s: the same line, same seq
-    env.handle(ORDER.format(1, 2, "TOFF", "-", 0, 0, 0, 0, 0, 6.0), 6.0)
+    env.handle(ORDER.format(1, 2, Order.TOFF, "-", 0, 0, 0, 0, 0, 6.0), 6.0)
     telemetry(env, 2, 9.0, 1)
     assert events(env.tick(12.0)) == []  # answered: no more repeats
 
@@ -75,18 +76,18 @@ def test_silence_and_kill_make_an_aircraft_lost(env):
     telemetry(env, 1, 0.0, 0)
     telemetry(env, 3, 0.0, 0)
     telemetry(env, 3, 9.5, 0)
-    assert all(e != "LOST_AC" for _, e, _ in events(env.tick(9.5)))
+    assert all(e != Event.LOST_AC for _, e, _ in events(env.tick(9.5)))
     telemetry(env, 3, 12.0, 0)
-    lost = [e for e in events(env.tick(12.0)) if e[1] == "LOST_AC"]
-    assert lost == [(1, "LOST_AC", "-")]
+    lost = [e for e in events(env.tick(12.0)) if e[1] == Event.LOST_AC]
+    assert lost == [(1, Event.LOST_AC, "-")]
     out = telemetry(env, 3, 12.5, 0, kill="ON")
-    assert (3, "LOST_AC", "-") in events(out)
+    assert (3, Event.LOST_AC, "-") in events(out)
 
 
 def test_a_stalled_feed_loses_nobody_until_it_has_been_silent_long(env):
     telemetry(env, 1, 0.0, 0)
-    assert all(e != "LOST_AC" for _, e, _ in events(env.tick(25.0)))  # the simulator may just be slow
-    assert (1, "LOST_AC", "-") in events(env.tick(31.0))  # 3 x lost_after of silence from everyone
+    assert all(e != Event.LOST_AC for _, e, _ in events(env.tick(25.0)))  # the simulator may just be slow
+    assert (1, Event.LOST_AC, "-") in events(env.tick(31.0))  # 3 x lost_after of silence from everyone
 
 
 def test_bad_lines_are_logged_and_ignored(env):
@@ -100,7 +101,7 @@ def test_bad_lines_are_logged_and_ignored(env):
                 "ground FLIGHT_PARAM replay1 0 0 90 43.5 1.2 0 90 175 0 0 1000000 0 0",
                 "nonsense"):
         assert events(env.handle(bad, 1.0)) == []
-    assert env.aircraft[1].phase == "ready"
+    assert env.tracker.aircraft[1].phase is Phase.READY
     telemetry(env, 1, 2.0, 0)
     state = STATE.parse([l for l in env.tick(2.0) if l.split()[1] == STATE.name][-1])
-    assert state.ac_id == 1 and state.status == "ready"
+    assert state.ac_id == 1 and state.status == Phase.READY

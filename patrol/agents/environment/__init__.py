@@ -1,1 +1,2 @@
-"""The environment agent: patrol state from ground-station messages -> events; orders -> blocks/waypoints."""
+"""The environment agent: a link-neutral tracker (aircraft states -> events; orders -> commands) and the
+Paparazzi link around it (ground messages -> aircraft states; commands -> blocks/waypoints)."""

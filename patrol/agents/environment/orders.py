@@ -1,4 +1,5 @@
-"""Orders to ground commands: what the environment sends a Paparazzi ground station for an order.
+"""Orders to ground commands: what the environment sends a Paparazzi ground station for an order
+(the command half of the Paparazzi link, :mod:`.paparazzi`).
 
 An order (``TOFF``, ``EIGHT``, ``DROP``, ``SCAN``, ``LAND``) becomes ``MOVE_WAYPOINT`` lines that
 place the task's waypoints with the timing model's geometry (so the drone flies what the planner
@@ -12,9 +13,12 @@ import math
 from dataclasses import dataclass
 
 from ..flightplan import FlightPlan
-from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
-from ..protocol import DL_SETTING, ENVIRONMENT, JUMP_TO_BLOCK, MOVE_WAYPOINT, ORDERS
+from typing import Callable
+
+from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Mission, Point, Target, Wind
+from ..protocol import DL_SETTING, ENVIRONMENT, JUMP_TO_BLOCK, MOVE_WAYPOINT
 from ..timing import drop_of, eight_of, landing_path, takeoff_path
+from ..vocabulary import KIND_OF_ORDER, Order
 
 STANDBY_RADIUS = 60.0
 """Radius of the Standby circle when the plan's is not a plain number, m."""
@@ -52,24 +56,26 @@ class OrderNames:
 
 PATROL_NAMES = OrderNames()
 
-_KIND = {"EIGHT": Kind.IDENTIFY, "DROP": Kind.DROP, "SCAN": Kind.SCAN}
 
-
-def commands(order: str, ac_id: int | str, mission: Mission, wind: Wind, drone: Drone, flight_plan: FlightPlan,
+def commands(order: Order | str, ac_id: int | str, mission: Mission, wind: Wind, drone: Drone, flight_plan: FlightPlan,
              target: Target | None = None, *, sender: str = ENVIRONMENT,
              names: OrderNames = PATROL_NAMES) -> list[str]:
-    """The ground lines carrying ``order`` out for aircraft ``ac_id``: waypoint moves, settings, jump.
+    """The ground lines carrying ``order`` (an :class:`Order` or its word) out for aircraft ``ac_id``:
+    waypoint moves, settings, jump.
 
     ``wind`` is the wind the environment believes (the mission's, or the ground station's estimate);
     ValueError for an unknown order, a missing or mismatched target, or a name the plan lacks.
     """
-    if order not in ORDERS:
-        raise ValueError(f"unknown order {order!r} (expected one of {', '.join(ORDERS)})")
-    if order in _KIND:
+    try:
+        order = Order(order)
+    except ValueError:
+        raise ValueError(f"unknown order {order!r} (expected one of {', '.join(Order)})") from None
+    kind = KIND_OF_ORDER.get(order)
+    if kind is not None:
         if target is None:
             raise ValueError(f"{order} needs a target")
-        if target.kind is not _KIND[order]:
-            raise ValueError(f"{order} is for a {_KIND[order].value} target, {target.id} is a {target.kind.value}")
+        if target.kind is not kind:
+            raise ValueError(f"{order} is for a {kind.value} target, {target.id} is a {target.kind.value}")
     cruise = mission.ground_alt + mission.height
     frame = mission.frame
     lines: list[str] = []
@@ -81,7 +87,7 @@ def commands(order: str, ac_id: int | str, mission: Mission, wind: Wind, drone: 
     def setting(name: str, value: float) -> None:
         lines.append(DL_SETTING.format(ac_id, _id(flight_plan.setting_index, name), value, sender=sender))
 
-    if order == "TOFF":
+    if order is Order.TOFF:
         path = takeoff_path(mission, drone, wind)
         move(names.climb, path.exit)
         course = path.exit_course if path.exit_course is not None else math.pi / 2
@@ -89,19 +95,19 @@ def commands(order: str, ac_id: int | str, mission: Mission, wind: Wind, drone: 
         # The Standby circle (clockwise) is tangent to the climb's end: no detour before the first task.
         move(names.standby_wp, Point(path.exit.x + r * math.sin(course), path.exit.y - r * math.cos(course)))
         block = names.takeoff
-    elif order == "EIGHT":
+    elif order is Order.EIGHT:
         eight = eight_of(target, wind)
         move(names.eight_center, eight.center)
         move(names.eight_turn, eight.turn_around)
         setting(names.eight_radius, target.radius or EIGHT_RADIUS)
         block = names.identify
-    elif order == "DROP":
+    elif order is Order.DROP:
         drop = drop_of(target, wind)
         move(names.drop_start, drop.start)
         move(names.drop_target, drop.target)
         move(names.drop_end, drop.end)
         block = names.drop
-    elif order == "SCAN":
+    elif order is Order.SCAN:
         move(names.survey_sw, target.sw)
         move(names.survey_ne, target.ne)
         setting(names.survey_grid, target.grid or SURVEY_GRID)
@@ -114,7 +120,7 @@ def commands(order: str, ac_id: int | str, mission: Mission, wind: Wind, drone: 
     return lines
 
 
-def _id(lookup, name: str) -> int:
+def _id(lookup: Callable[[str], int], name: str) -> int:
     try:
         return lookup(name)
     except KeyError as e:
