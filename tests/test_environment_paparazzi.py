@@ -86,17 +86,17 @@ def test_the_server_is_asked_again_until_it_answers():
 def test_commands_become_ground_lines_with_the_flight_plans_ids(link, plan):
     fp = read_flight_plan(plan)
     t4 = MISSION.target("T4")
-    lines = link.commands(Command(1, Order.EIGHT, t4, MISSION.wind))
+    lines = link.commands(Command(1, Order.EIGHT, MISSION.wind, target=t4))
     moved = [MOVE_WAYPOINT.parse(l).wp_id for l in lines if " MOVE_WAYPOINT " in l]
     assert moved == [fp.waypoint_id("EIGHT_C"), fp.waypoint_id("EIGHT_T")]
     setting = DL_SETTING.parse(lines[-2])
     assert (setting.index, setting.value) == (fp.setting_index("eight_radius"), t4.radius or EIGHT_RADIUS)
     assert JUMP_TO_BLOCK.parse(lines[-1]) == {"ac_id": "1", "block_id": fp.block_id("Identify")}
     assert all(l.startswith("patrol_env ") for l in lines)
-    land = link.commands(Command(1, Order.LAND, None, MISSION.wind))
+    land = link.commands(Command(1, Order.LAND, MISSION.wind))
     assert JUMP_TO_BLOCK.parse(land[-1]).block_id == fp.block_id("Land")
     with pytest.raises(ValueError, match="aircraft 2 has no flight plan"):
-        link.commands(Command(2, Order.TOFF, None, MISSION.wind))
+        link.commands(Command(2, Order.TOFF, MISSION.wind))
 
 
 def test_blocks_that_make_events_must_be_distinct():

@@ -13,7 +13,8 @@ HOME = MISSION.frame.to_latlon(MISSION.home.x, MISSION.home.y)
 
 
 def state(ac, t, stage, *, automatic=True, killed=False, at=HOME, course=90.0):
-    return AircraftState(ac, t, at[0], at[1], 175.0, course, 15.0, stage, automatic, killed, flight_time=t)
+    return AircraftState(ac, time=t, lat=at[0], lon=at[1], alt=175.0, course=course, speed=15.0, stage=stage,
+                         automatic=automatic, killed=killed, flight_time=t)
 
 
 def events(out):
@@ -32,13 +33,13 @@ def tracker():
 def fly(tracker, ac, t=0.0):
     """Ready, ordered off, take-off done: in standby at ``t + 30``."""
     assert events(tracker.observe(state(ac, t, Stage.HOLDING))) == [(ac, Event.READY, None)]
-    tracker.order(ac, ac, Order.TOFF, None)
+    tracker.order(ac, ac, Order.TOFF)
     assert events(tracker.observe(state(ac, t + 30.0, Stage.STANDBY))) == [(ac, Event.FLYING, None)]
 
 
 def test_ready_needs_a_fix_the_holding_stage_automatic_mode_and_no_kill(tracker):
-    assert tracker.observe(AircraftState(1, None, stage=Stage.HOLDING, automatic=True)) == []  # no fix yet
-    assert tracker.observe(state(1, 0.0, None)) == []  # stage unknown (no flight plan yet)
+    assert tracker.observe(AircraftState(1, time=None, stage=Stage.HOLDING, automatic=True)) == []  # no fix yet
+    assert tracker.observe(state(1, 0.0, stage=None)) == []  # stage unknown (no flight plan yet)
     assert tracker.observe(state(1, 0.0, Stage.HOLDING, automatic=False)) == []  # a pilot's sticks
     assert tracker.observe(state(1, 0.0, Stage.HOLDING, killed=True)) == []
     out = tracker.observe(state(1, 1.0, Stage.HOLDING))
@@ -49,13 +50,13 @@ def test_ready_needs_a_fix_the_holding_stage_automatic_mode_and_no_kill(tracker)
 
 def test_take_off_is_a_command_and_ends_in_standby(tracker):
     tracker.observe(state(2, 4.0, Stage.HOLDING))
-    out = tracker.order(7, 2, Order.TOFF, None)
-    assert out[0] == Command(2, Order.TOFF, None, MISSION.wind)
+    out = tracker.order(7, 2, Order.TOFF)
+    assert out[0] == Command(2, Order.TOFF, MISSION.wind)
     drone = MISSION.drone(2)
     s = last_state(out)
     assert (s.phase, s.order, s.target) == (Phase.TAKING_OFF, Order.TOFF, None)
     assert s.task_end == pytest.approx(4.0 + takeoff_path(MISSION, drone, MISSION.wind).duration(drone.airspeed, MISSION.wind))
-    assert tracker.order(7, 2, Order.TOFF, None) == []  # the same order again: carried out once
+    assert tracker.order(7, 2, Order.TOFF) == []  # the same order again: carried out once
     assert tracker.observe(state(2, 20.0, Stage.TAKING_OFF)) == []
     assert events(tracker.observe(state(2, 30.0, Stage.STANDBY))) == [(2, Event.FLYING, None)]
 
@@ -98,7 +99,7 @@ def test_silence_a_kill_or_the_link_dropping_it_loses_an_aircraft(tracker):
     assert events(tracker.observe(state(2, 46.0, Stage.STANDBY, killed=True))) == [(2, Event.LOST_AC, None)]
     assert events(tracker.dropped(Dropped(3))) == [(3, Event.LOST_AC, None)]
     assert tracker.dropped(Dropped(3)) == [] and tracker.observe(state(3, 47.0, Stage.STANDBY)) == []
-    assert tracker.order(21, 3, Order.LAND, None) == []  # lost: no more orders
+    assert tracker.order(21, 3, Order.LAND) == []  # lost: no more orders
 
 
 def test_an_unanswered_event_is_said_again_and_a_final_one_only_a_few_times(tracker):
@@ -107,9 +108,9 @@ def test_an_unanswered_event_is_said_again_and_a_final_one_only_a_few_times(trac
     assert events(tracker.tick(4.0)) == []
     tracker.observe(state(1, 5.0, Stage.HOLDING))
     assert [o for o in tracker.tick(5.0) if isinstance(o, EventReport)] == [first]  # same seq
-    tracker.order(1, 1, Order.TOFF, None)
+    tracker.order(1, 1, Order.TOFF)
     tracker.observe(state(1, 30.0, Stage.STANDBY))
-    tracker.order(2, 1, Order.LAND, None)
+    tracker.order(2, 1, Order.LAND)
     landed = tracker.observe(state(1, 60.0, Stage.LANDED))
     assert events(landed) == [(1, Event.LANDED, None)]
     repeats = 0
@@ -125,11 +126,11 @@ def test_a_wind_estimate_is_reported_only_when_it_changes_the_wind(tracker):
     out = tracker.wind_seen(Wind(w.east + 2.0, w.north))
     assert out == [WindReport(Wind(w.east + 2.0, w.north), 0.0)] and tracker.wind == Wind(w.east + 2.0, w.north)
     fly(tracker, 1)
-    assert tracker.order(5, 1, Order.LAND, None)[0].wind == tracker.wind  # commands placed in that wind
+    assert tracker.order(5, 1, Order.LAND)[0].wind == tracker.wind  # commands placed in that wind
 
 
 def test_a_task_order_needs_its_target(tracker):
     fly(tracker, 1)
     with pytest.raises(ValueError, match="EIGHT needs a target"):
-        tracker.order(9, 1, Order.EIGHT, None)
+        tracker.order(9, 1, Order.EIGHT)
     assert tracker.aircraft[1].phase is Phase.FLYING and tracker.aircraft[1].last_order == 1

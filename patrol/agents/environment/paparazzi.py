@@ -137,8 +137,9 @@ class PaparazziLink:
 
     def _state(self, ac: LinkedAircraft) -> AircraftState:
         stage = self.stages.get(ac.block) if ac.flight_plan is not None and ac.block is not None else None
-        return AircraftState(ac.id, ac.time, ac.lat, ac.lon, ac.alt, ac.course, ac.speed, stage,
-                             ac.ap_mode == AUTOMATIC, ac.killed, ac.flight_time)
+        return AircraftState(ac.id, time=ac.time, lat=ac.lat, lon=ac.lon, alt=ac.alt, course=ac.course, speed=ac.speed,
+                             stage=stage, automatic=ac.ap_mode == AUTOMATIC, killed=ac.killed,
+                             flight_time=ac.flight_time)
 
     def _flight_param(self, line: str) -> tuple[list[str], list[News]]:
         m = FLIGHT_PARAM.parse(line)

@@ -125,8 +125,9 @@ class Command:
 
     ac_id: int
     order: Order
-    target: Target | None
     wind: Wind
+    target: Target | None = None
+    """The task's target; None for a take-off or a landing."""
 
 
 Output = EventReport | PatrolState | WindReport | Command
@@ -220,7 +221,7 @@ class Tracker:
             return []
         return self._task_over(ac, Event.SUCCESS if verdict is Verdict.SUCCESS else Event.FAIL)
 
-    def order(self, seq: int, ac_id: int, order: Order, target: Target | None) -> list[Output]:
+    def order(self, seq: int, ac_id: int, order: Order, target: Target | None = None) -> list[Output]:
         """Carry out order number ``seq`` (a repeat of one carried out already does nothing)."""
         if order.is_task and target is None:
             raise ValueError(f"{order} needs a target")
@@ -233,7 +234,7 @@ class Tracker:
         ac.last_order = seq
         drone = self.mission.drone(ac.id)
         here, course = ac.position, math.radians(90.0 - ac.state.course)
-        command = Command(ac.id, order, target, self.wind)
+        command = Command(ac.id, order, self.wind, target=target)
         if order is Order.TOFF:
             ac.phase, ac.order, ac.target = Phase.TAKING_OFF, order, None
             ac.task_end = self.clock + takeoff_path(self.mission, drone, self.wind).duration(drone.airspeed, self.wind)
@@ -287,13 +288,13 @@ class Tracker:
             return []
         if ac.phase is Phase.UNKNOWN and state.stage is Stage.HOLDING and state.automatic and not state.killed:
             ac.phase = Phase.READY
-            return self._event(ac, Event.READY, None)
+            return self._event(ac, Event.READY)
         if ac.phase is Phase.TAKING_OFF and state.stage is Stage.STANDBY:
             ac.phase, ac.order = Phase.FLYING, None
-            return self._event(ac, Event.FLYING, None)
+            return self._event(ac, Event.FLYING)
         if ac.phase is Phase.LANDING and state.stage is Stage.LANDED:
             ac.phase, ac.order = Phase.LANDED, None
-            return self._event(ac, Event.LANDED, None)
+            return self._event(ac, Event.LANDED)
         return []
 
     def _task_over(self, ac: TrackedAircraft, event: Event) -> list[Output]:
@@ -315,9 +316,9 @@ class Tracker:
         ac.phase, ac.order, ac.target = Phase.LOST, None, None
         return self._event(ac, Event.LOST_AC, target)
 
-    def _event(self, ac: TrackedAircraft, event: Event, target: str | None) -> list[Output]:
+    def _event(self, ac: TrackedAircraft, event: Event, target: str | None = None) -> list[Output]:
         self.seq += 1
-        ac.last_event, ac.event_sent = EventReport(self.seq, ac.id, event, target, self.clock), self.clock
+        ac.last_event, ac.event_sent = EventReport(self.seq, ac.id, event, target=target, time=self.clock), self.clock
         ac.repeats = 0
         return [ac.last_event, self._report(ac)]
 
@@ -325,5 +326,6 @@ class Tracker:
         ac.state_sent = self.clock
         s = ac.state
         endurance = max(0.0, self.mission.drone(ac.id).endurance - s.flight_time)
-        return PatrolState(ac.id, ac.phase, s.lat, s.lon, s.alt, s.course, s.speed, ac.order, ac.target,
-                           ac.task_end, ac.balls, endurance, self.clock)
+        return PatrolState(ac_id=ac.id, phase=ac.phase, lat=s.lat, lon=s.lon, alt=s.alt, course=s.course,
+                           speed=s.speed, order=ac.order, target=ac.target, task_end=ac.task_end, balls=ac.balls,
+                           endurance=endurance, time=self.clock)
