@@ -20,7 +20,7 @@ from ..protocol import EVENT, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage
 from ..vocabulary import KIND_OF_ORDER, Order, Verdict
 from .orders import PATROL_NAMES, OrderNames
 from .paparazzi import News, PaparazziLink, aircraft_id
-from .tracker import AircraftState, Command, EventReport, Output, PatrolState, Tracker, WindReport
+from .tracker import AircraftState, EventReport, Output, PatrolState, Tracker, WindReport
 
 log = logging.getLogger("patrol.environment")
 
