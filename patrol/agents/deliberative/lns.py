@@ -15,12 +15,14 @@ steps are accepted by simulated annealing on makespan + a little of the total ti
 can cross the plateaus a min-max objective is full of. Now and then **CP-SAT** (:mod:`.cpsat`)
 re-inserts a dozen related targets of the critical route and its neighbours optimally -- the
 paper's neighbourhood, with a modern solver in place of its branch and bound. The search stops
-early when the plan reaches the trivial lower bound (it is then optimal).
+early when the plan reaches the trivial lower bound (it is then optimal). Its numbers are
+:class:`LNSParams`; the same seed, budget and numbers make the same random choices.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -29,22 +31,101 @@ from .greedy import greedy
 from .moves import Plans
 from .result import Infeasible, Search
 
-STRING_MAX = 20
-"""Longest string of consecutive targets freed in one route."""
-MEAN_FREED = 30
-"""Targets freed per ruin step, on average (10 was too few to leave a deep local optimum:
-berlin52-m3 stayed at 3112 on every seed; at 30 it reaches 3069.6)."""
-DETOUR_SHARE = 0.5
-"""Share of the steps that re-insert on detour under the makespan rather than on new drone time."""
-T_START, T_END = 0.003, 0.0001
-"""Annealing temperature at the start and at the end of the budget, as shares of the objective."""
-CPSAT_EVERY = 2.0
-"""Seconds of ruin and recreate between two CP-SAT steps."""
-CPSAT_LIMIT = 0.25
-"""Most seconds one CP-SAT step may take."""
+
+@dataclass(frozen=True)
+class LNSParams:
+    """The search's numbers, checked on construction (a bad one is a ValueError that names it)."""
+
+    # -- ruin ----------------------------------------------------------------------------------
+    seed_on_critical: float = 0.5
+    """Share of the ruins seeded on a target of the critical route (the others on any target)."""
+    string_max: int = 20
+    """Longest string of consecutive targets freed in one route."""
+    mean_freed: int = 30
+    """Targets freed per ruin step, on average (10 was too few to leave a deep local optimum:
+    berlin52-m3 stayed at 3112 on every seed; at 30 it reaches 3069.6)."""
+    # -- recreate ------------------------------------------------------------------------------
+    shuffled: float = 0.5
+    """Share of the ruins whose freed targets go back in random order."""
+    far_first: float = 0.35
+    """Share that put the freed targets back farthest from the start first (the rest nearest first)."""
+    detour_share: float = 0.5
+    """Share of the steps that re-insert on detour under the makespan rather than on new drone time."""
+    blink: float = 0.01
+    """Chance that an insertion skips a place (SISR's blinks)."""
+    detour_weight: float = 0.1
+    """Weight of the detour next to the drone's new time when inserting on new time (so idle drones,
+    take-off and landing included, take work)."""
+    ceiling_penalty: float = 10.0
+    """Weight of the time past the makespan when inserting on detour."""
+    # -- acceptance and objective --------------------------------------------------------------
+    t_start: float = 0.003
+    """Annealing temperature at the start of the budget, as a share of the objective."""
+    t_end: float = 0.0001
+    """Annealing temperature at the end of the budget, as a share of the objective."""
+    sum_weight: float = 0.1
+    """Weight of the mean drone time next to the makespan in the objective."""
+    strings: tuple[int, ...] = (1, 2, 3)
+    """Lengths of the strings of targets that or-opt and relocation move."""
+    # -- CP-SAT --------------------------------------------------------------------------------
+    cpsat_every: float = 2.0
+    """Seconds of ruin and recreate between two CP-SAT steps."""
+    cpsat_limit: float = 0.25
+    """Most seconds one CP-SAT step may take."""
+    cpsat_min_left: float = 0.05
+    """Fewest seconds left in the budget for a CP-SAT step to start."""
+    cpsat_freed_min: int = 6
+    """Fewest targets one CP-SAT step frees."""
+    cpsat_freed_max: int = 12
+    """Most targets one CP-SAT step frees."""
+    cpsat_neighbours_min: int = 1
+    """Fewest routes a CP-SAT step takes beside the critical one."""
+    cpsat_neighbours_max: int = 2
+    """Most routes a CP-SAT step takes beside the critical one."""
+    cpsat_jitter: float = 1.25
+    """The neighbour routes' closeness is multiplied by a random factor in [1 / jitter, jitter]."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "strings":
+                if not (isinstance(value, tuple) and value and all(_is_int(v) and v >= 1 for v in value)
+                        and list(value) == sorted(set(value))):
+                    raise ValueError(f"LNSParams.strings must be a tuple of increasing string lengths >= 1, "
+                                     f"got {value!r}")
+            elif f.type == "int":
+                if not (_is_int(value) and value >= 1):
+                    raise ValueError(f"LNSParams.{f.name} must be a whole number >= 1, got {value!r}")
+            elif not (_is_number(value) and value >= 0):
+                raise ValueError(f"LNSParams.{f.name} must be a finite number >= 0, got {value!r}")
+        for share in ("seed_on_critical", "shuffled", "far_first", "detour_share", "blink"):
+            if getattr(self, share) > 1:
+                raise ValueError(f"LNSParams.{share} is a share: it must be in [0, 1], got {getattr(self, share)!r}")
+        if self.shuffled + self.far_first > 1:
+            raise ValueError(f"LNSParams.shuffled + far_first must be at most 1 (shares of the ruins), "
+                             f"got {self.shuffled!r} + {self.far_first!r}")
+        if not 0 < self.t_end <= self.t_start:
+            raise ValueError(f"LNSParams temperatures must cool: 0 < t_end <= t_start, "
+                             f"got t_start={self.t_start!r}, t_end={self.t_end!r}")
+        if self.cpsat_limit <= 0:
+            raise ValueError(f"LNSParams.cpsat_limit must be a positive number of seconds, got {self.cpsat_limit!r}")
+        if self.cpsat_jitter < 1:
+            raise ValueError(f"LNSParams.cpsat_jitter must be >= 1, got {self.cpsat_jitter!r}")
+        for low, high in (("cpsat_freed_min", "cpsat_freed_max"), ("cpsat_neighbours_min", "cpsat_neighbours_max")):
+            if getattr(self, low) > getattr(self, high):
+                raise ValueError(f"LNSParams.{low} ({getattr(self, low)!r}) must not exceed "
+                                 f"{high} ({getattr(self, high)!r})")
 
 
-def lns(search: Search, seed: int = 0) -> dict:
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def lns(search: Search, seed: int = 0, params: LNSParams = LNSParams()) -> dict[str, int]:
     """Improve the incumbent until the search stops; returns statistics of the search."""
     table = search.table
     n, m = table.n_targets, table.n_drones
@@ -58,16 +139,16 @@ def lns(search: Search, seed: int = 0) -> dict:
     related = relatedness(table)
     near = np.argsort(related, axis=1)
     nodes = np.stack([table.matrix(k) for k in range(m)])
-    current = Plans(table, nodes, first)
+    current = Plans(table, nodes, first, params)
     best = current.copy()
     span = max(1e-3, search.remaining)
-    t_start, t_end = T_START * current.objective(), T_END * current.objective()
+    t_start, t_end = params.t_start * current.objective(), params.t_end * current.objective()
     steps = accepted = cpsat_steps = cpsat_wins = 0
-    next_cpsat = search.elapsed + CPSAT_EVERY
+    next_cpsat = search.elapsed + params.cpsat_every
     while not search.should_stop() and search.best > search.lower_bound + 1e-9:
         steps += 1
         temperature = t_start * (t_end / t_start) ** min(1.0, search.elapsed / span)
-        candidate = _ruin_recreate(current, near, rng)
+        candidate = _ruin_recreate(current, near, rng, params)
         if candidate is not None:
             candidate.descend()
             threshold = current.objective() - temperature * math.log(max(rng.random(), 1e-300))
@@ -77,29 +158,29 @@ def lns(search: Search, seed: int = 0) -> dict:
                 if current.better_than(best):
                     best = current.copy()
                     search.offer(best.routes)
-        if search.elapsed >= next_cpsat and search.remaining > 0.05:
+        if search.elapsed >= next_cpsat and search.remaining > params.cpsat_min_left:
             cpsat_steps += 1
-            if _intensify(search, best, related, rng):
+            if _intensify(search, best, related, rng, params):
                 cpsat_wins += 1
-                best = Plans(table, nodes, search.routes)
+                best = Plans(table, nodes, search.routes, params)
                 current = best.copy()
-            next_cpsat = search.elapsed + CPSAT_EVERY
+            next_cpsat = search.elapsed + params.cpsat_every
     return {"steps": steps, "accepted": accepted, "cpsat_steps": cpsat_steps, "cpsat_improvements": cpsat_wins}
 
 
-def _ruin_recreate(plans: Plans, near: np.ndarray, rng) -> Plans | None:
+def _ruin_recreate(plans: Plans, near: np.ndarray, rng: np.random.Generator, params: LNSParams) -> Plans | None:
     """Free strings of targets around a seed in routes near it, then re-insert them."""
     new = plans.copy()
     where = {t: k for k, r in enumerate(new.routes) for t in r}
     critical = int(np.argmax(new.costs))
-    if new.routes[critical] and rng.random() < 0.5:
+    if new.routes[critical] and rng.random() < params.seed_on_critical:
         seed = int(rng.choice(new.routes[critical]))
     else:
         seed = int(rng.integers(plans.table.n_targets))
     assigned = [r for r in new.routes if r]
     mean_len = sum(map(len, assigned)) / max(1, len(assigned))
-    string_max = max(1, min(STRING_MAX, int(mean_len)))
-    strings_max = max(1, int(4 * MEAN_FREED / (1 + string_max)) - 1)
+    string_max = max(1, min(params.string_max, int(mean_len)))
+    strings_max = max(1, int(4 * params.mean_freed / (1 + string_max)) - 1)
     strings = int(rng.integers(1, strings_max + 1))
     freed: list[int] = []
     touched: set[int] = set()
@@ -116,21 +197,23 @@ def _ruin_recreate(plans: Plans, near: np.ndarray, rng) -> Plans | None:
         freed += new.remove(k, first, length)
         touched.add(k)
     order = rng.random()
-    if order < 0.5:
+    if order < params.shuffled:
         rng.shuffle(freed)
     else:
         start = plans.table.start.min(axis=0)
-        freed.sort(key=lambda t: -start[t] if order < 0.85 else start[t])
-    ceiling = plans.makespan if rng.random() < DETOUR_SHARE else None
+        far_first = order < params.shuffled + params.far_first
+        freed.sort(key=lambda t: -start[t] if far_first else start[t])
+    ceiling = plans.makespan if rng.random() < params.detour_share else None
     for t in freed:
-        if not new.insert(t, rng, blink=0.01, ceiling=ceiling):
+        if not new.insert(t, rng, ceiling=ceiling):
             return None
     for k in {k for k, r in enumerate(new.routes) if set(r) & set(freed)}:
         new.polish(k)
     return new
 
 
-def _intensify(search: Search, best: Plans, related: np.ndarray, rng) -> bool:
+def _intensify(search: Search, best: Plans, related: np.ndarray, rng: np.random.Generator,
+               params: LNSParams) -> bool:
     """One CP-SAT step on the best plan: the last drone to land and its neighbours."""
     table = search.table
     routes = [list(r) for r in best.routes]
@@ -146,16 +229,16 @@ def _intensify(search: Search, best: Plans, related: np.ndarray, rng) -> bool:
             continue
         can = table.allowed[j, mine].mean()
         closeness = float(related[np.ix_(mine, routes[j])].min()) if routes[j] else float(np.median(related))
-        score.append(closeness / max(can, 1e-3) * rng.uniform(0.8, 1.25))
-    extra = int(rng.integers(1, 3))
+        score.append(closeness / max(can, 1e-3) * rng.uniform(1 / params.cpsat_jitter, params.cpsat_jitter))
+    extra = int(rng.integers(params.cpsat_neighbours_min, params.cpsat_neighbours_max + 1))
     drones = [critical] + [int(j) for j in np.argsort(score)[:extra] if np.isfinite(score[j])]
     pool = [t for k in drones for t in routes[k]]
-    count = min(len(pool), int(rng.integers(6, 13)))
+    count = min(len(pool), int(rng.integers(params.cpsat_freed_min, params.cpsat_freed_max + 1)))
     seed = int(rng.choice(mine))
     freed = set(int(t) for t in sorted(pool, key=lambda t: related[seed, t])[:count])
     others = [k for k in range(len(routes)) if k not in drones]
     floor = float(costs[others].max()) if others else 0.0
-    new = repair(table, routes, drones, freed, floor, min(CPSAT_LIMIT, search.remaining),
+    new = repair(table, routes, drones, freed, floor, min(params.cpsat_limit, search.remaining),
                  seed=int(rng.integers(1 << 30)))
     if new is None:
         return False
