@@ -13,8 +13,10 @@
 Covering equals partitioning when a subset of a feasible set is feasible, that is when ``f`` is
 monotone: leaving a target out of a route never makes it longer (the triangle inequality). Straight
 legs in uniform wind guarantee it; turn-straight-turn legs almost always keep it, but not by
-construction, so the code checks it on every instance: if it fails, plans come from the monotone
-hull of ``f`` and no optimality is claimed.
+construction (a point task, with no course, lets a drone turn for free), so the code checks it on
+every instance. If it fails, covers of ``f`` still give the lower bound, and up to
+:data:`RANKED_TARGETS` targets exact partitions are counted (ranked by set size) to prove the
+optimum; above that, the plan comes from the monotone hull of ``f`` and no optimality is claimed.
 """
 
 from __future__ import annotations

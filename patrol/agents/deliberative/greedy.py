@@ -3,7 +3,9 @@
 Targets are inserted one at a time, each at the position of the drone where the drone's new time
 is smallest; the target inserted next is the one with the largest regret (how much worse its
 second-best drone would be), so that targets with one good option get it before it is taken.
-Also the core of the reactive agent's decision rule.
+It gives the LNS its start and the exact method its first incumbent, is the ``greedy`` method of
+:func:`.solve.solve` (a plan at once), and is the feasibility test of the generated benchmark
+instances. (The reactive rule is not built on it: it is :func:`..reactive.decision.soonest_target`.)
 """
 
 from __future__ import annotations
