@@ -1,14 +1,14 @@
+"""The solvers against brute force and each other, their anytime contract (improvements, stop) and errors."""
+
 import itertools
 import math
 import threading
-import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 
 from patrol.agents.deliberative import solve
 from patrol.agents.deliberative.exact import held_karp
-from patrol.agents.mission import default_mission
 from patrol.agents.plan import validate
 from patrol.agents.problem import Problem
 from patrol.agents.timing import time_table
@@ -98,14 +98,28 @@ def test_held_karp_matches_permutations():
         assert f[mask] == pytest.approx(best, rel=1e-12)
 
 
-def test_lns_improves_over_time_and_reports_each_plan():
+class StopAfter:
+    """A stop signal that turns on at its (n + 1)-th reading; the LNS reads it before every step."""
+
+    def __init__(self, n: int):
+        self.readings_left = n
+
+    def is_set(self) -> bool:
+        self.readings_left -= 1
+        return self.readings_left < 0
+
+
+def test_lns_improves_step_by_step_and_reports_each_plan():
+    # A budget of steps, not of seconds: what the search does does not depend on the machine's speed.
     table = time_table(Problem.initial(generate("MAV4-30", 1)))
     seen = []
-    r = solve(table, "lns", time_limit=2.0, on_improvement=lambda plan, bound: seen.append(plan.makespan))
+    r = solve(table, "lns", time_limit=600.0, stop=StopAfter(150),
+              on_improvement=lambda plan, bound: seen.append(plan.makespan))
+    assert r.stats["steps"] == 150
+    assert 0 < r.stats["accepted"] <= r.stats["steps"]
     assert len(seen) >= 2 and seen == sorted(seen, reverse=True)
     assert seen[-1] == pytest.approx(r.makespan)
     assert r.makespan < solve(table, "greedy").makespan
-    assert r.stats["steps"] > 100
 
 
 @pytest.mark.parametrize("method", ["exact", "lns"])
@@ -118,41 +132,40 @@ def test_stop_signal_interrupts_with_the_best_plan_so_far(method):
         got.append(plan)
         stop.set()  # interrupt at the first plan
 
-    started = time.perf_counter()
-    r = solve(problem, method, time_limit=60.0, stop=stop, on_improvement=on_improvement)
-    assert time.perf_counter() - started < 5.0
+    r = solve(problem, method, time_limit=600.0, stop=stop, on_improvement=on_improvement)
+    assert r.runtime < 600.0  # it returned on the stop, not at the limit
     assert r.plan is not None and not r.optimal
     assert validate(problem, r.plan) == []
     assert r.makespan <= got[0].makespan
+    if method == "lns":
+        assert r.stats["steps"] == 0  # the stop came with the first plan, before the first step
+    else:
+        assert r.message.startswith("stopped")
 
 
-def test_time_limit_zero_still_gives_the_greedy_plan():
-    problem = Problem.initial(default_mission())
+def test_time_limit_zero_still_gives_the_greedy_plan(problem, table):
     for method in ("exact", "lns"):
-        r = solve(problem, method, time_limit=0.0)
+        r = solve(table, method, time_limit=0.0)
         assert r.plan is not None and validate(problem, r.plan) == []
 
 
-def test_exact_proves_the_default_mission():
-    problem = Problem.initial(default_mission())
-    r = solve(problem, "exact", time_limit=30)
+def test_exact_proves_the_default_mission(table):
+    r = solve(table, "exact", time_limit=30)
     assert r.optimal and r.gap == 0.0 and r.lower_bound == pytest.approx(r.makespan)
-    assert r.makespan < solve(problem, "greedy").makespan
+    assert r.makespan < solve(table, "greedy").makespan
 
 
-def test_unknown_method_and_bad_time_limit():
-    problem = Problem.initial(default_mission())
+def test_unknown_method_and_bad_time_limit(problem):
     with pytest.raises(ValueError, match="unknown method"):
         solve(problem, "magic")
     with pytest.raises(ValueError, match="time limit"):
         solve(problem, "greedy", time_limit=float("nan"))
 
 
-def test_infeasible_problem_has_no_plan_and_says_why():
+def test_infeasible_problem_has_no_plan_and_says_why(mission):
     from dataclasses import replace
 
-    m = default_mission()
-    m = replace(m, drones=tuple(replace(d, endurance=200.0) for d in m.drones))
+    m = replace(mission, drones=tuple(replace(d, endurance=200.0) for d in mission.drones))
     r = solve(Problem.initial(m), "exact", time_limit=10)
     assert r.plan is None and "endurance" in r.message
 
