@@ -8,6 +8,8 @@ import pytest
 
 from patrol.agents.mission import loads_mission
 
+pytestmark = pytest.mark.bus  # real `python -m patrol` processes
+
 
 def patrol(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "patrol", *args], capture_output=True, text=True,

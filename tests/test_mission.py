@@ -128,6 +128,7 @@ def test_not_toml_and_missing_file(tmp_path):
         load_mission(tmp_path / "nope.toml")
 
 
+@pytest.mark.bus  # a real `python -m patrol.cli` process
 def test_cli_reports_bad_mission_with_exit_code_2_and_no_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(GOOD.replace('kind = "drop"', 'kind = "bomb"').replace("airspeed = 14.0", "airspeed = 0"))

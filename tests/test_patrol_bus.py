@@ -11,6 +11,8 @@ from patrol.agents.reactive.journal import Journal
 from patrol.launch import Patrol, launch, watch
 from patrol.report import make_report
 
+pytestmark = pytest.mark.bus  # real processes on a real Ivy bus
+
 MISSION = default_mission()
 ALL = sorted(t.id for t in MISSION.targets)
 SPEED = 25.0

@@ -16,6 +16,8 @@ from patrol.agents.mission import default_mission
 from patrol.sim.shell import AGENT_NAME
 from patrol.sim.simulator import EPOCH
 
+pytestmark = pytest.mark.bus  # real processes on a real Ivy bus
+
 ROOT = Path(__file__).resolve().parents[1]
 GROUND = r"^ground +(NEW_AIRCRAFT|FLIGHT_PARAM|NAV_STATUS|AP_STATUS|ENGINE_STATUS|WAYPOINT_MOVED|WIND)( .*|$)"
 
