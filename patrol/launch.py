@@ -7,18 +7,21 @@ progress, and stops every process it started when the patrol is down -- also on 
 
 from __future__ import annotations
 
+import heapq
 import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable, TextIO
 
 from .agents.bus import IvyBus
 from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission, dumps_mission
 from .agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, REACTIVE
 from .agents.reactive.journal import Journal, JournaledReactive
+from .agents.vocabulary import Event
 from .outcome import Outcome
 from .sim.shell import AGENT_NAME as SERVER
 
@@ -137,37 +140,98 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     return patrol.outcome(time.monotonic() - started)
 
 
-def watch(patrol: Patrol, out, timeout: float, observer=None, until=None) -> bool:
+class Progress:
+    """The lines ``patrol run`` shows: each event and order once, in mission-time order.
+
+    The environment says final events again on purpose (FINAL_REPEATS) and the reactive agent answers a
+    repeated event with its orders again: a line heard twice is shown once. Events and orders come on
+    two connections, so an order may be heard just before the event it answers: each line waits
+    ``hold`` wall seconds, and the lines due go out by mission time, events before orders of the same
+    time. An order is given after its drone's last event: it is shown at that event's time if the
+    reactive agent's clock (its own estimate) put it a little earlier.
+    """
+
+    def __init__(self, targets: int, hold: float = 0.3):
+        self.left, self.hold = targets, hold
+        self.heard: set[str] = set()
+        self.last_event: dict[int, float] = {}
+        """Mission time of each drone's last event heard."""
+        self.waiting: list[tuple[float, bool, int, float, str]] = []
+        """Heap of (mission time, is an order, arrival rank, received, line)."""
+
+    def take(self, line: str, received: float) -> None:
+        """Hold an event or order line heard at ``received`` (``time.monotonic()``)."""
+        if line in self.heard:
+            return
+        self.heard.add(line)
+        if line.split()[1] == EVENT.name:
+            e = EVENT.parse(line)
+            when = self.last_event[e.ac_id] = e.time
+            is_order = False
+        else:
+            o = ORDER.parse(line)
+            when, is_order = max(o.time, self.last_event.get(o.ac_id, o.time)), True
+        heapq.heappush(self.waiting, (when, is_order, len(self.heard), received, line))
+
+    def due(self, now: float | None = None) -> list[str]:
+        """The text of the lines held long enough at ``now`` (all of them if None), in order."""
+        shown = []
+        while self.waiting and (now is None or self.waiting[0][3] + self.hold <= now):
+            when, is_order, _, _, line = heapq.heappop(self.waiting)
+            shown.append(self._order(when, line) if is_order else self._event(when, line))
+        return shown
+
+    def next_due(self) -> float | None:
+        """When the first held line is due (``time.monotonic()``), None if none is held."""
+        return self.waiting[0][3] + self.hold if self.waiting else None
+
+    def _event(self, when: float, line: str) -> str:
+        e = EVENT.parse(line)
+        self.left -= e.event == Event.SUCCESS
+        what = f" {e.target}" if e.target != "-" else ""
+        return f"  [{when:7.1f} s] drone {e.ac_id:<3} {e.event}{what}"
+
+    def _order(self, when: float, line: str) -> str:
+        o = ORDER.parse(line)
+        what = f" {o.target}" if o.target != "-" else ""
+        return f"  [{when:7.1f} s] drone {o.ac_id:<3} -> {o.order}{what}   (targets left: {self.left})"
+
+
+def watch(patrol: Patrol, out: TextIO, timeout: float, observer: Callable[[str, float], None] | None = None,
+          until: Callable[[str], bool] | None = None) -> bool:
     """Show events and orders until every drone has landed or is lost (True), or ``until(line)`` holds,
     or ``timeout`` wall seconds pass (False)."""
-    drones = {d.id: "waiting" for d in patrol.mission.drones}
-    left = len(patrol.mission.targets)
+    down = {Event.LANDED, Event.LOST_AC}
+    drones = {d.id: False for d in patrol.mission.drones}
+    progress = Progress(len(patrol.mission.targets))
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        patrol.check()
-        stamped = patrol.monitor.get_stamped(timeout=0.5)
-        if stamped is None:
-            continue
-        received, line = stamped
-        if observer is not None:
-            observer(line, received)
-        kind = line.split()[1]
-        if kind == EVENT.name:
-            e = EVENT.parse(line)
-            left -= e.event == "SUCCESS"
-            drones[e.ac_id] = {"LANDED": "landed", "LOST_AC": "lost"}.get(e.event, "flying")
-            what = f" {e.target}" if e.target != "-" else ""
-            print(f"  [{e.time:7.1f} s] drone {e.ac_id:<3} {e.event}{what}", file=out, flush=True)
-            if all(s in ("landed", "lost") for s in drones.values()):
-                return True
-        elif kind == ORDER.name:
-            o = ORDER.parse(line)
-            what = f" {o.target}" if o.target != "-" else ""
-            print(f"  [{o.time:7.1f} s] drone {o.ac_id:<3} -> {o.order}{what}   (targets left: {left})",
-                  file=out, flush=True)
-        if until is not None and until(line):
-            return False
-    return False
+    try:
+        while time.monotonic() < deadline:
+            patrol.check()
+            for text in progress.due(time.monotonic()):
+                print(text, file=out, flush=True)
+            due = progress.next_due()
+            wait = 0.5 if due is None else min(0.5, max(0.0, due - time.monotonic()))
+            stamped = patrol.monitor.get_stamped(timeout=wait)
+            if stamped is None:
+                continue
+            received, line = stamped
+            if observer is not None:
+                observer(line, received)
+            kind = line.split()[1]
+            if kind in (EVENT.name, ORDER.name):
+                progress.take(line, received)
+            if kind == EVENT.name:
+                e = EVENT.parse(line)
+                drones[e.ac_id] = e.event in down
+                if all(drones.values()):
+                    return True
+            if until is not None and until(line):
+                return False
+        return False
+    finally:
+        for text in progress.due():
+            print(text, file=out, flush=True)
 
 
 def stop_all(procs: dict[str, subprocess.Popen], grace: float = 5.0) -> None:
