@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .agents.reactive.core import Reactive
+from .agents.vocabulary import DroneStatus
 
 
 @dataclass
@@ -23,12 +24,15 @@ class Outcome:
     events: list[tuple[float, int, str, str]] = field(default_factory=list)
     wall: float = 0.0
     run_dir: Path | None = None
+    lost: dict[int, float] = field(default_factory=dict)
+    """Mission time at which each lost drone was counted out of the patrol."""
 
     @classmethod
     def of(cls, core: Reactive, scenario: str = "", **more) -> "Outcome":
         left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
+        lost = {d.id: d.finished for d in core.drones.values() if d.status == DroneStatus.LOST and d.finished is not None}
         return cls(core.mode, scenario, core.mission_times(), list(core.done), left, core.finished,
-                   dict(core.decisions), **more)
+                   dict(core.decisions), lost=lost, **more)
 
     @property
     def makespan(self) -> float | None:
@@ -38,7 +42,8 @@ class Outcome:
     def table(self) -> str:
         from .tables import table
 
-        rows = [(d, "—" if t is None else f"{t:.1f}") for d, t in sorted(self.drone_times.items())]
+        rows = [(d, f"{t:.1f}" if t is not None else f"lost at {self.lost[d]:.0f} s" if d in self.lost else "—")
+                for d, t in sorted(self.drone_times.items())]
         text = table(("drone", "mission time (s)"), rows, "rr")
         text += f"\n\nmakespan {self.makespan:.1f} s" if self.makespan is not None else "\n\nno drone landed"
         text += f"   targets done {len(self.done)}, left {len(self.left)}"
@@ -47,4 +52,5 @@ class Outcome:
     def to_json(self) -> dict:
         return {"mode": self.mode, "scenario": self.scenario, "makespan": self.makespan,
                 "drone_times": {str(k): v for k, v in self.drone_times.items()}, "done": self.done,
-                "left": self.left, "finished": self.finished, "decisions": self.decisions}
+                "left": self.left, "finished": self.finished, "decisions": self.decisions,
+                "lost": {str(k): v for k, v in self.lost.items()}}

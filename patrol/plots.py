@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+if TYPE_CHECKING:
+    from .report import Bar
 
 
 def convergence(curves: dict, path: Path, budget: float) -> None:
@@ -36,21 +40,25 @@ def convergence(curves: dict, path: Path, budget: float) -> None:
 
 
 KIND_COLOURS = {"EIGHT": "tab:blue", "DROP": "tab:red", "SCAN": "tab:green", "TOFF": "0.6", "LAND": "0.3"}
+LOST_COLOUR = "crimson"
 
 
-def mission_map(mission, planned: dict, flown: dict, path: Path, title: str = "") -> None:
-    """Targets, each drone's planned route (dashed: legs and task paths) and flown track (solid)."""
+def mission_map(mission, planned: dict, flown: dict, path: Path, title: str = "",
+                lost: dict[int, float] | None = None) -> None:
+    """Targets, each drone's planned route (dashed: legs and task paths) and flown track (solid); a
+    cross where each lost drone (``lost``: drone -> mission time it was counted lost) was last seen."""
     from matplotlib.patches import Rectangle
 
     from .agents.mission import Kind
 
+    lost = lost or {}
     fig, ax = plt.subplots(figsize=(8, 7))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for t in mission.targets:
         c = t.center
         if t.kind is Kind.SCAN:
             ax.add_patch(Rectangle((t.sw.x, t.sw.y), t.ne.x - t.sw.x, t.ne.y - t.sw.y, fill=False,
-                                   edgecolor="tab:green", linewidth=1.5))
+                                   edgecolor="0.3", linewidth=1.2, linestyle=":"))
         marker = {"identify": "o", "drop": "v", "scan": "s"}[t.kind.value]
         ax.plot(c.x, c.y, marker, color="k", markersize=6)
         ax.annotate(t.id, (c.x, c.y), textcoords="offset points", xytext=(5, 5), fontsize=8)
@@ -62,6 +70,14 @@ def mission_map(mission, planned: dict, flown: dict, path: Path, title: str = ""
         xs, ys = flown.get(drone, ([], []))
         if len(xs):
             ax.plot(xs, ys, "-", color=colour, linewidth=1.6, label=f"drone {drone}")
+            if drone in lost:
+                ax.plot(xs[-1], ys[-1], "X", color=LOST_COLOUR, markersize=14, markeredgecolor="k")
+                ax.annotate(f"drone {drone} lost at {lost[drone]:.0f} s", (xs[-1], ys[-1]), textcoords="offset points",
+                            xytext=(-6, -20), ha="right", fontsize=8, color=LOST_COLOUR, fontweight="bold",
+                            bbox={"boxstyle": "round", "facecolor": "w", "edgecolor": LOST_COLOUR, "alpha": 0.9})
+    if any(len(flown.get(d, ([], []))[0]) for d in lost):
+        ax.plot([], [], "X", color=LOST_COLOUR, markersize=10, markeredgecolor="k", linestyle="none",
+                label="lost (last seen)")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m east)")
     ax.set_ylabel("y (m north)")
@@ -74,28 +90,44 @@ def mission_map(mission, planned: dict, flown: dict, path: Path, title: str = ""
     plt.close(fig)
 
 
-def gantt(rows: dict, path: Path, title: str = "") -> None:
-    """One row per drone; ``rows[drone]`` = [(start, end, label, kind, failed)]."""
+def gantt(rows: dict[int, list[Bar]], path: Path, title: str = "", lost: dict[int, float] | None = None) -> None:
+    """One row per drone, a bar per task; a failed task hatched, the task a lost drone was cut in crossed,
+    and where it was lost (``lost``: drone -> mission time) marked."""
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
+    lost = lost or {}
     drones = sorted(rows)
-    fig, ax = plt.subplots(figsize=(10, 1.0 + 0.6 * len(drones)))
+    fig, ax = plt.subplots(figsize=(10, 1.6 + 0.6 * len(drones)), layout="constrained")
     for y, drone in enumerate(drones):
-        for start, end, label, kind, failed in rows[drone]:
-            ax.barh(y, end - start, left=start, height=0.6, color=KIND_COLOURS.get(kind, "0.8"),
-                    hatch="//" if failed else None, edgecolor="k", linewidth=0.5)
-            if label and end - start > 15:
-                ax.text((start + end) / 2, y, label, ha="center", va="center", fontsize=7, color="w")
+        for bar in rows[drone]:
+            colour = KIND_COLOURS.get(bar.order, "0.8")
+            if bar.outcome == "LOST_AC":
+                ax.barh(y, bar.end - bar.start, left=bar.start, height=0.6, color=colour, alpha=0.35, hatch="xx",
+                        edgecolor=LOST_COLOUR, linewidth=1.0)
+            else:
+                ax.barh(y, bar.end - bar.start, left=bar.start, height=0.6, color=colour,
+                        hatch="//" if bar.outcome == "FAIL" else None, edgecolor="k", linewidth=0.5)
+            if bar.target and bar.end - bar.start > 15:
+                ax.text((bar.start + bar.end) / 2, y, bar.target, ha="center", va="center", fontsize=7,
+                        color="k" if bar.outcome == "LOST_AC" else "w")
+        if drone in lost:
+            ax.plot(lost[drone], y, "X", color=LOST_COLOUR, markersize=11, markeredgecolor="k")
+            ax.text(lost[drone], y - 0.42, f"  lost at {lost[drone]:.0f} s", ha="left", va="bottom", fontsize=8,
+                    color=LOST_COLOUR, fontweight="bold")
     ax.set_yticks(range(len(drones)), [f"drone {d}" for d in drones])
+    ax.set_ylim(len(drones) - 0.4, -0.8)
+    ax.set_xlim(left=0)
     ax.set_xlabel("mission time (s)")
-    ax.invert_yaxis()
     ax.grid(True, axis="x", alpha=0.3)
     handles = [Patch(color=c, label=k) for k, c in KIND_COLOURS.items()] + [
         Patch(facecolor="w", edgecolor="k", hatch="//", label="failed")]
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.35 if len(drones) < 3 else -0.2),
-              fontsize=7, ncol=6, frameon=False)
+    if lost:
+        handles += [Patch(facecolor="w", edgecolor=LOST_COLOUR, hatch="xx", label="cut (drone lost)"),
+                    Line2D([], [], marker="X", color=LOST_COLOUR, markeredgecolor="k", linestyle="none",
+                           markersize=9, label="lost")]
+    fig.legend(handles=handles, loc="outside lower center", fontsize=7, ncol=len(handles), frameon=False)
     ax.set_title(title or "tasks per drone (a task's bar runs from its order to its outcome)")
-    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from .agents.mission import Mission, load_mission
 from .agents.protocol import EVENT, ORDER, STATE
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
 from .agents.timing import landing_path, leg_path, takeoff_path, task_path
+from .agents.vocabulary import Event
 from .outcome import Outcome
 
 
@@ -18,6 +20,8 @@ class ReportError(Exception):
 
 @dataclass
 class Report:
+    """What ``patrol report`` read (the outcome, with the lost drones in ``outcome.lost``) and wrote."""
+
     outcome: Outcome
     map_png: Path
     gantt_png: Path
@@ -82,9 +86,7 @@ def make_report(run_dir: Path) -> Report:
     frame = mission.frame
     flown: dict[int, tuple[list, list]] = {}
     ordered: dict[int, list[str]] = {}
-    bars: dict[int, list] = {}
-    open_bar: dict[int, tuple[float, str, str]] = {}
-    for _, _, now, direction, name, line in rows:
+    for *_, name, line in rows:
         if name == STATE.name:
             s = STATE.parse(line)
             if s.lat or s.lon:
@@ -94,19 +96,41 @@ def make_report(run_dir: Path) -> Report:
                 ys.append(y)
         elif name == ORDER.name:
             o = ORDER.parse(line)
-            open_bar[o.ac_id] = (o.time, o.order, o.target)
             if o.target != "-":
                 ordered.setdefault(o.ac_id, []).append(o.target)
-        elif name == EVENT.name:
-            e = EVENT.parse(line)
-            if e.ac_id in open_bar and e.event != "READY":
-                t0, order, target = open_bar.pop(e.ac_id)
-                bars.setdefault(e.ac_id, []).append((t0, max(e.time, t0 + 1e-6), "" if target == "-" else target,
-                                                     order, e.event == "FAIL"))
+    outcome = Outcome.of(core, run_dir=run_dir)
     map_png, gantt_png = run_dir / "map.png", run_dir / "gantt.png"
     title = f"{mission.name}: {mode}"
     mission_map(mission, planned_tracks(mission, {d: tuple(r) for d, r in ordered.items()}), flown, map_png,
-                title + " (model paths dashed, flown solid)")
-    gantt(bars or {d.id: [] for d in mission.drones}, gantt_png, title)
-    return Report(Outcome.of(core, run_dir=run_dir), map_png, gantt_png)
+                title + " (model paths dashed, flown solid)", lost=outcome.lost)
+    gantt(task_bars(rows, [d.id for d in mission.drones]), gantt_png, title, lost=outcome.lost)
+    return Report(outcome, map_png, gantt_png)
 
+
+class Bar(NamedTuple):
+    """One task of a drone on the Gantt chart: from its order to the event that ended it."""
+
+    start: float
+    end: float
+    target: str
+    """The target, or "" for take-off and landing."""
+    order: str
+    outcome: str
+    """The event that ended it: SUCCESS, FAIL, LOST_AC (the task was cut), FLYING, LANDED."""
+
+
+def task_bars(rows: list[tuple], drones: list[int]) -> dict[int, list[Bar]]:
+    """Each drone's tasks, from the journal's ``rows``: a bar from each order to the next event of its drone."""
+    bars: dict[int, list[Bar]] = {d: [] for d in drones}
+    open_bar: dict[int, tuple[float, str, str]] = {}
+    for *_, name, line in rows:
+        if name == ORDER.name:
+            o = ORDER.parse(line)
+            open_bar[o.ac_id] = (o.time, o.order, o.target)
+        elif name == EVENT.name:
+            e = EVENT.parse(line)
+            if e.ac_id in open_bar and e.event != Event.READY:
+                t0, order, target = open_bar.pop(e.ac_id)
+                bars.setdefault(e.ac_id, []).append(Bar(t0, max(e.time, t0 + 1e-6), "" if target == "-" else target,
+                                                        order, e.event))
+    return bars
