@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator, TextIO
 
-from .agents.mission import default_mission
+from .agents.deliberative.result import Result
+from .agents.mission import Mission, default_mission
 
 # The paper's per-drone mission times (s); None for the drone that crashed.
 PAPER = {
@@ -30,7 +34,7 @@ def _fmt(times) -> str:
     return " ".join("—" if t is None else f"{t:.0f}" for t in times)
 
 
-def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, out=sys.stdout) -> dict:
+def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, out: TextIO = sys.stdout) -> dict:
     """Run the 18 combinations; print the table and the verdicts; returns {scenario: {mode: times}}."""
     from .plots import table2_bars
     from .sim.scenario import load_scenario
@@ -50,23 +54,23 @@ def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, 
                 from .agents.bus import free_bus
                 from .launch import launch
 
-                with tempfile.TemporaryDirectory(prefix="patrol-table2-") as tmp:
-                    result = launch(mission, f"scenario{s}", mode, speed, free_bus(), Path(tmp),
-                                    out=open(os.devnull, "w"))
+                with tempfile.TemporaryDirectory(prefix="patrol-table2-") as tmp, open(os.devnull, "w") as quiet:
+                    result = launch(mission, f"scenario{s}", mode, speed, free_bus(), Path(tmp), out=quiet)
             else:
                 from .runner import run_mission
 
-                result = run_mission(mission, scenario, mode)
+                with _agents_quiet():
+                    result = run_mission(mission, scenario, mode)
             times = [result.drone_times.get(d) for d in ids]
             figures[s][mode] = times
-            left = f" (left: {' '.join(result.left)})" if result.left else ""
+            left = f"{len(result.left)}" + (f" ({' '.join(result.left)})" if result.left else "")
             rows.append((s, mode, _fmt(times), f"{_makespan(times):.0f}" if _makespan(times) else "—",
-                         _fmt(PAPER[s][mode]), f"{_makespan(PAPER[s][mode]):.0f}", left.strip()))
-            print(f"  scenario {s} {mode:8s} {_fmt(times)}{left}", file=sys.stderr, flush=True)
+                         _fmt(PAPER[s][mode]), f"{_makespan(PAPER[s][mode]):.0f}", left))
+            print(f"  scenario {s} {mode:8s} {_fmt(times)}", file=sys.stderr, flush=True)
     print(table(("scen.", "mode", "patrol (s)", "makespan", "paper (s)", "paper", "targets left"), rows,
-                "rlrrrrl"), file=out)
+                "rlrrrrr"), file=out)
     print("", file=out)
-    for line in verdicts(figures):
+    for line in verdicts(figures, optimum(mission)):
         print(line, file=out)
     if out_png is not None:
         table2_bars(figures, PAPER, out_png)
@@ -74,8 +78,31 @@ def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, 
     return {str(s): {m: v for m, v in modes.items()} for s, modes in figures.items()}
 
 
-def verdicts(figures: dict) -> list[str]:
-    """The targets of the issue, each with what the run shows."""
+@contextmanager
+def _agents_quiet() -> Iterator[None]:
+    """Keep the agents' cores' log lines (a drone lost, a task failed: what the table shows) off the
+    terminal during an in-process run; over the bus they go to each agent's log file."""
+    patrol_log = logging.getLogger("patrol")
+    quiet = logging.NullHandler()
+    patrol_log.addHandler(quiet)
+    propagate, patrol_log.propagate = patrol_log.propagate, False
+    try:
+        yield
+    finally:
+        patrol_log.removeHandler(quiet)
+        patrol_log.propagate = propagate
+
+
+def optimum(mission: Mission, time_limit: float = 60.0) -> Result:
+    """The mission planned before take-off by the exact method: its proved optimum (timing model)."""
+    from .agents.deliberative import solve
+    from .agents.problem import Problem
+
+    return solve(Problem.initial(mission), "exact", time_limit)
+
+
+def verdicts(figures: dict, best: Result) -> list[str]:
+    """The targets of the issue, each with what the run shows; scenario 0 against the proved optimum ``best``."""
     lines = []
     for s, modes in figures.items():
         on, off, re_ = (_makespan(modes[m]) for m in ("online", "offline", "reactive"))
@@ -92,7 +119,9 @@ def verdicts(figures: dict) -> list[str]:
             lines.append(f"scenario {s}: online {on:.0f} no worse than offline {off:.0f} or reactive {re_:.0f}: "
                          f"{'yes' if ok else 'NO'}")
         if s == 0:
-            lines.append(f"scenario 0: online / reactive = {on / re_:.2f} (target <= 0.80): "
-                         f"{'yes' if on <= 0.8 * re_ + 1e-6 else 'NO'}")
+            if best.plan is None or not best.optimal:
+                lines.append(f"scenario 0: the exact method proved no optimum in time ({best.message or 'no proof'})")
+            else:
+                lines.append(f"scenario 0: online {on:.1f} s is {100 * (on / best.makespan - 1):.1f} % above the "
+                             f"proved optimum {best.makespan:.1f} s (exact method, before take-off, timing model)")
     return lines
-

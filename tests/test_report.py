@@ -93,3 +93,23 @@ def test_an_order_stamped_a_little_before_its_event_comes_after_it():
     p.take(order(1, 1, "TOFF", "-", time=0.48), 1.0)  # the reactive agent's clock, a little behind
     shown = p.due()
     assert "READY" in shown[0] and "-> TOFF" in shown[1] and "[    0.5 s]" in shown[1]
+
+
+def test_table2_compares_online_with_the_proved_optimum():
+    from patrol.experiment import optimum, verdicts
+
+    best = optimum(MISSION)
+    assert best.optimal
+    figures = {0: {"reactive": [400.0, 420.0, 430.0], "offline": [380.0, 390.0, 395.0],
+                   "online": [300.0, 310.0, 1.01 * best.makespan]}}
+    (line,) = [v for v in verdicts(figures, best) if "optimum" in v]
+    assert "1.0 % above the proved optimum" in line and f"{best.makespan:.1f} s" in line
+
+
+def test_an_in_process_run_for_table2_keeps_the_agents_log_lines_off_the_terminal(capfd):
+    from patrol.experiment import _agents_quiet
+
+    with _agents_quiet():
+        outcome = run_mission(MISSION, load_scenario("scenario3", MISSION), "reactive")
+    assert outcome.lost  # the environment logged the loss...
+    assert capfd.readouterr().err == ""  # ...and none of it reached stderr
