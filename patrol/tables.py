@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 from .agents.deliberative.result import Result
@@ -52,10 +51,3 @@ def plan_table(result: Result) -> str:
         lines.append(result.message)
     return "\n".join(lines)
 
-
-def seconds(value: float | None, digits: int = 2) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
-    if value >= 60:
-        return f"{value / 60:.1f}min"
-    return f"{value:.{digits}f}s"
