@@ -59,3 +59,16 @@ def test_quantiles_are_nearest_rank():
     assert (q["n"], q["p50"], q["p90"], q["p99"], q["max"], q["mean"]) == (100, 50, 90, 99, 100, 50.5)
     assert quantiles([3.0])["p99"] == 3.0
     assert quantiles([]) == {"n": 0}
+
+
+def test_histogram_bars_are_proportional_to_counts():
+    from patrol.bench.latency import histogram
+
+    ms = [0.5] * 300 + [3.0] * 150 + [7.0] * 2 + [900.0]
+    lines = histogram(ms, width=60)
+    bars = {line.split()[0]: line.count("#") for line in lines}
+    counts = {line.split()[0]: int(line.split()[-2 if "#" in line else -1]) for line in lines}
+    assert counts["0-1"] == 300 and counts["2-5"] == 150 and counts[">="] == 1
+    assert bars["0-1"] == 60 and bars["2-5"] == 30  # half the count, half the bar
+    assert bars["5-10"] == 1 and bars[">="] == 1  # a few samples still show
+    assert bars["1-2"] == 0 and sum(counts.values()) == len(ms)

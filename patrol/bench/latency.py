@@ -106,13 +106,8 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
                "mean_ms": q["mean"], "holds": len(holds), "early": early, "unseen": unseen}
     print(f"  {q['n']} orders; p50 {q['p50']:.1f} ms, p90 {q['p90']:.1f} ms, p99 {q['p99']:.1f} ms, "
           f"max {q['max']:.1f} ms (target p99 <= 50 ms: {'yes' if q['p99'] <= 50 else 'NO'})", file=out)
-    edges = [1, 2, 5, 10, 20, 50, 100, 200, 500, float("inf")]
-    low = 0.0
-    for edge in edges:
-        n = sum(low <= x < edge for x in ms)
-        label = f"{low:g}-{edge:g} ms" if edge != float("inf") else f">= {low:g} ms"
-        print(f"  {label:>12}  {n:5d}  {'#' * min(60, n)}", file=out)
-        low = edge
+    for line in histogram(ms):
+        print(line, file=out)
     for event in CALLS_FOR_AN_ORDER:
         of = quantiles(s[0] for s in samples if s[3] == event)
         if of["n"]:
@@ -131,6 +126,26 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
     print("  slowest: " + "; ".join(f"{s[0]:.0f} ms after {s[3]} of drone {s[2]} at {s[4]:.0f} s (seed {s[1]})"
                                     for s in sorted(samples, reverse=True)[:3]), file=out)
     return figures
+
+
+EDGES = (1, 2, 5, 10, 20, 50, 100, 200, 500, math.inf)
+"""ms: the upper edges of the histogram's bins (the first starts at 0)."""
+
+
+def histogram(ms: list[float], edges: tuple[float, ...] = EDGES, width: int = 60) -> list[str]:
+    """One line per bin: its range, its count and a bar proportional to the count (the fullest bin
+    ``width`` long, any non-empty bin at least one ``#``)."""
+    low, counts = 0.0, []
+    for edge in edges:
+        counts.append((low, edge, sum(low <= x < edge for x in ms)))
+        low = edge
+    most = max((n for *_, n in counts), default=0)
+    lines = []
+    for low, edge, n in counts:
+        label = f"{low:g}-{edge:g} ms" if edge != math.inf else f">= {low:g} ms"
+        bar = "#" * (max(1, round(width * n / most)) if n else 0)
+        lines.append(f"  {label:>12}  {n:5d}  {bar}")
+    return lines
 
 
 def held_events(journal: Path) -> set[tuple[int, int]]:

@@ -1,8 +1,7 @@
 """The paper's Table 1 and Figure 9: exact method and LNS on generated MAV{M}-{N} instances.
 
-OT: time of the exact method to its optimum; ER: to the proof; LT: time of the LNS to its best plan
-within the budget; L/C: the LNS's makespan over the optimum. The paper's figures (its B&B and LNS in
-FaCiLe, 2008 hardware) stand beside ours.
+The columns are explained in LEGEND, printed under the table. The paper's figures (its B&B and LNS
+in FaCiLe, 2008 hardware) stand beside ours.
 """
 
 from __future__ import annotations
@@ -25,6 +24,14 @@ PAPER = {
 BEYOND = ("MAV4-20",)
 """Rows past the paper's sizes."""
 EXACT_LIMIT = 3600.0
+LEGEND = """\
+OT        exact method: time to its optimal plan (mean over seeds)
+ER        exact method: time to the proof of optimality (mean; ER max: the slowest seed)
+LT        LNS: time to its best plan within the budget (mean)
+L/C       LNS makespan / optimum (mean; 100% = optimal)
+1st plan  the longest time to a first plan, either method
+paper ... the paper's Table 1 (its B&B and LNS in FaCiLe, 2008 hardware)"""
+"""What the columns of Table 1 mean, printed under it."""
 
 
 def _fmt(seconds: float) -> str:
@@ -67,7 +74,8 @@ def table1(names, seeds, lns_budget: float, jobs: int = 2, out=sys.stdout) -> di
             rows.append(row)
             print(f"  {name}: ER {_fmt(max(er))} max, L/C {lc:.1f}%", file=sys.stderr, flush=True)
     headers = ("instance", "OT", "ER", "ER max", "LT", "L/C", "1st plan", "paper OT", "paper ER", "paper LT", "paper L/C")
-    print(table(headers, rows, "lrrrrrrrrrr"), file=out, flush=True)
+    print(table(headers, rows, "lrrrrrrrrrr"), file=out)
+    print("\n" + LEGEND, file=out, flush=True)
     return figures
 
 
