@@ -82,8 +82,8 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     else:
         import tempfile
 
-        tmp = Path(tempfile.mkdtemp(prefix="patrol-"))
-        plan_path = write_flight_plan(mission, tmp / "flight_plan.xml")
+        tmp = tempfile.TemporaryDirectory(prefix="patrol-")  # the environment reads the plan mid-run
+        plan_path = write_flight_plan(mission, Path(tmp.name) / "flight_plan.xml")
         journal = Journal(":memory:")
     sim = Simulator(mission, scenario, plan_path)
     env = Environment(mission, request_prefix="env")
@@ -108,5 +108,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
             e = EVENT.parse(line)
             events.append((e.time, e.ac_id, e.event, e.target))
     journal.close()
+    if run_dir is None:
+        tmp.cleanup()
     return Outcome.of(reactive.core, scenario.name, events=events, wall=time.perf_counter() - started,
                       run_dir=run_dir)
