@@ -12,9 +12,11 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, TextIO
+from typing import Callable, Iterator, TextIO
 
 from .agents.bus import IvyBus
 from .agents.flightplan import write_flight_plan
@@ -78,12 +80,12 @@ class Patrol:
             self.watching = True
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         for name in agents:
-            log = open(self.run_dir / f"{name}.log", "a")
             # Deliberation is background work that would take every cycle it is given: below the agents
             # that must answer at once, as it would be on a ground station's laptop.
             nice = _background if name == "deliberative" else None
-            self.procs[name] = subprocess.Popen(self.commands[name], stdout=log, stderr=subprocess.STDOUT, env=env,
-                                                start_new_session=True, preexec_fn=nice)
+            with open(self.run_dir / f"{name}.log", "a") as log:  # the process keeps its own copy
+                self.procs[name] = subprocess.Popen(self.commands[name], stdout=log, stderr=subprocess.STDOUT,
+                                                    env=env, start_new_session=True, preexec_fn=nice)
         names = [IVY_NAMES[a] for a in agents]
         if not self.monitor.wait_for(*names, timeout=timeout):
             missing = set(names) - self.monitor.peers
@@ -130,14 +132,34 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     """
     patrol = Patrol(mission, scenario, mode, speed, bus, run_dir)
     started = time.monotonic()
-    try:
-        patrol.start()
-        print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
-              f"mode {mode}, scenario {scenario}, x{speed:g}", file=out, flush=True)
-        watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
-    finally:
-        patrol.stop()
+    with _interrupted_by_sigterm():
+        try:
+            patrol.start()
+            print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
+                  f"mode {mode}, scenario {scenario}, x{speed:g}", file=out, flush=True)
+            watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
+        finally:
+            patrol.stop()
     return patrol.outcome(time.monotonic() - started)
+
+
+@contextmanager
+def _interrupted_by_sigterm() -> Iterator[None]:
+    """SIGTERM stops the launcher as Ctrl-C does, so that it stops the processes it started: they run in
+    sessions of their own, and a launcher killed outright would leave them flying. (Signal handlers
+    belong to the main thread: elsewhere, nothing changes.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class Progress:

@@ -88,8 +88,8 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
     for seed in seeds:
         answers = Answers()
         mission = generate(f"MAV{drones}-{targets}", seed)
-        with tempfile.TemporaryDirectory(prefix="patrol-latency-") as tmp:
-            result = launch(mission, "scenario0", mode, speed, free_bus(), Path(tmp), out=open(os.devnull, "w"),
+        with tempfile.TemporaryDirectory(prefix="patrol-latency-") as tmp, open(os.devnull, "w") as quiet:
+            result = launch(mission, "scenario0", mode, speed, free_bus(), Path(tmp), out=quiet,
                             observer=answers.observe)
             held = held_events(Path(tmp) / "journal.sqlite")
         now_held = [a for a in answers.answered if (a[1], a[4]) in held]
