@@ -73,7 +73,7 @@ class Patrol:
         self.monitor.subscribe(EVENT.pattern())
         self.monitor.subscribe(ORDER.pattern())
 
-    def start(self, agents=AGENTS, timeout: float = 60.0) -> None:
+    def start(self, agents: tuple[str, ...] | list[str] = AGENTS, timeout: float = 60.0) -> None:
         """Start the agents and wait until each is on the bus."""
         if not self.watching:
             self.monitor.start()
@@ -124,7 +124,8 @@ def _command(*args: str) -> list[str]:
 
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-           out=sys.stdout, timeout: float | None = None, observer=None) -> Outcome:
+           out: TextIO = sys.stdout, timeout: float | None = None,
+           observer: Callable[[str, float], None] | None = None) -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, received)`` sees every event and order with the ``time.monotonic()`` at which the

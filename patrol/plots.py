@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 if TYPE_CHECKING:
+    from .agents.mission import Mission
     from .report import Bar
 
 
@@ -43,7 +44,7 @@ KIND_COLOURS = {"EIGHT": "tab:blue", "DROP": "tab:red", "SCAN": "tab:green", "TO
 LOST_COLOUR = "crimson"
 
 
-def mission_map(mission, planned: dict, flown: dict, path: Path, title: str = "",
+def mission_map(mission: Mission, planned: dict, flown: dict, path: Path, title: str = "",
                 lost: dict[int, float] | None = None) -> None:
     """Targets, each drone's planned route (dashed: legs and task paths) and flown track (solid); a
     cross where each lost drone (``lost``: drone -> mission time it was counted lost) was last seen."""

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from contextlib import contextmanager
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
