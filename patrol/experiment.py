@@ -8,7 +8,8 @@ import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator, TextIO
+from typing import TextIO
+from collections.abc import Iterator
 
 from .agents.deliberative.result import Result
 from .agents.mission import Mission

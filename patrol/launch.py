@@ -16,7 +16,8 @@ import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator, TextIO
+from typing import TextIO
+from collections.abc import Callable, Iterator
 
 from .agents.bus import IvyBus
 from .agents.flightplan import write_flight_plan

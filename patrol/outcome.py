@@ -29,7 +29,7 @@ class Outcome:
     """Mission time at which each lost drone was counted out of the patrol."""
 
     @classmethod
-    def of(cls, core: Reactive, scenario: str = "", **more) -> "Outcome":
+    def of(cls, core: Reactive, scenario: str = "", **more) -> Outcome:
         left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
         lost = {d.id: d.finished for d in core.drones.values() if d.status == DroneStatus.LOST and d.finished is not None}
         return cls(core.mode, scenario, core.mission_times(), list(core.done), left, core.finished,

@@ -89,7 +89,7 @@ class IvyBus:
         self._server.bind_msg(lambda agent, line, *groups: self.inbox.put((time.monotonic(), line)),
                              "^(" + pattern[1:] + ")")
 
-    def start(self) -> "IvyBus":
+    def start(self) -> IvyBus:
         self._server.start(self.bus)
         self._started = True
         return self
@@ -139,7 +139,7 @@ class IvyBus:
             except Exception as e:  # already gone: nothing left to release
                 log.debug("stopping the Ivy server: %s", e)
 
-    def __enter__(self) -> "IvyBus":
+    def __enter__(self) -> IvyBus:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -20,7 +20,8 @@ import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator, Mapping
+from typing import TYPE_CHECKING
+from collections.abc import Iterator, Mapping
 from xml.parsers import expat
 
 from .geo import LocalFrame
@@ -111,13 +112,13 @@ class Node:
     tag: str
     attrs: dict[str, str]
     line: int
-    children: list["Node"] = field(default_factory=list)
+    children: list[Node] = field(default_factory=list)
     text: str = ""
 
-    def elements(self) -> Iterator["Node"]:
+    def elements(self) -> Iterator[Node]:
         return (c for c in self.children if c.tag != "#comment")
 
-    def child(self, tag: str) -> "Node | None":
+    def child(self, tag: str) -> Node | None:
         return next((c for c in self.children if c.tag == tag), None)
 
 
@@ -197,7 +198,7 @@ class Stage:
     attrs: Mapping[str, str]
     no: int
     line: int = 0
-    children: tuple["Stage", ...] = ()
+    children: tuple[Stage, ...] = ()
     """The stages inside a ``while`` or ``for``."""
 
     def get(self, name: str, default: str | None = None) -> str | None:
@@ -492,7 +493,7 @@ def patrol_plan_path() -> Path:
     return Path(str(resources.files("patrol.flight_plans").joinpath(PATROL_PLAN)))
 
 
-def mission_flight_plan(mission: "Mission", source: str | Path | None = None) -> str:
+def mission_flight_plan(mission: Mission, source: str | Path | None = None) -> str:
     """The text of ``source`` (default: the patrol's plan) placed on the mission's field: lat0/lon0,
     ground_alt, cruise altitude (``alt``) and HOME from the mission, every other waypoint moved with
     HOME so the plan keeps its shape."""
@@ -523,7 +524,7 @@ def mission_flight_plan(mission: "Mission", source: str | Path | None = None) ->
     return header + to_xml(plan_root)
 
 
-def write_flight_plan(mission: "Mission", path: str | Path, source: str | Path | None = None) -> Path:
+def write_flight_plan(mission: Mission, path: str | Path, source: str | Path | None = None) -> Path:
     """Write :func:`mission_flight_plan` to ``path`` (the file CONFIG names in a run)."""
     path = Path(path)
     path.write_text(mission_flight_plan(mission, source), encoding="utf-8")

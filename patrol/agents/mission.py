@@ -12,7 +12,7 @@ import re
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cached_property
-from typing import Iterable
+from collections.abc import Iterable
 
 from .geo import LocalFrame
 
@@ -32,7 +32,7 @@ class MissionError(ValueError):
         self.problems = list(problems)
         super().__init__("\n".join(f"{f}: {r}" if f else r for f, r in self.problems))
 
-    def within(self, prefix: str) -> "MissionError":
+    def within(self, prefix: str) -> MissionError:
         """The same problems, their fields named inside ``prefix``."""
         return MissionError((f"{prefix}.{f}" if f else prefix, r) for f, r in self.problems)
 
@@ -90,7 +90,7 @@ class Wind:
         return math.hypot(self.east, self.north)
 
     @classmethod
-    def from_paparazzi(cls, direction_from_deg: float, speed: float) -> "Wind":
+    def from_paparazzi(cls, direction_from_deg: float, speed: float) -> Wind:
         """From the ground ``WIND`` message: the direction the wind comes *from*, clockwise from north."""
         to = math.radians(direction_from_deg + 180.0)
         return cls(east=speed * math.sin(to), north=speed * math.cos(to))
@@ -154,12 +154,12 @@ class Drone:
         _string(problems, "name", self.name)
         _raise_if(problems)
 
-    def turn_radius(self, wind: "Wind") -> float:
+    def turn_radius(self, wind: Wind) -> float:
         """The tightest ground-track circle it can hold all the way round in this wind: at the highest
         ground speed (airspeed + wind) and its bank limit."""
         return (self.airspeed + wind.speed) ** 2 / (9.81 * math.tan(math.radians(self.max_bank)))
 
-    def can_do(self, target: "Target", balls: int | None = None) -> bool:
+    def can_do(self, target: Target, balls: int | None = None) -> bool:
         """Whether the payload allows the target: a camera for identify and scan, a ball left for a drop
         (``balls`` left, the drone's own load by default)."""
         if target.kind.needs_camera:

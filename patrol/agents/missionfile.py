@@ -13,7 +13,8 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, TypeVar
+from collections.abc import Callable
 
 from .geo import LocalFrame
 from .mission import Drone, Kind, Mission, MissionError, Point, Target, Wind

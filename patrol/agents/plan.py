@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from .mission import Kind
 from .problem import Problem
@@ -30,7 +30,7 @@ class Plan:
         return max(self.drone_times.values(), default=0.0)
 
     @classmethod
-    def of(cls, problem: Problem, routes: Mapping[int, Sequence[str]], table: TimeTable | None = None) -> "Plan":
+    def of(cls, problem: Problem, routes: Mapping[int, Sequence[str]], table: TimeTable | None = None) -> Plan:
         """The plan flying ``routes`` (drone id -> target ids); drones left out get no target."""
         table = table or time_table(problem)
         index = {t: i for i, t in enumerate(table.target_ids)}
@@ -49,7 +49,7 @@ class Plan:
         return cls(MappingProxyType(full), MappingProxyType(times))
 
     @classmethod
-    def from_indices(cls, table: TimeTable, routes: Sequence[Sequence[int]]) -> "Plan":
+    def from_indices(cls, table: TimeTable, routes: Sequence[Sequence[int]]) -> Plan:
         """The plan from solver output: per drone position, the target positions in order."""
         full = {d: tuple(table.target_ids[i] for i in r) for d, r in zip(table.drone_ids, routes)}
         times = {d: table.route_cost(k, list(r)) for k, (d, r) in enumerate(zip(table.drone_ids, routes))}

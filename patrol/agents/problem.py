@@ -40,7 +40,7 @@ class DroneState:
             raise MissionError(problems).within(f"drone {self.id}")
 
     @classmethod
-    def at_home(cls, mission: Mission, drone: Drone) -> "DroneState":
+    def at_home(cls, mission: Mission, drone: Drone) -> DroneState:
         """Before take-off: on the ground at HOME, with its full battery and balls."""
         return cls(drone.id, mission.home, balls=drone.balls, endurance=drone.endurance)
 
@@ -81,7 +81,7 @@ class Problem:
             raise MissionError(problems)
 
     @classmethod
-    def initial(cls, mission: Mission) -> "Problem":
+    def initial(cls, mission: Mission) -> Problem:
         """Before take-off: every drone at HOME, full, every target pending."""
         drones = tuple(DroneState.at_home(mission, d) for d in mission.drones)
         return cls(mission, drones, tuple(t.id for t in mission.targets))

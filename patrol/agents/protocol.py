@@ -13,7 +13,8 @@ import math
 import re
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Iterable
+from typing import Any
+from collections.abc import Iterable
 
 from .mission import Kind
 from .vocabulary import Event, Order, Phase, Verdict
@@ -128,7 +129,7 @@ class Choice(Field):
 class Message(dict):
     """A parsed message: its fields by name (also as attributes), plus ``sender`` and ``name``."""
 
-    def __init__(self, definition: "Definition", sender: str, values: dict):
+    def __init__(self, definition: Definition, sender: str, values: dict):
         super().__init__(values)
         self.definition, self.sender, self.name = definition, sender, definition.name
 

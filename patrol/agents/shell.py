@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from .bus import IvyBus
 from .core import AgentCore

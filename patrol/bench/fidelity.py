@@ -12,7 +12,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence, TextIO
+from typing import TextIO
+from collections.abc import Mapping, Sequence
 
 from ..agents.environment.orders import PATROL_NAMES, commands
 from ..agents.flightplan import write_flight_plan

@@ -10,7 +10,8 @@ from __future__ import annotations
 import ast
 import operator
 import re
-from typing import Any, Callable, Collection, Mapping
+from typing import Any
+from collections.abc import Callable, Collection, Mapping
 
 Env = tuple[Mapping[str, Callable[..., float]], Callable[[str], float]]
 """(functions by name, value of a name)."""

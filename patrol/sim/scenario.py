@@ -13,7 +13,8 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
+from collections.abc import Iterable
 
 from ..agents.mission import Mission, Wind
 from ..agents.missionfile import Reader

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 from ..core import AgentCore
 from ..mission import Mission, MissionError, Point, Wind

@@ -10,7 +10,8 @@ routes, so one numpy expression prices a move at every place (:class:`Candidates
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import NamedTuple
+from collections.abc import Callable
 
 import numpy as np
 
@@ -49,7 +50,7 @@ class Plans:
         self.costs = np.array([table.route_cost(k, r) for k, r in enumerate(routes)])
         self.drops = np.array([int(table.is_drop[r].sum()) if r else 0 for r in routes])
 
-    def copy(self) -> "Plans":
+    def copy(self) -> Plans:
         other = object.__new__(Plans)
         other.table, other.nodes, other.params = self.table, self.nodes, self.params
         other.routes = [list(r) for r in self.routes]
@@ -63,7 +64,7 @@ class Plans:
     def objective(self) -> float:
         return self.makespan + self.params.sum_weight * float(self.costs.mean()) if len(self.costs) else 0.0
 
-    def better_than(self, other: "Plans") -> bool:
+    def better_than(self, other: Plans) -> bool:
         """Lower makespan, or the same and less total time (the incumbent's order)."""
         return self.makespan < other.makespan - EPS or (
             self.makespan <= other.makespan + EPS and self.costs.sum() < other.costs.sum() - EPS)

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 
 from ..flightplan import FlightPlan
-from typing import Callable
+from collections.abc import Callable
 
 from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Mission, Point, Target, Wind
 from ..protocol import DL_SETTING, ENVIRONMENT, JUMP_TO_BLOCK, MOVE_WAYPOINT
