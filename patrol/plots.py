@@ -10,6 +10,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from .agents.vocabulary import Event, Order  # noqa: E402
+
 if TYPE_CHECKING:
     from .agents.mission import Mission
     from .outcome import Bar
@@ -40,7 +42,8 @@ def convergence(curves: dict, path: Path, budget: float) -> None:
     plt.close(fig)
 
 
-KIND_COLOURS = {"EIGHT": "tab:blue", "DROP": "tab:red", "SCAN": "tab:green", "TOFF": "0.6", "LAND": "0.3"}
+KIND_COLOURS = {Order.EIGHT: "tab:blue", Order.DROP: "tab:red", Order.SCAN: "tab:green", Order.TOFF: "0.6",
+                Order.LAND: "0.3"}
 LOST_COLOUR = "crimson"
 
 
@@ -103,15 +106,15 @@ def gantt(rows: dict[int, list[Bar]], path: Path, title: str = "", lost: dict[in
     for y, drone in enumerate(drones):
         for bar in rows[drone]:
             colour = KIND_COLOURS.get(bar.order, "0.8")
-            if bar.outcome == "LOST_AC":
+            if bar.outcome == Event.LOST_AC:
                 ax.barh(y, bar.end - bar.start, left=bar.start, height=0.6, color=colour, alpha=0.35, hatch="xx",
                         edgecolor=LOST_COLOUR, linewidth=1.0)
             else:
                 ax.barh(y, bar.end - bar.start, left=bar.start, height=0.6, color=colour,
-                        hatch="//" if bar.outcome == "FAIL" else None, edgecolor="k", linewidth=0.5)
+                        hatch="//" if bar.outcome == Event.FAIL else None, edgecolor="k", linewidth=0.5)
             if bar.target and bar.end - bar.start > 15:
                 ax.text((bar.start + bar.end) / 2, y, bar.target, ha="center", va="center", fontsize=7,
-                        color="k" if bar.outcome == "LOST_AC" else "w")
+                        color="k" if bar.outcome == Event.LOST_AC else "w")
         if drone in lost:
             ax.plot(lost[drone], y, "X", color=LOST_COLOUR, markersize=11, markeredgecolor="k")
             ax.text(lost[drone], y - 0.42, f"  lost at {lost[drone]:.0f} s", ha="left", va="bottom", fontsize=8,

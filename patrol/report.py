@@ -10,7 +10,7 @@ from .agents.missionfile import load_mission
 from .agents.problem import DroneState
 from .agents.protocol import EVENT, ORDER, STATE
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
-from .agents.timing import schedule
+from .agents.timing import Arc, schedule
 from .agents.vocabulary import Event
 from .outcome import Bar, Outcome
 
@@ -31,7 +31,7 @@ class Report:
 def _polyline(segments, step: float = 5.0):
     xs, ys = [], []
     for seg in segments:
-        if hasattr(seg, "sweep"):
+        if isinstance(seg, Arc):
             n = max(2, int(abs(seg.sweep) * seg.radius / step))
             for i in range(n + 1):
                 p = seg.point(seg.start_angle + seg.sweep * i / n)

@@ -29,10 +29,11 @@ from pathlib import Path
 from ..agents.bus import free_bus
 from ..agents.protocol import EVENT, ORDER
 from ..agents.reactive.journal import Journal
+from ..agents.vocabulary import Event
 from ..stats import quantiles
 from .instances import generate
 
-CALLS_FOR_AN_ORDER = ("READY", "FLYING", "SUCCESS", "FAIL")
+CALLS_FOR_AN_ORDER = (Event.READY, Event.FLYING, Event.SUCCESS, Event.FAIL)
 EARLY = 0.05
 """s: an order heard this little before its drone's event answers that event (it came on another connection)."""
 

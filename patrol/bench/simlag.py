@@ -24,6 +24,7 @@ from ..agents import protocol as P
 from ..agents.bus import IvyBus, free_bus
 from ..agents.mission import Kind, Mission
 from ..agents.missionfile import default_mission
+from ..agents.vocabulary import Order
 
 
 def fleet(n: int) -> Mission:
@@ -78,9 +79,9 @@ def listen(bus: str, n: int, seconds: float, speed: float) -> dict:
                 k = int(m.ac_id)
                 order = None
                 if m.cur_block == plan.block_id("Holding point") and state.get(m.ac_id) is None:
-                    order, target, state[m.ac_id] = "TOFF", None, "toff"
+                    order, target, state[m.ac_id] = Order.TOFF, None, "toff"
                 elif m.cur_block == plan.block_id("Standby") and state.get(m.ac_id) == "toff":
-                    order, target, state[m.ac_id] = "EIGHT", identify[k % len(identify)], "eight"
+                    order, target, state[m.ac_id] = Order.EIGHT, identify[k % len(identify)], "eight"
                 if order:
                     for cmd in commands(order, k, mission, mission.wind, mission.drone(k), plan, target,
                                         sender="patrol_sim_lag_listener"):
