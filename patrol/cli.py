@@ -225,10 +225,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_experiment)
 
     from .bench.cli import add_bench_parser
+    from .logs.cli import add_log_parser
     from .sim.cli import add_parsers as add_sim_parsers
 
     add_sim_parsers(sub)
     add_bench_parser(sub)
+    add_log_parser(sub)
     return parser
 
 

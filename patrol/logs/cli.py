@@ -1,0 +1,72 @@
+"""``patrol log info LOG``: what a Paparazzi log holds, for a look before feeding it to the agents."""
+
+from __future__ import annotations
+
+import sys
+from collections import defaultdict
+
+from ..args import UsageError
+from .ground import FIXED_WING_MODES
+from .reader import Log
+
+
+def add_log_parser(sub) -> None:
+    """The ``log`` command and its sub-commands."""
+    p = sub.add_parser("log", help="read Paparazzi server logs (.log + .data)")
+    lsub = p.add_subparsers(dest="log", metavar="ACTION")
+    lsub.required = True
+    i = lsub.add_parser("info", help="aircraft, duration, message counts, unknown/malformed lines, modes over time")
+    i.add_argument("log", help="the .data or .log of a log")
+    i.add_argument("--messages", metavar="XML", help="pprzlink messages.xml, for a .data without its .log")
+    i.set_defaults(func=cmd_log_info)
+
+
+def modes(log: Log) -> dict[str, list[tuple[float, float, str]]]:
+    """Each aircraft's autopilot modes over time, (from, to, mode), from its PPRZ_MODE messages."""
+    out: dict[str, list[tuple[float, float, str]]] = defaultdict(list)
+    for r in log.records(("PPRZ_MODE",)):
+        try:
+            i = r.get("ap_mode")
+        except ValueError:
+            continue  # counted by nothing else: a bad mode is just not a change
+        mode = FIXED_WING_MODES[i] if 0 <= i < len(FIXED_WING_MODES) else f"UNK({i})"
+        spans = out[r.ac_id]
+        if spans and spans[-1][2] == mode:
+            spans[-1] = (spans[-1][0], r.time, mode)
+        else:
+            spans.append((r.time, r.time, mode))
+    return dict(out)
+
+
+def info(log: Log) -> str:
+    """The summary ``patrol log info`` prints."""
+    spans = modes(log)  # one pass: it fills log.counts too
+    c = log.counts
+    lines = [f"{log.data}: {c.lines} lines, {c.good} messages, {sum(c.unknown.values())} unknown, "
+             f"{sum(c.malformed.values())} malformed"]
+    if c.first is not None and c.last is not None:
+        lines.append(f"time {c.first:.3f} .. {c.last:.3f} s: {c.last - c.first:.1f} s"
+                     + (f" (log started at Unix time {log.start:.2f})" if log.start else ""))
+    by_ac: dict[str, dict[str, int]] = defaultdict(dict)
+    for (ac, name), n in c.messages.items():
+        by_ac[ac][name] = n
+    for ac in sorted(by_ac, key=lambda a: (not a.isdigit(), int(a) if a.isdigit() else 0, a)):
+        conf = log.aircraft.get(ac)
+        lines.append(f"aircraft {ac}" + (f" ({conf.name})" if conf else "") + f": {sum(by_ac[ac].values())} messages")
+        counts = sorted(by_ac[ac].items(), key=lambda kv: (-kv[1], kv[0]))
+        lines.append("  " + ", ".join(f"{name} {n}" for name, n in counts))
+        for start, end, mode in spans.get(ac, []):
+            lines.append(f"  {start:9.3f} .. {end:9.3f} s  {mode}")
+    for title, counter in (("unknown", c.unknown), ("malformed", c.malformed)):
+        for what, n in sorted(counter.items(), key=lambda kv: (-kv[1], kv[0])):
+            lines.append(f"{title}: {what}: {n}")
+    return "\n".join(lines)
+
+
+def cmd_log_info(args) -> int:
+    try:
+        log = Log.open(args.log, args.messages)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    sys.stdout.write(info(log) + "\n")
+    return 0
