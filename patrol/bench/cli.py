@@ -63,6 +63,7 @@ def add_bench_parser(sub) -> None:
     p.set_defaults(func=cmd_sim_lag)
 
     _add_latency(bsub)
+    _add_log_read(bsub)
 
 
 def _add_latency(bsub) -> None:
@@ -75,6 +76,30 @@ def _add_latency(bsub) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="missions to fly (default 0 1 2)")
     p.add_argument("--json", action="store_true", help="print the figures as JSON (the table goes to stderr)")
     p.set_defaults(func=cmd_latency)
+
+
+def _add_log_read(bsub) -> None:
+    p = bsub.add_parser("log-read", help="read a 100 MB Paparazzi .data (the shared logs, concatenated): lines/s")
+    p.add_argument("--megabytes", type=float, default=100.0, help="size of each concatenated log (default 100)")
+    p.add_argument("--data", default=str(Path(__file__).resolve().parents[2].parent / "shared" / "data"),
+                   help="the shared data folder (default ../shared/data beside the repository)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_log_read)
+
+
+def cmd_log_read(args) -> int:
+    from .logread import SOURCES, measure
+
+    root = Path(args.data)
+    missing = [s for s in SOURCES if not (root / s).is_file()]
+    if missing or args.megabytes <= 0:
+        raise UsageError(f"--megabytes > 0 and the shared logs under --data, please (missing: {missing})")
+    figures = measure(root, args.megabytes)
+    for f in figures:
+        print(f"{f['log']}: {f['megabytes']} MB, {f['lines']} lines in {f['seconds']} s: {f['lines_per_s']} lines/s, "
+              f"{f['mb_per_s']} MB/s; {f['messages']} messages, {f['gps_fixes']} GPS fixes, {f['unknown']} unknown, "
+              f"{f['malformed']} malformed", file=sys.stderr if args.json else sys.stdout)
+    return _report({"log_read": figures}, args.json)
 
 
 def cmd_latency(args) -> int:
