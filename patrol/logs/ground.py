@@ -382,9 +382,11 @@ HANDLERS = {
 
 def ground_messages(log: Log) -> Iterator[tuple[float, str]]:
     """(log time, ground line) of everything the server would have published while the log was recorded,
-    in time order (sender ``ground``, formatted by patrol.agents.protocol's definitions)."""
+    in time order, up to one period past the last record (sender ``ground``, formatted by patrol.agents.protocol's definitions)."""
     server = Server(log)
     for record in log.records():
         yield from server.until(record.time)
         for line in server.handle(record):
             yield record.time, line
+    if log.counts.last is not None:
+        yield from server.until(log.counts.last + PERIOD)  # the publication that shows the last record
