@@ -20,7 +20,8 @@ SOURCES = ("paparazzi/logs/14_07_20__18_46_01.data", "paparazzi/logs/2005/test.d
 
 
 def concatenate(source: Path, target: Path, megabytes: float) -> int:
-    """Write ``source``'s lines again and again to ``target`` until it holds ``megabytes``, times rising; the lines written."""
+    """Write ``source``'s lines again and again to ``target`` until it holds ``megabytes``, times rising;
+    the number of lines written."""
     lines = source.read_text(encoding="utf-8").splitlines()
     stamped = [(float(line.split(" ", 1)[0]), line.split(" ", 1)[1]) for line in lines]
     span = stamped[-1][0] - stamped[0][0] + 1.0

@@ -373,7 +373,8 @@ def _state_filter(a: Aircraft, r: Record) -> None:
 
 
 HANDLERS = {
-    "GPS": _gps, "ESTIMATOR": _estimator, "ATTITUDE": _attitude, "NAVIGATION_REF": _navigation_ref, "NAVIGATION": _navigation,
+    "GPS": _gps, "ESTIMATOR": _estimator, "ATTITUDE": _attitude, "NAVIGATION_REF": _navigation_ref,
+    "NAVIGATION": _navigation,
     "BAT": _power, "ENERGY": _power, "PPRZ_MODE": _pprz_mode, "DESIRED": _desired, "CIRCLE": _circle,
     "SEGMENT": _segment, "WP_MOVED": _wp_moved, "AIRSPEED": _airspeed, "AIR_DATA": _airspeed,
     "CALIBRATION": _calibration, "STATE_FILTER_STATUS": _state_filter,
@@ -382,7 +383,8 @@ HANDLERS = {
 
 def ground_messages(log: Log) -> Iterator[tuple[float, str]]:
     """(log time, ground line) of everything the server would have published while the log was recorded,
-    in time order, up to one period past the last record (sender ``ground``, formatted by patrol.agents.protocol's definitions)."""
+    in time order, up to one period past the last record (sender ``ground``, formatted by
+    patrol.agents.protocol's definitions)."""
     server = Server(log)
     for record in log.records():
         yield from server.until(record.time)

@@ -100,7 +100,8 @@ class Log:
             start, aircraft = read_configuration(text)
             return cls(data, definitions, start, aircraft)
         if messages is None:
-            raise ValueError(f"{data} has no {log.name} beside it: give the message definitions with --messages messages.xml")
+            raise ValueError(f"{data} has no {log.name} beside it: "
+                             "give the message definitions with --messages messages.xml")
         if not Path(messages).is_file():
             raise ValueError(f"{messages}: no such messages file")
         try:
