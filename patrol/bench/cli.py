@@ -52,6 +52,8 @@ def add_bench_parser(sub) -> None:
 
     p = bsub.add_parser("fidelity", help="the default mission flown in the simulator: each take-off, leg, task and "
                                          "landing against the timing model")
+    p.add_argument("--nav", choices=("model", "paparazzi"), default="paparazzi",
+                   help="how the simulator navigates: Paparazzi's carrots (default) or the timing model's paths")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_fidelity)
 
@@ -157,7 +159,7 @@ def cmd_mtsplib(args) -> int:
 def cmd_fidelity(args) -> int:
     from .fidelity import bench_fidelity
 
-    return _report(bench_fidelity(out=sys.stderr if args.json else sys.stdout), args.json)
+    return _report(bench_fidelity(out=sys.stderr if args.json else sys.stdout, nav=args.nav), args.json)
 
 
 def cmd_sim_lag(args) -> int:

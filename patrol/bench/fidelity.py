@@ -80,10 +80,11 @@ def _label(phase: PlannedPhase) -> str:
 
 
 def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, scenario: Scenario | None = None,
-        limit: float = 3600.0) -> Flight:
-    """Fly ``routes`` in the simulator, ordering each drone's next task the moment the last one ends."""
+        limit: float = 3600.0, nav: str = "paparazzi") -> Flight:
+    """Fly ``routes`` in the simulator (navigating as ``nav`` says), ordering each drone's next task
+    the moment the last one ends."""
     write_flight_plan(mission, plan_path)
-    sim = Simulator(mission, scenario, plan_path)
+    sim = Simulator(mission, scenario, plan_path, nav=nav)
     fp = sim.plan
     blocks = {fp.block_id(n): n for n in (PATROL_NAMES.standby, PATROL_NAMES.drop, PATROL_NAMES.land)}
     drones: dict[int, _Drone] = {}
@@ -170,12 +171,12 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
     return figures
 
 
-def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None) -> dict:
+def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: str = "paparazzi") -> dict:
     import tempfile
 
     mission, plan = plan_default()
-    print(f"default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; plan makespan "
+    print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; plan makespan "
           f"{plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()), file=out)
     with tempfile.TemporaryDirectory() as tmp:
-        flight = fly(mission, plan.routes, Path(workdir or tmp) / "flight_plan.xml")
+        flight = fly(mission, plan.routes, Path(workdir or tmp) / "flight_plan.xml", nav=nav)
     return report(flight, out)

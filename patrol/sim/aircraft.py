@@ -33,6 +33,9 @@ from ..agents.mission import Drone, Point, Wind
 from ..agents.timing import Eight, Line, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr
 from .flight import Airframe, Follower, circle_arc, wrap
+from .nav import CARROT, Circle, Goto, NavParams, Navigator
+from .nav import Eight as EightNav
+from .nav import Survey as SurveyNav
 
 log = logging.getLogger("patrol.sim")
 
@@ -41,6 +44,9 @@ DEFAULT_CIRCLE_RADIUS = 60.0
 BATTERY_AH = 2.2
 """Capacity of the simulated battery (a 3S LiPo), spent evenly over the drone's endurance."""
 FULL_VOLTS, EMPTY_VOLTS = 12.6, 10.2
+NAVS = ("model", "paparazzi")
+"""How motion stages are flown: the timing model's paths (``model``: planned and flown times agree)
+or Paparazzi's own navigation (``paparazzi``: carrots, approaching times, its eight and survey)."""
 ON_ROUTE = 5.0
 """m: closer than this to a route's start (and roughly on its course), the route is flown at once."""
 
@@ -48,9 +54,10 @@ FUNCTIONS = ("GetPosAlt", "GetAltRef", "GetPosX", "GetPosY", "WaypointAlt", "Way
              "NavBlockTime", "NavCircleCount", "fabs", "Min", "Max", "LessThan", "DegOfRad", "RadOfDeg",
              "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere")
 BUILTIN_NAMES = ("ground_alt", "stage_time", "block_time", "datalink_time", "TRUE", "FALSE", "kill_throttle",
-                 "nav_radius", "DEFAULT_CIRCLE_RADIUS")
+                 "nav_radius", "DEFAULT_CIRCLE_RADIUS", "CARROT")
 INSTANT = ("set", "call", "call_once", "deroute", "return")
-_EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun")
+_EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun",
+                "approaching_time")
 
 
 @dataclass
@@ -114,7 +121,7 @@ class CompiledPlan:
 class Motion:
     """What a motion stage asks of the aircraft: a path (or wings at ``roll``), and a vertical mode."""
 
-    follower: Follower | None
+    follower: Follower | Navigator | None
     vmode: str = "alt"
     alt: float = 0.0
     throttle: float = 1.0
@@ -143,8 +150,14 @@ class Aircraft:
     the simulator: ``block``, ``stage``, ``entry``, ``task``, ``takeoff``, ``landed``, ``crash``)."""
 
     def __init__(self, drone: Drone, plan: CompiledPlan, waypoints: dict[int, list[float]], wind: Wind,
-                 ground_alt: float):
+                 ground_alt: float, nav: str = "model", airframe: dict[str, float] | None = None):
+        if nav not in NAVS:
+            raise ValueError(f"nav must be one of {', '.join(NAVS)}, got {nav!r}")
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt
+        self.nav = nav
+        self.nav_params = NavParams.of(drone, airframe)
+        self.last_wp: Point | None = None
+        """The waypoint the last ``go`` reached (Paparazzi's ``last_wp``, a route's default start)."""
         self.waypoints = {k: list(v) for k, v in waypoints.items()}
         self.wp_ids = {w.name: w.id for w in plan.plan.waypoints}
         home = self.waypoints[self.wp_ids[HOME]]
@@ -173,7 +186,7 @@ class Aircraft:
             "WaypointAlt": lambda i: self._wp(i)[2], "WaypointX": lambda i: self._wp(i)[0],
             "WaypointY": lambda i: self._wp(i)[1],
             "NavBlockTime": lambda: self.now - self.block_start,
-            "NavCircleCount": lambda: self.motion.follower.laps if self.motion and self.motion.follower else 0.0,
+            "NavCircleCount": lambda: self.motion.follower.circles if self.motion and self.motion.follower else 0.0,
             "fabs": abs, "Min": min, "Max": max, "LessThan": lambda a, b: a < b,
             "DegOfRad": math.degrees, "RadOfDeg": math.radians, "GpsFixValid": lambda: True,
             "NavDropShoot": self._shoot, "NavDropCloseHatch": lambda: 0.0,
@@ -192,7 +205,7 @@ class Aircraft:
             "ground_alt": self.ground_alt, "stage_time": self.now - self.stage_start,
             "block_time": self.now - self.block_start, "TRUE": 1.0, "FALSE": 0.0,
             "datalink_time": self.now - self.link_lost_at if self.link_lost_at is not None else 0.0,
-            "DEFAULT_CIRCLE_RADIUS": DEFAULT_CIRCLE_RADIUS,
+            "DEFAULT_CIRCLE_RADIUS": DEFAULT_CIRCLE_RADIUS, "CARROT": self.nav_params.carrot,
         }[name]
 
     def _wp(self, wp_id) -> list[float]:
@@ -338,6 +351,8 @@ class Aircraft:
         wp = self.wp_ids[s.attrs["wp"]]
         target = self._point(s.attrs["wp"])
         inputs = {wp}
+        if self.nav == "paparazzi":
+            return self._go_paparazzi(cs, here, target, wp)
         if s.get("hmode") == "route" and "from" in s.attrs:
             start = self._point(s.attrs["from"])
             inputs.add(self.wp_ids[s.attrs["from"]])
@@ -361,6 +376,29 @@ class Aircraft:
         m.inputs = frozenset(inputs)
         return m
 
+    def _go_paparazzi(self, cs: CompiledStage, here: Point, target: Point, wp: int) -> Motion:
+        """``go`` as Paparazzi flies it: at the waypoint (direct) or the carrot on the route from
+        ``from`` (else the last waypoint reached), until approaching the waypoint."""
+        s = cs.stage
+        inputs = {wp}
+        route = s.get("hmode") == "route"
+        start = here
+        if route and "from" in s.attrs:
+            start = self._point(s.attrs["from"])
+            inputs.add(self.wp_ids[s.attrs["from"]])
+        elif route and self.last_wp is not None:
+            start = self.last_wp
+        at = self._number(cs, "approaching_time", self.nav_params.carrot)
+        m = self._vertical(cs, Motion(Goto(self.nav_params, target, start, route, at), target=target,
+                                      horizontal="ROUTE" if route else "WAYPOINT"), self.waypoints[wp][2])
+        if m.vmode == "glide" and route:
+            m.glide = (Line(start, target), self._alt_of(s.attrs.get("from")), self.waypoints[wp][2])
+        m.inputs = frozenset(inputs)
+        return m
+
+    def _alt_of(self, name: str | None) -> float:
+        return self.waypoints[self.wp_ids[name]][2] if name else self.air.alt
+
     def _circle(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``circle`` (and ``home``, round HOME): onto the circle, then round it, never tighter than
         the aircraft can turn."""
@@ -373,9 +411,13 @@ class Aircraft:
             self._warn(("radius", self.block), f"circle radius {abs(r):.1f} m is tighter than its turn "
                                                f"radius {radius_min:.1f} m: flown at the turn radius")
         radius = max(abs(r), radius_min)
-        lead, arc = self._onto_circle(here, course, center, radius, clockwise=r > 0)
         inputs = {self.wp_ids[name], s.attrs.get("radius")}
-        return self._vertical(cs, Motion(Follower(lead, (arc,), repeat=True), horizontal="CIRCLE", target=center,
+        if self.nav == "paparazzi":
+            follower: Follower | Navigator = Circle(self.nav_params, center, radius, clockwise=r > 0)
+        else:
+            lead, arc = self._onto_circle(here, course, center, radius, clockwise=r > 0)
+            follower = Follower(lead, (arc,), repeat=True)
+        return self._vertical(cs, Motion(follower, horizontal="CIRCLE", target=center,
                                          inputs=frozenset(inputs)), self.waypoints[self.wp_ids[name]][2])
 
     def _eight(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
@@ -389,6 +431,12 @@ class Aircraft:
                                                f"{radius_min:.1f} m")
         if r <= 0:
             r = radius_min
+        inputs = {self.wp_ids[s.attrs["center"]], self.wp_ids[s.attrs["turn_around"]], s.attrs["radius"]}
+        if self.nav == "paparazzi":
+            return self._vertical(cs, Motion(EightNav(self.nav_params, center, turn, r), horizontal="CIRCLE",
+                                             task="identify", geometry=(center,), target=center,
+                                             inputs=frozenset(inputs)),
+                                  self.waypoints[self.wp_ids[s.attrs["center"]]][2])
         dx, dy = turn.x - center.x, turn.y - center.y
         n = math.hypot(dx, dy)
         eight = Eight(center, abs(r), (dx / n, dy / n) if n > 1e-6 else (1.0, 0.0))
@@ -396,7 +444,6 @@ class Aircraft:
         first = pattern[0]
         entry = math.atan2(first.end.y - first.start.y, first.end.x - first.start.x)
         lead = leg_path(drone, wind, here, course, center, entry)
-        inputs = {self.wp_ids[s.attrs["center"]], self.wp_ids[s.attrs["turn_around"]], s.attrs["radius"]}
         return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="CIRCLE", task="identify",
                                          geometry=(center,), target=center, inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["center"]]][2])
@@ -414,12 +461,17 @@ class Aircraft:
                                              f"radius {radius_min:.1f} m")
         if grid <= 0:
             grid = 2 * radius_min
+        inputs = {self.wp_ids[s.attrs["wp1"]], self.wp_ids[s.attrs["wp2"]], s.attrs["grid"]}
+        if self.nav == "paparazzi":
+            nav = SurveyNav(self.nav_params, sw, ne, grid, here.x, here.y, course)
+            return self._vertical(cs, Motion(nav, horizontal="ROUTE", task="scan", geometry=(sw, ne),
+                                             target=Point(nav.x0, nav.from_y), inputs=frozenset(inputs)),
+                                  self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
         survey = Survey(sw, ne, grid)
         pattern = survey.path()
         last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
         lead = leg_path(drone, wind, here, course, survey.start, math.pi / 2)
         back = leg_path(drone, wind, survey.end, last, survey.start, math.pi / 2)
-        inputs = {self.wp_ids[s.attrs["wp1"]], self.wp_ids[s.attrs["wp2"]], s.attrs["grid"]}
         return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True, back=back), horizontal="ROUTE",
                                          task="scan", geometry=(sw, ne), target=survey.start,
                                          inputs=frozenset(inputs)),
@@ -479,7 +531,10 @@ class Aircraft:
             end = seg.end if isinstance(seg, Line) else seg.point(seg.start_angle + 0.01 * seg.sweep)
             air.hold_course(math.atan2(end.y - start.y, end.x - start.x), wind)
             self.events.append(Event(t, "takeoff"))
-        if m.follower is not None:
+        if isinstance(m.follower, Navigator):
+            course, speed = air.course_and_speed(wind)
+            air.bank = m.follower.bank(air.x, air.y, course, speed, air.bank, dt)
+        elif m.follower is not None:
             air.bank = air.bank_for(m.follower.command(air, wind), wind, math.radians(drone.max_bank))
         else:
             limit = math.radians(drone.max_bank)
@@ -501,13 +556,15 @@ class Aircraft:
                 self._follower_event(what, t + frac * dt)
                 if what == "end":
                     ended_at = t + frac * dt
+                    if isinstance(m.follower, Goto):
+                        self.last_wp = m.follower.wp
                     if self.drop_target is not None:  # the climb-out after the release: the drop is done
                         self.events.append(Event(ended_at, "task", ("drop", self.drop_target)))
                         self.drop_target = None
         if m.vmode == "glide" and m.glide is not None:
             route, a0, a1 = m.glide
-            if m.follower.finished or m.follower.segment is route:
-                along = 1.0 if m.follower.finished else max(0.0, min(1.0, m.follower.tracker.progress / max(route.length, 1e-9)))
+            along = 1.0 if m.follower.finished else m.follower.along(route)
+            if along is not None:
                 air.alt = a0 + (a1 - a0) * along
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))

@@ -238,6 +238,20 @@ class Follower:
         self.index += 1
         return self._settle(x, y, frac)
 
+    def along(self, route: Line) -> float | None:
+        """Progress (0..1) along ``route`` if it is the segment being flown (a glide; 1 once the path
+        is flown), else None."""
+        if self.finished:
+            return 1.0
+        if self.tracker is None or self.tracker.segment is not route:
+            return None
+        return max(0.0, min(1.0, self.tracker.progress / max(route.length, 1e-9)))
+
+    @property
+    def circles(self) -> float:
+        """``NavCircleCount()``: whole patterns flown."""
+        return float(self.laps)
+
     def target(self) -> Point | None:
         """Where the current segment leads (the carrot Paparazzi reports in NAV_STATUS)."""
         s = self.segment

@@ -70,7 +70,8 @@ class Simulator:
     """Paparazzi's server + link + aircraft for ``mission``, with the troubles of ``scenario``."""
 
     def __init__(self, mission: Mission, scenario: Scenario | None = None,
-                 flight_plan_path: str | Path | None = None, *, dt: float = DT, epoch: float = EPOCH):
+                 flight_plan_path: str | Path | None = None, *, dt: float = DT, epoch: float = EPOCH,
+                 nav: str = "model", airframe: dict[str, float] | None = None):
         if not (isinstance(dt, (int, float)) and 0 < dt <= 1.0):
             raise ValueError(f"dt must be in (0, 1] s, got {dt!r}")
         self.mission, self.scenario = mission, scenario or Scenario()
@@ -89,7 +90,7 @@ class Simulator:
         self.journal: list[tuple[float, int, str, tuple]] = []
         waypoints = {w.id: [*self._plan_xy(w.x, w.y), w.alt] for w in self.plan.waypoints}
         self.aircraft: dict[str, _Ac] = {
-            str(d.id): _Ac(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt))
+            str(d.id): _Ac(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt, nav, airframe))
             for d in mission.drones}
         self._failures = {f.target: f.times for f in self.scenario.failures}
         timed = [(c.at, "crash", c) for c in self.scenario.crashes if c.at is not None]

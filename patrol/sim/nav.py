@@ -1,0 +1,468 @@
+"""Paparazzi's fixed-wing navigation and lateral guidance, written from its algorithms.
+
+Where :class:`~patrol.sim.flight.Follower` flies the timing model's own paths, these navigators
+steer as Paparazzi's autopilot does (``firmwares/fixedwing/nav.c``, ``modules/nav/nav_survey_rectangle.c``,
+the course loop of ``stabilization_attitude.c``), so that the simulator no longer shares the
+planner's geometry:
+
+- a route chases a *carrot* on its segment ``CARROT x nominal airspeed`` metres ahead of the
+  aircraft's projection (``nav_route_xy``); a direct ``go`` flies at the waypoint itself;
+- a stage ends when the aircraft is *approaching* its waypoint (``nav_approaching_xy``): closer than
+  ``approaching_time x ground speed``, or past it (the scalar product with the leg turns negative),
+  so every corner is cut about one carrot before its waypoint;
+- a circle chases a carrot on the circle ``CARROT x airspeed`` ahead (an angle held in
+  [pi/16, pi/4]), set on a slightly larger radius, with the pre-bank of the circle's turn once the
+  aircraft is within a carrot of it (``nav_circle_XY``); laps count the angle turned the right way;
+- the eight is Paparazzi's six-state machine (circle 1, route over the centre, circle 2, back), each
+  circle left 10 degrees before its exit bearing is within 10 degrees (``NavQdrCloseTo``);
+- ``survey_rectangle`` starts on the sweep nearest the aircraft, routes along it to the edge, then
+  half-circles of radius grid/2 round the edge point until the course is within 10 degrees of the
+  next sweep's; past the last sweep it turns back shifted by half a grid (Paparazzi's interleave);
+- the course loop turns the course error into a roll setpoint (gain x error, scaled by ground speed
+  over nominal airspeed in [0.66, 1.5], plus the circle's pre-bank, clamped to the roll limit); the
+  roll follows it at a limited rate; the turn is coordinated at the true airspeed (g tan(roll) / va).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..agents.mission import Drone, Point, Wind
+from ..agents.timing import Arc, Line, Segment
+
+G = 9.81
+TWO_PI = 2.0 * math.pi
+CARROT = 5.0
+"""s: Paparazzi's ``CARROT`` (airframe section MISC), the carrot's distance in seconds of nominal airspeed;
+also the default approaching time of a ``go``."""
+ROLL_RATE = math.radians(90.0)
+"""rad/s: how fast the roll follows its setpoint (the attitude loop's authority, an assumption)."""
+COURSE_PGAIN = 1.0
+"""rad of roll per rad of course error (the magnitude of ``H_CTL_COURSE_PGAIN``)."""
+CLOSE = math.radians(10.0)
+"""``NavQdrCloseTo`` / ``NavCourseCloseTo``: angles this close are the same."""
+EIGHT_EARLY = math.radians(10.0)
+"""The eight leaves each circle 10 degrees before its exit bearing (``qdr_out -/+ 10``)."""
+SPEED_FACTOR = (0.66, 1.5)
+"""Bounds of ground speed / nominal airspeed on the course gain (``speed_depend_nav``)."""
+
+
+def wrap(angle: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (angle + math.pi) % TWO_PI - math.pi
+
+
+@dataclass(frozen=True)
+class NavParams:
+    """What Paparazzi's navigation and course loop need of an airframe."""
+
+    airspeed: float
+    """m/s: ``NOMINAL_AIRSPEED``."""
+    roll_max: float
+    """rad: ``ROLL_MAX_SETPOINT``."""
+    carrot: float = CARROT
+    roll_rate: float = ROLL_RATE
+    course_pgain: float = COURSE_PGAIN
+
+    @classmethod
+    def of(cls, drone: Drone, airframe: dict[str, float] | None = None) -> NavParams:
+        """From the mission's drone (airspeed, max_bank); an airframe file's defines win
+        (``CARROT``, ``ROLL_MAX_SETPOINT``, ``NOMINAL_AIRSPEED``, ``COURSE_PGAIN``)."""
+        a = airframe or {}
+        return cls(airspeed=a.get("NOMINAL_AIRSPEED", drone.airspeed),
+                   roll_max=a.get("ROLL_MAX_SETPOINT", math.radians(drone.max_bank)),
+                   carrot=a.get("CARROT", CARROT), course_pgain=abs(a.get("COURSE_PGAIN", COURSE_PGAIN)))
+
+    @property
+    def carrot_distance(self) -> float:
+        return self.carrot * self.airspeed
+
+
+class Navigator:
+    """One motion stage flown as Paparazzi flies it. Same calls as the path follower: :meth:`begin`,
+    :meth:`bank` (before a step), :meth:`update` (after it, returning ``entry``, ``lap``, ``end``
+    events with the fraction of the step), ``finished``, ``laps``, ``segment``, :meth:`target`."""
+
+    def __init__(self, params: NavParams):
+        self.p = params
+        self.laps = 0
+        self.finished = False
+        self.carrot: Point | None = None
+        self.pre_bank = 0.0
+        """rad, > 0 to the left: the circle's turn, fed forward."""
+        self._gs = params.airspeed
+        self._course = 0.0
+
+    # -- what each navigator decides -------------------------------------------------------------
+
+    def _steer(self, x: float, y: float) -> None:
+        """Set ``carrot`` (and ``pre_bank``) for the aircraft at (x, y)."""
+        raise NotImplementedError
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        """State changes once the aircraft is at (x, y): events."""
+        return []
+
+    def begin(self, x: float, y: float) -> list[tuple[str, float]]:
+        return []
+
+    @property
+    def segment(self) -> Segment | None:
+        return None
+
+    def along(self, route: Line) -> float | None:
+        """Progress (0..1) along ``route`` if it is being flown (``NavGlide``), else None."""
+        return None
+
+    def target(self) -> Point | None:
+        """The carrot (what Paparazzi reports as the navigation target)."""
+        return self.carrot
+
+    # -- the course loop ---------------------------------------------------------------------------
+
+    def bank(self, x: float, y: float, course: float, speed: float, bank: float, dt: float) -> float:
+        """The roll after ``dt`` s of the course loop chasing the carrot from (x, y) at (course,
+        ground speed), starting at roll ``bank`` (rad, > 0 left)."""
+        self._gs, self._course = speed, course
+        self._steer(x, y)
+        c = self.carrot
+        p = self.p
+        wanted = math.atan2(c.y - y, c.x - x) if c is not None else course
+        factor = min(SPEED_FACTOR[1], max(SPEED_FACTOR[0], speed / p.airspeed))
+        setpoint = self.pre_bank + p.course_pgain * factor * wrap(wanted - course)
+        setpoint = max(-p.roll_max, min(p.roll_max, setpoint))
+        step = p.roll_rate * dt
+        return bank + max(-step, min(step, setpoint - bank))
+
+    def update(self, x: float, y: float) -> list[tuple[str, float]]:
+        if self.finished:
+            return []
+        return self._advance(x, y)
+
+
+def approaching(x: float, y: float, wp: Point, start: Point, time: float, speed: float) -> bool:
+    """``nav_approaching_xy``: within ``time`` x ground speed of ``wp``, or past it seen from
+    ``start``; a negative time flies that long beyond it."""
+    px, py = wp.x - x, wp.y - y
+    lx, ly = wp.x - start.x, wp.y - start.y
+    if time < 0:
+        leg = math.sqrt(max(lx * lx + ly * ly, 1.0))
+        return (lx * px + ly * py) / leg < time * speed
+    if px * px + py * py < (time * speed) ** 2:
+        return True
+    return lx * px + ly * py < 0.0
+
+
+class Goto(Navigator):
+    """``go wp`` (direct: the carrot is the waypoint) or ``go from wp hmode=route`` (the carrot on the
+    segment), ending when approaching ``wp`` from ``start``."""
+
+    def __init__(self, params: NavParams, wp: Point, start: Point, route: bool, approaching_time: float):
+        super().__init__(params)
+        self.wp, self.start, self.route = wp, start, route
+        self.approaching_time = approaching_time
+        self._line = Line(start, wp)
+        self._progress = 0.0
+
+    @property
+    def segment(self) -> Segment:
+        return self._line
+
+    def along(self, route: Line) -> float | None:
+        if not self.route or (route.start, route.end) != (self.start, self.wp):
+            return None
+        return max(0.0, min(1.0, self._progress))
+
+    def _steer(self, x: float, y: float) -> None:
+        if not self.route:
+            self.carrot = self.wp
+            return
+        a, b = self.start, self.wp
+        lx, ly = b.x - a.x, b.y - a.y
+        leg2 = max(lx * lx + ly * ly, 1.0)
+        self._progress = ((x - a.x) * lx + (y - a.y) * ly) / leg2
+        ahead = self._progress + self.p.carrot_distance / math.sqrt(leg2)
+        self.carrot = Point(a.x + ahead * lx, a.y + ahead * ly)
+
+    def begin(self, x: float, y: float) -> list[tuple[str, float]]:
+        self._steer(x, y)
+        return self._advance(x, y)
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        if self.route:
+            a, b = self.start, self.wp
+            lx, ly = b.x - a.x, b.y - a.y
+            self._progress = ((x - a.x) * lx + (y - a.y) * ly) / max(lx * lx + ly * ly, 1.0)
+        if approaching(x, y, self.wp, self.start, self.approaching_time, self._gs):
+            self.finished = True
+            return [("end", 1.0)]
+        return []
+
+
+@dataclass
+class _Turning:
+    """Angle counted round a circle the right way (``nav_circle_radians_no_rewind``)."""
+
+    center: Point
+    clockwise: bool
+    angle: float | None = None
+    turned: float = 0.0
+
+    def count(self, x: float, y: float) -> float:
+        """Angle from the centre to (x, y); adds the part turned the circle's way to ``turned``."""
+        a = math.atan2(y - self.center.y, x - self.center.x)
+        if self.angle is not None:
+            d = wrap(a - self.angle) * (-1.0 if self.clockwise else 1.0)
+            if d > 0:
+                self.turned += d
+        self.angle = a
+        return a
+
+
+def circle_carrot(p: NavParams, x: float, y: float, center: Point, radius: float, clockwise: bool,
+                  speed: float) -> tuple[Point, float]:
+    """``nav_circle_XY``: the carrot on the circle and the pre-bank (rad, > 0 left)."""
+    dx, dy = x - center.x, y - center.y
+    d2 = dx * dx + dy * dy
+    carrot = p.carrot_distance
+    near = (radius - carrot) ** 2 <= d2 <= (radius + carrot) ** 2
+    pre_bank = math.atan(speed * speed / (G * radius)) * (-1.0 if clockwise else 1.0) if near else 0.0
+    ahead = min(math.pi / 4, max(math.pi / 16, carrot / radius))
+    alpha = math.atan2(dy, dx) + (-ahead if clockwise else ahead)
+    r = radius / math.cos(ahead)
+    return Point(center.x + r * math.cos(alpha), center.y + r * math.sin(alpha)), pre_bank
+
+
+class Circle(Navigator):
+    """``circle`` and ``home``: round ``center`` for ever; ``laps`` the whole turns flown the right way."""
+
+    def __init__(self, params: NavParams, center: Point, radius: float, clockwise: bool):
+        super().__init__(params)
+        self.center, self.radius, self.clockwise = center, radius, clockwise
+        self._turning = _Turning(center, clockwise)
+
+    @property
+    def segment(self) -> Segment:
+        a = self._turning.angle or 0.0
+        return Arc(self.center, self.radius, a, -TWO_PI if self.clockwise else TWO_PI)
+
+    def _steer(self, x: float, y: float) -> None:
+        self.carrot, self.pre_bank = circle_carrot(self.p, x, y, self.center, self.radius, self.clockwise, self._gs)
+
+    def begin(self, x: float, y: float) -> list[tuple[str, float]]:
+        self._turning.count(x, y)
+        return []
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        self._turning.count(x, y)
+        laps = int(self._turning.turned / TWO_PI)
+        events = [("lap", 1.0)] * (laps - self.laps)
+        self.laps = laps
+        return events
+
+    @property
+    def circles(self) -> float:
+        """``NavCircleCount()``: turns flown, in fractions."""
+        return self._turning.turned / TWO_PI
+
+
+class Eight(Navigator):
+    """``eight center turn_around radius``: circle round ``turn_around`` (c1), the route over the centre,
+    round the mirror circle (c2) the other way, back over the centre. The figure's entry (and each
+    lap) is a crossing of the centre from c1 towards c2."""
+
+    C1, R1T, RT2, C2, R2T, RT1 = range(6)
+
+    def __init__(self, params: NavParams, center: Point, turn_around: Point, radius: float):
+        super().__init__(params)
+        r = abs(radius)
+        ux, uy = turn_around.x - center.x, turn_around.y - center.y
+        d = max(math.hypot(ux, uy), 1.0)
+        ux, uy = ux / d, uy / d
+        d = min(d, 2 * r)
+        self.center, self.radius = center, r
+        self.clockwise = radius > 0
+        s = radius
+        self.c1 = Point(center.x + d * ux, center.y + d * uy)
+        self.c2 = Point(center.x - d * ux, center.y - d * uy)
+        self.c1_in = Point(self.c1.x - s * uy, self.c1.y + s * ux)
+        self.c1_out = Point(self.c1.x + s * uy, self.c1.y - s * ux)
+        self.c2_in = Point(self.c2.x - s * uy, self.c2.y + s * ux)
+        self.c2_out = Point(self.c2.x + s * uy, self.c2.y - s * ux)
+        out = math.atan2(self.c1_out.y - self.c1.y, self.c1_out.x - self.c1.x)
+        early = EIGHT_EARLY if self.clockwise else -EIGHT_EARLY
+        self.exit1 = out + early
+        self.exit2 = out - early
+        self.state = self.C1
+        self.entered = False
+        self._route = (self.c1_out, self.c2_in)
+
+    @property
+    def segment(self) -> Segment:
+        if self.state in (self.C1, self.C2):
+            c = self.c1 if self.state == self.C1 else self.c2
+            cw = self.clockwise == (self.state == self.C1)
+            return Arc(c, self.radius, math.atan2(self.center.y - c.y, self.center.x - c.x), -TWO_PI if cw else TWO_PI)
+        return Line(*self._route)
+
+    def _steer(self, x: float, y: float) -> None:
+        if self.state in (self.C1, self.C2):
+            first = self.state == self.C1
+            c = self.c1 if first else self.c2
+            self.carrot, self.pre_bank = circle_carrot(self.p, x, y, c, self.radius, self.clockwise == first, self._gs)
+            return
+        self.pre_bank = 0.0
+        a, b = self._route
+        lx, ly = b.x - a.x, b.y - a.y
+        leg2 = max(lx * lx + ly * ly, 1.0)
+        ahead = ((x - a.x) * lx + (y - a.y) * ly) / leg2 + self.p.carrot_distance / math.sqrt(leg2)
+        self.carrot = Point(a.x + ahead * lx, a.y + ahead * ly)
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        s = self.state
+        events: list[tuple[str, float]] = []
+        if s == self.C1 and abs(wrap(math.atan2(y - self.c1.y, x - self.c1.x) - self.exit1)) < CLOSE:
+            self.state, self._route = self.R1T, (self.c1_out, self.c2_in)
+        elif s == self.R1T and approaching(x, y, self.center, self.c1_out, 0.0, self._gs):
+            self.state = self.RT2
+            if self.entered:
+                self.laps += 1
+                events.append(("lap", 1.0))
+            else:
+                self.entered = True
+                events.append(("entry", 1.0))
+        elif s == self.RT2 and approaching(x, y, self.c2_in, self.c1_out, self.p.carrot, self._gs):
+            self.state = self.C2
+        elif s == self.C2 and abs(wrap(math.atan2(y - self.c2.y, x - self.c2.x) - self.exit2)) < CLOSE:
+            self.state, self._route = self.R2T, (self.c2_out, self.c1_in)
+        elif s == self.R2T and approaching(x, y, self.center, self.c2_out, 0.0, self._gs):
+            self.state = self.RT1
+        elif s == self.RT1 and approaching(x, y, self.c1_in, self.c2_out, self.p.carrot, self._gs):
+            self.state = self.C1
+        return events
+
+
+@dataclass
+class _Sweeps:
+    """Which sweeps of a survey have been flown: the survey is whole once they cover the rectangle
+    (every point within grid/2 of a sweep)."""
+
+    west: float
+    east: float
+    grid: float
+    flown: list[float] = field(default_factory=list)
+
+    def add(self, x: float) -> bool:
+        self.flown.append(x)
+        xs = sorted(self.flown)
+        half = self.grid / 2 + 0.5
+        if xs[0] - half > self.west or xs[-1] + half < self.east:
+            return False
+        return all(b - a <= self.grid + 1.0 for a, b in zip(xs, xs[1:]))
+
+
+class Survey(Navigator):
+    """``survey_rectangle wp1 wp2 grid`` (NS) as ``nav_survey_rectangle``; the task's entry is the
+    first sweep's start edge, each lap the moment the sweeps flown cover the rectangle."""
+
+    def __init__(self, params: NavParams, sw: Point, ne: Point, grid: float, x: float, y: float, course: float | None):
+        super().__init__(params)
+        self.west, self.south, self.east, self.north = sw.x, sw.y, ne.x, ne.y
+        self.grid = grid
+        x0 = min(max(x, self.west + grid / 2), self.east - grid / 2)
+        bearing = (math.pi / 2 - course) % TWO_PI if course is not None else 0.0
+        south = y > self.north or (y > self.south and math.pi / 2 < bearing < 3 * math.pi / 2)
+        self.x0 = x0
+        self.from_y, self.to_y = (self.north, self.south) if south else (self.south, self.north)
+        self.shift = grid
+        self.uturn = False
+        self.turn_center = Point(x0, self.from_y)
+        self.turn_radius = grid / 2
+        self.entered = False
+        self._sweeps = _Sweeps(self.west, self.east, grid)
+
+    @property
+    def going_north(self) -> bool:
+        return self.to_y > self.from_y
+
+    @property
+    def segment(self) -> Segment:
+        if self.uturn:
+            return Arc(self.turn_center, self.turn_radius, 0.0, -math.pi if self._clockwise() else math.pi)
+        return Line(Point(self.x0, self.from_y), Point(self.x0, self.to_y))
+
+    def _clockwise(self) -> bool:
+        # Paparazzi's survey_radius: shift / 2, negated when the next sweep goes north; > 0 is clockwise.
+        r = self.shift / 2 * (-1.0 if self.going_north else 1.0)
+        return r > 0
+
+    def _steer(self, x: float, y: float) -> None:
+        if self.uturn:
+            self.carrot, self.pre_bank = circle_carrot(self.p, x, y, self.turn_center, self.turn_radius,
+                                                       self._clockwise(), self._gs)
+            return
+        self.pre_bank = 0.0
+        dy = self.to_y - self.from_y
+        leg = max(abs(dy), 1.0)
+        ahead = (y - self.from_y) / dy + self.p.carrot_distance / leg
+        self.carrot = Point(self.x0, self.from_y + ahead * dy)
+
+    def begin(self, x: float, y: float) -> list[tuple[str, float]]:
+        return self._advance(x, y)
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        events: list[tuple[str, float]] = []
+        if self.uturn:
+            wanted = math.pi / 2 if self.going_north else -math.pi / 2
+            if abs(wrap(self._course - wanted)) < CLOSE:
+                self.uturn = False
+            return events
+        north = self.going_north
+        if not self.entered and ((north and y >= self.from_y) or (not north and y <= self.from_y)):
+            self.entered = True
+            events.append(("entry", 1.0))
+        if (north and y < self.north) or (not north and y > self.south):
+            return events
+        if self.entered and self._sweeps.add(self.x0):
+            self.laps += 1
+            events.append(("lap", 1.0))
+            self._sweeps = _Sweeps(self.west, self.east, self.grid)
+        x0 = self.x0
+        if not self.west <= x0 + self.shift <= self.east:
+            x0 += self.shift / 2
+            self.shift = -self.shift
+        x0 += self.shift
+        self.x0 = x0
+        self.from_y, self.to_y = self.to_y, self.from_y
+        self.turn_center = Point(x0 - self.shift / 2, self.from_y)
+        self.turn_radius = abs(self.shift) / 2
+        self.uturn = True
+        return events
+
+
+def read_airframe(path) -> dict[str, float]:
+    """The numeric ``<define name= value=>`` of a Paparazzi airframe file (also found inside a
+    ``.log``, whose configuration embeds the airframe), by name; the last definition wins."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ValueError(f"{path}: not an airframe file: {e}") from None
+    airframe = root if root.tag == "airframe" else root.find(".//airframe")
+    if airframe is None:
+        raise ValueError(f"{path}: no <airframe> in it")
+    out: dict[str, float] = {}
+    for d in airframe.iter("define"):
+        name, value = d.get("name"), d.get("value")
+        if not name or value is None:
+            continue
+        try:
+            number = float(value)
+        except ValueError:
+            continue
+        if d.get("unit") in ("deg", "degree") and name.endswith(("SETPOINT", "BANK")):
+            number = math.radians(number)
+        out[name] = number
+    return out
