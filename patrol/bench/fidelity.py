@@ -1,5 +1,9 @@
 """``patrol bench fidelity``: does the simulator fly what the planner counted?
 
+With ``nav="paparazzi"`` (the default) the simulator navigates as Paparazzi does (carrots,
+approaching times, its eight and survey), so the timing model is measured against a flight that does
+not share its geometry; ``nav="model"`` flies the model's own paths (they should agree to 1 %).
+
 The default mission is planned (``deliberative.solve``) and flown in-process: each drone gets its
 orders through ``environment.orders.commands`` the moment its previous task ends (as the reactive
 agent would give them), and every take-off, leg, task and landing is timed from the simulator's
@@ -175,8 +179,8 @@ def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: s
     import tempfile
 
     mission, plan = plan_default()
-    print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; plan makespan "
-          f"{plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()), file=out)
+    print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; "
+          f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()), file=out)
     with tempfile.TemporaryDirectory() as tmp:
         flight = fly(mission, plan.routes, Path(workdir or tmp) / "flight_plan.xml", nav=nav)
     return report(flight, out)

@@ -33,7 +33,7 @@ from ..agents.mission import Drone, Point, Wind
 from ..agents.timing import Eight, Line, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr
 from .flight import Airframe, Follower, circle_arc, wrap
-from .nav import CARROT, Circle, Goto, NavParams, Navigator
+from .nav import Circle, Goto, NavParams, Navigator
 from .nav import Eight as EightNav
 from .nav import Survey as SurveyNav
 

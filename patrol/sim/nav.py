@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from ..agents.mission import Drone, Point, Wind
+from ..agents.mission import Drone, Point
 from ..agents.timing import Arc, Line, Segment
 
 G = 9.81
@@ -270,7 +270,8 @@ class Circle(Navigator):
 class Eight(Navigator):
     """``eight center turn_around radius``: circle round ``turn_around`` (c1), the route over the centre,
     round the mirror circle (c2) the other way, back over the centre. The figure's entry (and each
-    lap) is a crossing of the centre from c1 towards c2."""
+    lap) is a crossing of the centre from c1, once c1 has been joined (a closed figure takes as long
+    from any of its points: the timing model's starts at the centre too)."""
 
     C1, R1T, RT2, C2, R2T, RT1 = range(6)
 
@@ -295,7 +296,7 @@ class Eight(Navigator):
         self.exit1 = out + early
         self.exit2 = out - early
         self.state = self.C1
-        self.entered = False
+        self.entered = self.joined = False
         self._route = (self.c1_out, self.c2_in)
 
     @property
@@ -324,12 +325,14 @@ class Eight(Navigator):
         events: list[tuple[str, float]] = []
         if s == self.C1 and abs(wrap(math.atan2(y - self.c1.y, x - self.c1.x) - self.exit1)) < CLOSE:
             self.state, self._route = self.R1T, (self.c1_out, self.c2_in)
+            # Leaving c1 before it has joined it (cutting across) does not begin the figure.
+            self.joined = abs(math.hypot(x - self.c1.x, y - self.c1.y) - self.radius) < self.radius / 2
         elif s == self.R1T and approaching(x, y, self.center, self.c1_out, 0.0, self._gs):
             self.state = self.RT2
-            if self.entered:
+            if self.joined and self.entered:
                 self.laps += 1
                 events.append(("lap", 1.0))
-            else:
+            elif self.joined:
                 self.entered = True
                 events.append(("entry", 1.0))
         elif s == self.RT2 and approaching(x, y, self.c2_in, self.c1_out, self.p.carrot, self._gs):
