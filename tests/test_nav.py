@@ -66,7 +66,8 @@ def flown(tmp_path):
     from patrol.bench.fidelity import fly, plan_default
 
     mission, plan = plan_default(time_limit=2.0)
-    return mission, plan, {nav: fly(mission, plan.routes, tmp_path / f"{nav}.xml", nav=nav) for nav in ("model", "paparazzi")}
+    navs = ("model", "paparazzi")
+    return mission, plan, {nav: fly(mission, plan.routes, tmp_path / f"{nav}.xml", nav=nav) for nav in navs}
 
 
 def test_paparazzi_navigation_flies_every_task_and_cuts_the_corners(flown):

@@ -84,7 +84,7 @@ def _label(phase: PlannedPhase) -> str:
 
 
 def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, scenario: Scenario | None = None,
-        limit: float = 3600.0, nav: str = "paparazzi") -> Flight:
+        limit: float = 3600.0, nav: str = "model") -> Flight:
     """Fly ``routes`` in the simulator (navigating as ``nav`` says), ordering each drone's next task
     the moment the last one ends."""
     write_flight_plan(mission, plan_path)
@@ -180,7 +180,8 @@ def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: s
 
     mission, plan = plan_default()
     print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; "
-          f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()), file=out)
+          f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()),
+          file=out)
     with tempfile.TemporaryDirectory() as tmp:
         flight = fly(mission, plan.routes, Path(workdir or tmp) / "flight_plan.xml", nav=nav)
     return report(flight, out)
