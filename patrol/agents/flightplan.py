@@ -5,8 +5,18 @@ One reader serves the simulator (which flies the plan) and the environment agent
 waypoints and jumps to its blocks), so both number things as Paparazzi's generator does
 (paparazzi-protocol.md section 4): waypoints from 1 in file order (0 is the generated dummy),
 blocks from 0 in file order with a ``HOME`` safety block appended, stages from 0 in each block
-(``eight``, ``oval`` and ``survey_rectangle`` take two numbers, the first being their init).
+(``eight``, ``oval`` and ``survey_rectangle`` take two numbers, the first being their init; a
+``for`` three and a ``while`` two around its body: its test and the closing ``goto``).
 An expanded plan (the generator's dump, blocks carrying ``no="..."``) is read as it stands.
+
+Before numbering, the plan is preprocessed as Paparazzi's ``fp_proc.ml`` does: each ``<include>``
+brings in its ``<procedure>`` file (found next to the plan): its waypoints, sectors, exceptions and
+blocks are appended, the blocks renamed ``<include name>.<block>`` and every deroute inside to the
+same prefix unless a ``<with from= to=>`` says where it goes instead, and the procedure's
+``<param>`` names replaced in its expressions by the include's ``<arg>`` values (or their
+``default_value``); then each ``<path wpts="A, B, C">`` becomes the stages ``go from=A wp=B
+hmode=route``, ``go from=B wp=C hmode=route`` (one ``go wp=A`` for a single waypoint).
+:func:`flat_stages` gives a block's stages as the generated code runs them (loops as tests and jumps).
 
 Real plans of the 2000s carry raw ``&&``, ``<`` and ``>`` inside attribute values, which strict XML
 rejects; the reader escapes them first, keeping line numbers. Whatever it cannot make sense of is a
@@ -200,6 +210,9 @@ class Stage:
     line: int = 0
     children: tuple[Stage, ...] = ()
     """The stages inside a ``while`` or ``for``."""
+    target: int = -1
+    """In :func:`flat_stages`: where a loop test (when the loop ends) or a ``goto`` jumps, an index
+    into the flat list."""
 
     def get(self, name: str, default: str | None = None) -> str | None:
         return self.attrs.get(name, default)
@@ -237,6 +250,15 @@ class Variable:
 
 
 @dataclass(frozen=True)
+class Sector:
+    """``<sector name>``: the polygon of its corner waypoints (the generator's ``Inside<Name>(x, y)``)."""
+
+    name: str
+    corners: tuple[str, ...]
+    line: int = 0
+
+
+@dataclass(frozen=True)
 class FlightPlan:
     name: str
     lat0: float
@@ -250,6 +272,7 @@ class FlightPlan:
     exceptions: tuple[PlanException, ...] = ()
     variables: tuple[Variable, ...] = ()
     path: str = ""
+    sectors: tuple[Sector, ...] = ()
 
     @property
     def frame(self) -> LocalFrame:
@@ -288,7 +311,7 @@ class FlightPlan:
 _ROOT_NUMBERS = ("lat0", "lon0", "alt", "ground_alt", "security_height", "max_dist_from_home")
 _TOP = {"header", "waypoints", "sectors", "variables", "modules", "includes", "exceptions", "blocks"}
 _SIMPLE = {"return", "goto", "deroute", "exit_block", "follow", "call", "call_once", "home", "heading",
-           "attitude", "go", "stay", "xyz", "set", "circle", "guided"}
+           "attitude", "manual", "go", "stay", "xyz", "set", "circle", "guided", "survey_rectangle_dynamic"}
 _DOUBLE = {"survey_rectangle", "eight", "oval"}
 _LOOPS = {"while", "for"}
 _REQUIRED = {
@@ -327,7 +350,8 @@ def read_flight_plan(path: str | Path) -> FlightPlan:
 
 
 def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
-    """A :class:`FlightPlan` from XML text; :class:`FlightPlanError` for anything it cannot interpret."""
+    """A :class:`FlightPlan` from XML text (``<include>`` files are looked for next to ``path``);
+    :class:`FlightPlanError` for anything it cannot interpret."""
     root = parse_xml(text, path)
     if root.tag == "dump":  # gen_flight_plan -dump: <dump><flight_plan .../><stages/></dump>
         inner = root.child("flight_plan")
@@ -345,10 +369,8 @@ def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
         if node.tag not in _TOP:
             raise FlightPlanError("unknown element (expected one of " + ", ".join(sorted(_TOP)) + ")",
                                   path, node.line, node.tag)
-    includes = root.child("includes")
-    if includes is not None and any(True for _ in includes.elements()):
-        raise FlightPlanError("<include> procedures are not expanded here: read the plan Paparazzi dumps "
-                              "(var/aircrafts/<AC>/flight_plan.xml)", path, includes.line, "includes")
+    _process_includes(root, path)
+    _process_paths(root, path)
 
     waypoints = _waypoints(root, path, frame, numbers)
     names = {w.name for w in waypoints}
@@ -397,8 +419,191 @@ def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
             for key in _WAYPOINT_ATTRS.get(s.kind, ()):
                 if key in s.attrs and s.attrs[key] not in names:
                     raise FlightPlanError(f"{key}={s.attrs[key]!r} is not a waypoint of the plan", path, s.line, s.kind)
+    sectors = _sectors(root, path, names)
     return FlightPlan(name=root.attrs.get("name", ""), waypoints=waypoints, blocks=tuple(blocks),
-                      exceptions=plan_exceptions, variables=variables, path=path, **numbers)
+                      exceptions=plan_exceptions, variables=variables, path=path, sectors=sectors, **numbers)
+
+
+# ------------------------------------------------------------------------------------------------
+# Paparazzi's preprocessing (sw/lib/ocaml/fp_proc.ml): includes, then paths.
+
+_NOT_EXPRESSIONS = {"go": {"wp", "from", "hmode", "vmode"}, "circle": {"wp", "hmode", "vmode"},
+                    "eight": {"center", "turn_around", "radius"}, "stay": {"wp", "vmode"},
+                    "heading": {"vmode"}, "attitude": {"vmode"}, "return": {"reset_stage"},
+                    "call": {"var"}, "call_once": {"var"}, "set": {"var"}, "deroute": {"block"},
+                    "exception": {"deroute"}}
+"""Per stage, the attributes fp_proc leaves as written (the others are expressions, params replaced)."""
+_IDENT = re.compile(r"\$?[A-Za-z_]\w*")
+
+
+def _substitute(text: str, env: Mapping[str, str]) -> str:
+    """The expression with each identifier that is a param replaced by its value (fp_proc's
+    ``subst_expression``: whole identifiers only, never inside a longer name or a number)."""
+    if not env:
+        return text
+    return _IDENT.sub(lambda m: env.get(m.group(0), m.group(0)) if not _after_digit(text, m.start())
+                      else m.group(0), text)
+
+
+def _after_digit(text: str, i: int) -> bool:
+    return i > 0 and (text[i - 1].isdigit() or text[i - 1] == ".")
+
+
+def _process_includes(root: Node, path: str) -> None:
+    """Replace ``<includes>`` by what the procedures bring, in file order."""
+    includes = root.child("includes")
+    if includes is None:
+        return
+    root.children.remove(includes)
+    here = Path(path).parent if path else Path(".")
+    for inc in includes.elements():
+        if inc.tag != "include":
+            raise FlightPlanError("only <include> elements belong in <includes>", path, inc.line, inc.tag)
+        for key in ("name", "procedure"):
+            if not inc.attrs.get(key):
+                raise FlightPlanError(f"missing attribute {key!r}", path, inc.line, "include")
+        file = _find_procedure(here, inc.attrs["procedure"])
+        if file is None:
+            raise FlightPlanError(f"procedure {inc.attrs['procedure']!r} found neither next to the plan nor in "
+                                  "the flight plans' folder", path, inc.line, "include")
+        try:
+            text = file.read_text(encoding="utf-8", errors="replace")
+        except OSError as e:
+            raise FlightPlanError(f"cannot read procedure {str(file)!r}: {e.strerror or e}", path, inc.line,
+                                  "include") from None
+        proc = parse_xml(text, str(file))
+        if proc.tag != "procedure":
+            raise FlightPlanError(f"the root element is <{proc.tag}>, expected <procedure>", str(file), proc.line,
+                                  proc.tag)
+        prefix = inc.attrs["name"] + "."
+        reroutes = {w.attrs.get("from", ""): w.attrs.get("to", "") for w in inc.elements() if w.tag == "with"}
+        args = {a.attrs.get("name", ""): a.attrs.get("value", "") for a in inc.elements() if a.tag == "arg"}
+        env: dict[str, str] = {}
+        for p in proc.elements():
+            if p.tag != "param":
+                continue
+            name = p.attrs.get("name", "")
+            if name in args:
+                env[name] = args[name]
+            elif "default_value" in p.attrs:
+                env[name] = p.attrs["default_value"]
+            else:
+                raise FlightPlanError(f"value required for param {name!r} of {inc.attrs['procedure']}",
+                                      path, inc.line, "include")
+
+        def transform(node: Node) -> Node:
+            keep = _NOT_EXPRESSIONS.get(node.tag, set())
+            attrs = {k: (v if k.lower() in keep else _substitute(v, env)) for k, v in node.attrs.items()}
+            key = {"exception": "deroute", "deroute": "block"}.get(node.tag)
+            if key and key in attrs:
+                attrs[key] = reroutes.get(attrs[key], prefix + attrs[key])
+            return Node(node.tag, attrs, node.line, [transform(c) for c in node.children], node.text)
+
+        for tag in ("waypoints", "blocks", "modules", "exceptions", "sectors"):
+            part = proc.child(tag)
+            if part is None:
+                continue
+            new = [c for c in part.elements()]
+            if tag == "blocks":
+                new = [Node("block", {**b.attrs, "name": prefix + b.attrs.get("name", "")}, b.line,
+                            [transform(c) for c in b.children], b.text) for b in new]
+            elif tag == "exceptions":
+                new = [transform(e) for e in new]
+            mine = root.child(tag)
+            if mine is None:
+                mine = Node(tag, {}, part.line)
+                _insert(root, mine)
+            mine.children.extend(new)
+
+
+def _find_procedure(here: Path, name: str) -> Path | None:
+    """Where Paparazzi finds a procedure: next to the plan, else in the flight plans' folder
+    (conf/flight_plans; here the nearest folder above the plan that holds flight_plan.dtd)."""
+    folders = [here] + [d for d in here.parents if (d / "flight_plan.dtd").is_file()][:1]
+    return next((d / name for d in folders if (d / name).is_file()), None)
+
+
+_ORDER = ("header", "waypoints", "sectors", "variables", "modules", "includes", "exceptions", "blocks")
+
+
+def _insert(root: Node, node: Node) -> None:
+    """Add a top element where the DTD puts it."""
+    rank = _ORDER.index(node.tag)
+    at = next((i for i, c in enumerate(root.children) if c.tag in _ORDER and _ORDER.index(c.tag) > rank),
+              len(root.children))
+    root.children.insert(at, node)
+
+
+_PATH_SPLIT = re.compile(r"[ \t,]+")
+
+
+def _process_paths(root: Node, path: str) -> None:
+    """Each ``<path wpts=...>`` (in blocks and loops) becomes its ``go`` stages, its other
+    attributes on each."""
+    def expand(children: list[Node]) -> list[Node]:
+        out: list[Node] = []
+        for c in children:
+            if c.tag == "path":
+                wpts = [w for w in _PATH_SPLIT.split(c.attrs.get("wpts", "")) if w]
+                if not wpts:
+                    raise FlightPlanError("a path needs at least one waypoint in wpts", path, c.line, "path")
+                rest = {k: v for k, v in c.attrs.items() if k != "wpts"}
+                if len(wpts) == 1:
+                    out.append(Node("go", {"wp": wpts[0], **rest}, c.line))
+                for a, b in zip(wpts, wpts[1:]):
+                    out.append(Node("go", {"from": a, "hmode": "route", "wp": b, **rest}, c.line))
+            else:
+                if c.tag in _LOOPS:
+                    c.children = expand(c.children)
+                out.append(c)
+        return out
+
+    blocks = root.child("blocks")
+    for b in blocks.elements() if blocks is not None else ():
+        b.children = expand(b.children)
+
+
+def _sectors(root: Node, path: str, names: set[str]) -> tuple[Sector, ...]:
+    node = root.child("sectors")
+    out: list[Sector] = []
+    for s in node.elements() if node is not None else ():
+        if s.tag != "sector":
+            continue  # <kml>: not simulated
+        corners = tuple(c.attrs.get("name", "") for c in s.elements() if c.tag == "corner")
+        for c in corners:
+            if c not in names:
+                raise FlightPlanError(f"corner {c!r} is not a waypoint of the plan", path, s.line, "sector")
+        if len(corners) < 3:
+            raise FlightPlanError("a sector needs at least three corners", path, s.line, "sector")
+        out.append(Sector(s.attrs.get("name", ""), corners, s.line))
+    return tuple(out)
+
+
+def flat_stages(stages: tuple[Stage, ...]) -> tuple[Stage, ...]:
+    """A block's stages as the generated C runs them (gen_flight_plan.ml ``print_stage``): a
+    ``while`` is its test (``kind`` ``while``, ``target`` past the loop), its body and a ``goto``
+    back to the test; a ``for`` is ``for_init`` (its stage number the one before), the test
+    (``kind`` ``for``), the body and the ``goto``. Other stages are as they are."""
+    out: list[Stage] = []
+
+    def add(s: Stage) -> None:
+        if s.kind not in _LOOPS:
+            out.append(s)
+            return
+        if s.kind == "for":
+            out.append(Stage("for_init", s.attrs, s.no - 1, s.line))
+        test = len(out)
+        out.append(s)
+        last = s.no
+        for c in s.children:
+            add(c)
+            last = max(last, out[-1].no)
+        out.append(Stage("goto", {}, last + 1, s.line, target=test))
+        out[test] = Stage(s.kind, s.attrs, s.no, s.line, s.children, target=len(out))
+
+    for s in stages:
+        add(s)
+    return tuple(out)
 
 
 def _walk(stages: tuple[Stage, ...]) -> Iterator[Stage]:
@@ -464,8 +669,7 @@ def _exception(node: Node, path: str) -> PlanException:
 def _stage(node: Node, path: str, counter: list[int]) -> Stage:
     kind = node.tag
     if kind not in _SIMPLE | _DOUBLE | _LOOPS:
-        hint = " (Paparazzi's preprocessor expands it)" if kind == "path" else ""
-        raise FlightPlanError(f"unknown stage{hint}", path, node.line, kind)
+        raise FlightPlanError("unknown stage", path, node.line, kind)
     for key in _REQUIRED.get(kind, ()):
         if key not in node.attrs:
             raise FlightPlanError(f"missing attribute {key!r}", path, node.line, kind)
