@@ -15,8 +15,14 @@ out of stages goes on to the next. The motion stages are flown on the timing mod
   and again;
 - ``attitude``: wings at the given roll, throttle as given (on the ground with no throttle it stays).
 
-Anything else (``while``, ``oval``, ``nav_line_run()`` calls...) is listed when the plan is loaded
-and skipped in flight.
+- ``oval``: two half circles round ``p1`` and ``p2`` joined by two straight lines, again and again
+  (a minimal builder over the same follower, see :meth:`Aircraft._oval`).
+
+The blocks run as gen_flight_plan.ml's code runs them (:func:`~patrol.agents.flightplan.flat_stages`):
+``while`` and ``for`` are tests and jumps, ``call`` calls its function again each cycle while it
+returns true, ``call_once`` once. A name or function the simulator does not know (a payload routine)
+is listed when the plan is loaded and stands for FALSE (0). Any other stage (``stay``, ``heading``,
+``xyz``...) is listed when the plan is loaded and skipped in flight.
 """
 
 from __future__ import annotations
@@ -28,10 +34,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..agents.flightplan import HOME, FlightPlan, Stage
+from ..agents.flightplan import HOME, FlightPlan, Stage, flat_stages
 from ..agents.mission import Drone, Point, Wind
-from ..agents.timing import Eight, Line, Survey, dubins, leg_path
-from .expr import ExprError, compile_expr
+from ..agents.timing import Arc, Eight, Line, Survey, dubins, leg_path
+from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
 
 log = logging.getLogger("patrol.sim")
@@ -46,10 +52,18 @@ ON_ROUTE = 5.0
 
 FUNCTIONS = ("GetPosAlt", "GetAltRef", "GetPosX", "GetPosY", "WaypointAlt", "WaypointX", "WaypointY",
              "NavBlockTime", "NavCircleCount", "fabs", "Min", "Max", "LessThan", "DegOfRad", "RadOfDeg",
-             "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere")
+             "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere", "And", "Or",
+             "NavSetGroundReferenceHere", "NavSetAltitudeReferenceHere", "NavKillThrottle", "PowerVoltage")
 BUILTIN_NAMES = ("ground_alt", "stage_time", "block_time", "datalink_time", "TRUE", "FALSE", "kill_throttle",
-                 "nav_radius", "DEFAULT_CIRCLE_RADIUS")
-INSTANT = ("set", "call", "call_once", "deroute", "return")
+                 "nav_radius", "DEFAULT_CIRCLE_RADIUS", "autopilot.kill_throttle", "autopilot.flight_time",
+                 "autopilot_flight_time", "estimator_z", "estimator_x", "estimator_y", "estimator_flight_time",
+                 "estimator_hspeed_mod", "estimator_hspeed_dir", "nav_block", "nav_stage")
+"""Names plans read, the older ones (``estimator_z``...) as the 2000s firmware called them."""
+LOOPS = ("for_init", "while", "for", "goto")
+INSTANT = ("set", "call", "call_once", "deroute", "return", "exit_block") + LOOPS
+UNKNOWN_VALUE = 0.0
+"""What a name or function the simulator does not know stands for: FALSE (a call of it goes on to
+the next stage, a condition on it never holds)."""
 _EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun")
 
 
@@ -68,28 +82,43 @@ class CompiledPlan:
     def __init__(self, plan: FlightPlan):
         self.plan = plan
         self.unsupported: list[str] = []
+        self.unknown: dict[tuple[str, str], int] = {}
+        """(kind, name) of each name or function the plan uses and the simulator does not know, with
+        the line it first appears on (each listed once in ``unsupported``)."""
+        flat = [flat_stages(b.stages) for b in plan.blocks]
         names = set(BUILTIN_NAMES) | {f"WP_{w.name}" for w in plan.waypoints} | {v.name for v in plan.variables}
-        names |= {s.attrs["var"] for b in plan.blocks for s in b.stages if s.kind == "set"}
+        names |= {s.attrs["var"] for stages in flat for s in stages if s.kind == "set"}
+        names |= {for_variable(s.attrs["var"]) for stages in flat for s in stages if s.kind == "for"}
         self.names = names
+        self.functions = set(FUNCTIONS) | {sector_function(s.name) for s in plan.sectors}
         self.block_ids = {b.name: b.id for b in plan.blocks}
+        self._line = 0
         self.exceptions = [self._exception(e) for e in plan.exceptions]
         self.blocks: list[list[CompiledStage]] = []
         self.block_exceptions: list[list] = []
-        for b in plan.blocks:
+        for b, stages in zip(plan.blocks, flat):
             self.block_exceptions.append([self._exception(e) for e in b.exceptions])
-            self.blocks.append([self._stage(s) for s in b.stages])
+            self.blocks.append([self._stage(s) for s in stages])
 
     def _note(self, line: int, element: str, reason: str) -> str:
         text = f"line {line}: <{element}>: {reason}"
         self.unsupported.append(text)
         return text
 
-    def _compile(self, text: str):
-        return compile_expr(text, FUNCTIONS, self.names)
+    def _unknown(self, kind: str, name: str) -> float:
+        if (kind, name) not in self.unknown:
+            self.unknown[kind, name] = self._line
+            what = f"{name}()" if kind == "function" else name
+            self._note(self._line, kind, f"{what} is not simulated: taken as FALSE ({UNKNOWN_VALUE:g})")
+        return UNKNOWN_VALUE
+
+    def _compile(self, text: str, line: int = 0):
+        self._line = line
+        return compile_expr(text, self.functions, self.names, self._unknown)
 
     def _exception(self, exc):
         try:
-            cond = self._compile(exc.cond)
+            cond = self._compile(exc.cond, exc.line)
         except ExprError as e:
             self._note(exc.line, "exception", f"{e}; never taken")
             cond = None
@@ -97,6 +126,13 @@ class CompiledPlan:
 
     def _stage(self, s: Stage) -> CompiledStage:
         exprs: dict[str, Callable] = {}
+        if s.kind == "for_init":  # the loop's bounds are the for stage's expressions
+            for key in ("from", "to"):
+                try:
+                    exprs[key] = self._compile(s.attrs[key], s.line)
+                except ExprError as e:
+                    return CompiledStage(s, exprs, self._note(s.line, "for", f"{e}; skipped"))
+            return CompiledStage(s, exprs)
         if s.kind not in MOTIONS and s.kind not in INSTANT:
             return CompiledStage(s, exprs, self._note(s.line, s.kind, "stage not simulated; skipped"))
         if s.kind == "survey_rectangle" and s.get("orientation", "NS") != "NS":
@@ -104,7 +140,7 @@ class CompiledPlan:
         for key in _EXPRESSIONS:
             if key in s.attrs:
                 try:
-                    exprs[key] = self._compile(s.attrs[key])
+                    exprs[key] = self._compile(s.attrs[key], s.line)
                 except ExprError as e:
                     return CompiledStage(s, exprs, self._note(s.line, s.kind, f"{e}; skipped"))
         return CompiledStage(s, exprs)
@@ -177,7 +213,11 @@ class Aircraft:
             "fabs": abs, "Min": min, "Max": max, "LessThan": lambda a, b: a < b,
             "DegOfRad": math.degrees, "RadOfDeg": math.radians, "GpsFixValid": lambda: True,
             "NavDropShoot": self._shoot, "NavDropCloseHatch": lambda: 0.0,
-            "NavSetWaypointHere": self._set_here,
+            "NavSetWaypointHere": self._set_here, "And": lambda a, b: bool(a and b),
+            "Or": lambda a, b: bool(a or b), "NavSetGroundReferenceHere": self._ground_here,
+            "NavSetAltitudeReferenceHere": self._ground_here, "NavKillThrottle": self._kill,
+            "PowerVoltage": lambda: self.volts,
+            **{sector_function(s.name): self._inside(s.corners) for s in plan.plan.sectors},
         }
         self._env = (self._functions, self._value)
 
@@ -188,6 +228,8 @@ class Aircraft:
             return self.wp_ids[name[3:]]
         if name in self.variables:
             return self.variables[name]
+        if name in _OLD_NAMES:
+            return _OLD_NAMES[name](self)
         return {
             "ground_alt": self.ground_alt, "stage_time": self.now - self.stage_start,
             "block_time": self.now - self.block_start, "TRUE": 1.0, "FALSE": 0.0,
@@ -214,6 +256,25 @@ class Aircraft:
     def _set_here(self, wp_id) -> float:
         self.waypoints[int(wp_id)][:2] = [self.air.x, self.air.y]
         return 0.0
+
+    def _ground_here(self) -> float:
+        """NavSetGroundReferenceHere(): the aircraft is on the field's ground: nothing moves."""
+        return 0.0
+
+    def _kill(self) -> float:
+        self.variables["kill_throttle"] = 1.0
+        return 0.0
+
+    def _inside(self, corners: tuple[str, ...]) -> Callable[[float, float], bool]:
+        """The generator's Inside<Sector>(x, y): even-odd test on the corners where they are now."""
+        def inside(x: float, y: float) -> bool:
+            pts = [self._point(c) for c in corners]
+            c = False
+            for a, b in zip(pts, pts[-1:] + pts[:-1]):
+                if (a.y > y) != (b.y > y) and x < (b.x - a.x) * (y - a.y) / (b.y - a.y) + a.x:
+                    c = not c
+            return c
+        return inside
 
     def _warn(self, key, text: str) -> None:
         if key not in self._warned:
@@ -257,6 +318,8 @@ class Aircraft:
         self._run_stages(t)
 
     def _run_stages(self, t: float) -> None:
+        tested: set[tuple[int, int]] = set()
+        """Loop tests passed this cycle: a loop that comes round without flying waits for the next."""
         for _ in range(100):  # a plan that derouting in circles without flying must not hang us
             stages = self.plan.blocks[self.block]
             if self.stage >= len(stages):
@@ -272,7 +335,8 @@ class Aircraft:
                     self._next_stage(t)
                     continue
                 if kind in INSTANT:
-                    self._instant(cs, t)
+                    if self._instant(cs, t, tested):
+                        return
                     continue
                 self.motion = self._build(cs, t)
                 if self.motion.follower is not None and self.motion.follower.finished:
@@ -285,20 +349,70 @@ class Aircraft:
             return
         self._warn(("loop", self.block), f"block {self.block} keeps derouting without flying")
 
-    def _instant(self, cs: CompiledStage, t: float) -> None:
+    def _instant(self, cs: CompiledStage, t: float, tested: set[tuple[int, int]]) -> bool:
+        """Run an instantaneous stage; True when the cycle ends here (the generated code's ``break``)."""
         s = cs.stage
+        if s.kind in LOOPS:
+            return self._loop(cs, t, tested)
         if s.kind == "set":
-            self.variables[s.attrs["var"]] = float(cs.exprs["value"](self._env))
+            var = s.attrs["var"]
+            self.variables["kill_throttle" if var == "autopilot.kill_throttle" else var] = \
+                float(cs.exprs["value"](self._env))
             self._next_stage(t)
-        elif s.kind in ("call", "call_once"):
+        elif s.kind == "call_once" or (s.kind == "call" and s.get("loop", "TRUE").upper() == "FALSE"):
             cs.exprs["fun"](self._env)
             self._next_stage(t)
+            return s.get("break", "FALSE").upper() == "TRUE"
+        elif s.kind == "call":  # called again every cycle while it returns true
+            if not cs.exprs["fun"](self._env):
+                self._next_stage(t)
+                return s.get("break", "FALSE").upper() == "TRUE"
+            until = cs.exprs.get("until")
+            if until is not None and until(self._env):
+                self._next_stage(t)
+            return True
+        elif s.kind == "exit_block":
+            self.stage = len(self.plan.blocks[self.block])
         elif s.kind == "deroute":
             self.jump(self.plan.block_ids[s.attrs["block"]], t)
         else:  # return: back where the last jump came from
             block, stage = self.previous
             self.jump(block, t)
             self.stage = stage
+        return False
+
+    def _loop(self, cs: CompiledStage, t: float, tested: set[tuple[int, int]]) -> bool:
+        """``for_init``, the ``while``/``for`` test, the ``goto`` back to it, as gen_flight_plan.ml
+        writes them; a test passed twice in one cycle waits for the next (the body flew nothing)."""
+        s = cs.stage
+        if s.kind == "goto":
+            self._goto(s.target, t)
+            return False
+        if s.kind == "for_init":
+            v = for_variable(s.attrs["var"])
+            self.variables[v] = float(cs.exprs["from"](self._env)) - 1
+            self.variables[v + "_to"] = float(cs.exprs["to"](self._env))
+            self._next_stage(t)
+            return False
+        if (self.block, self.stage) in tested:
+            return True
+        tested.add((self.block, self.stage))
+        if s.kind == "for":
+            v = for_variable(s.attrs["var"])
+            self.variables[v] += 1
+            ends = self.variables[v] > self.variables[v + "_to"]
+        else:
+            cond = cs.exprs.get("cond")
+            ends = not (cond(self._env) if cond is not None else True)
+        if ends:
+            self._goto(s.target, t)
+        else:
+            self._next_stage(t)
+        return False
+
+    def _goto(self, index: int, t: float) -> None:
+        self.stage = index - 1
+        self._next_stage(t)
 
     def _build(self, cs: CompiledStage, t: float) -> Motion:
         """The motion of a motion stage, built by its kind's builder (``MOTIONS``), begun where the aircraft is."""
@@ -425,6 +539,27 @@ class Aircraft:
                                          inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
 
+    def _oval(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """``oval p1 p2 radius``: round ``p1`` and ``p2`` (radius > 0 clockwise) joined by two lines,
+        again and again. A minimal builder over the existing follower: the leg onto the first line,
+        then line, half circle round ``p2``, line, half circle round ``p1``."""
+        s = cs.stage
+        p1, p2 = self._point(s.attrs["p1"]), self._point(s.attrs["p2"])
+        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        radius = max(abs(r), self.drone.turn_radius(self.wind))
+        d = math.atan2(p2.y - p1.y, p2.x - p1.x) if (p1.x, p1.y) != (p2.x, p2.y) else 0.0
+        side = -1.0 if r > 0 else 1.0  # clockwise: the lines are on the left of p1 -> p2
+        nx, ny = -math.sin(d) * -side, math.cos(d) * -side
+        a0, a1 = Point(p1.x + radius * nx, p1.y + radius * ny), Point(p2.x + radius * nx, p2.y + radius * ny)
+        b1, b0 = Point(p2.x - radius * nx, p2.y - radius * ny), Point(p1.x - radius * nx, p1.y - radius * ny)
+        sweep = side * math.pi
+        start = math.atan2(ny, nx)
+        pattern = (Line(a0, a1), Arc(p2, radius, start, sweep), Line(b1, b0), Arc(p1, radius, start + math.pi, sweep))
+        lead = leg_path(self.drone, self.wind, here, course, a0, d)
+        inputs = {self.wp_ids[s.attrs["p1"]], self.wp_ids[s.attrs["p2"]], s.attrs["radius"]}
+        return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="ROUTE", target=p2,
+                                         inputs=frozenset(inputs)), self.waypoints[self.wp_ids[s.attrs["p1"]]][2])
+
     def _aligned_arrival(self, wp_name: str) -> float | None:
         """The course to arrive on at ``wp_name``: the next stage's, if it is a route from there."""
         stages = self.plan.blocks[self.block]
@@ -469,8 +604,8 @@ class Aircraft:
             return
         air, drone, wind = self.air, self.drone, self.wind
         thrust = not (m.vmode == "throttle" and m.throttle <= 0)
-        if self.on_ground:
-            if not thrust or m.follower is None or m.follower.segment is None:
+        if self.on_ground:  # a killed throttle (kill_throttle = 1) keeps it there too
+            if not thrust or self.variables["kill_throttle"] or m.follower is None or m.follower.segment is None:
                 return
             self.on_ground = False
             air.airspeed = drone.airspeed
@@ -560,8 +695,26 @@ class Aircraft:
         return point, alt, course
 
 
+def sector_function(name: str) -> str:
+    """The generator's name for a sector's test: ``Inside`` + the name, first letter capitalised."""
+    return "Inside" + name[:1].upper() + name[1:]
+
+
+_OLD_NAMES: dict[str, Callable[[Aircraft], float]] = {
+    "estimator_z": lambda a: a.air.alt, "estimator_x": lambda a: a.air.x, "estimator_y": lambda a: a.air.y,
+    "estimator_flight_time": lambda a: a.flight_time, "autopilot_flight_time": lambda a: a.flight_time,
+    "autopilot.flight_time": lambda a: a.flight_time,
+    "autopilot.kill_throttle": lambda a: a.variables["kill_throttle"],
+    "estimator_hspeed_mod": lambda a: 0.0 if a.on_ground else a.air.course_and_speed(a.wind)[1],
+    "estimator_hspeed_dir": lambda a: a.air.course_and_speed(a.wind)[0], "nav_block": lambda a: a.block,
+    "nav_stage": lambda a: a.stage,
+}
+"""State the firmware exposes under these names (2000s ``estimator_*`` and today's ``autopilot.*``)."""
+
+
 MOTIONS: dict[str, Callable[[Aircraft, CompiledStage, Point, float | None], Motion]] = {
     "attitude": Aircraft._attitude, "go": Aircraft._go, "circle": Aircraft._circle, "home": Aircraft._circle,
     "eight": Aircraft._eight, "survey_rectangle": Aircraft._survey,
+    "oval": Aircraft._oval,
 }
 """The motion stages simulated, each kind with its builder (the stage, where the aircraft is, its course)."""
