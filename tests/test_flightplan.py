@@ -134,7 +134,7 @@ def test_plan_level_problems():
     with pytest.raises(FlightPlanError, match="lat0='x' is not a number") as e:
         parse_flight_plan(PLAN.replace('lat0="43.5"', 'lat0="x"').replace("BODY", ""))
     assert e.value.line == 1
-    with pytest.raises(FlightPlanError, match="not expanded"):
+    with pytest.raises(FlightPlanError, match="'p.xml' found neither next to the plan"):
         parse_flight_plan(PLAN.replace("<blocks>", '<includes><include name="x" procedure="p.xml"/></includes><blocks>')
                           .replace("BODY", ""))
     with pytest.raises(FlightPlanError, match="cannot read"):

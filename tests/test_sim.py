@@ -54,8 +54,13 @@ def test_fidelity_against_the_timing_model(tmp_path):
 def test_ground_messages_fields_and_rates(mission, plan_path):
     sim = Simulator(mission, None, plan_path)
     out = sim.advance(10.0)
-    assert [line for _, line in _lines(out, "NEW_AIRCRAFT")] == [f"ground NEW_AIRCRAFT {k}" for k in (1, 2, 3)]
-    assert all(t == 0.0 for t, _ in _lines(out, "NEW_AIRCRAFT"))
+    # Nobody has spoken yet (over Ivy, lines sent before a peer's handshake are lost): said again every 5 s.
+    assert [(t, line) for t, line in _lines(out, "NEW_AIRCRAFT")] == [
+        (t, f"ground NEW_AIRCRAFT {k}") for t in (0.0, 5.0, 10.0) for k in (1, 2, 3)]
+    sim.handle("x 1_1 AIRCRAFTS_REQ")  # a peer is there: no more
+    assert not _lines(sim.advance(30.0), "NEW_AIRCRAFT")
+    values = [P.DL_VALUES.parse(line) for _, line in _lines(out, "DL_VALUES", 2)]
+    assert len(values) == 21 and values[0].values == "40.000000,60.000000,"  # eight_radius, survey_grid
     for name, definition in (("FLIGHT_PARAM", P.FLIGHT_PARAM), ("NAV_STATUS", P.NAV_STATUS),
                              ("AP_STATUS", P.AP_STATUS), ("ENGINE_STATUS", P.ENGINE_STATUS)):
         got = _lines(out, name, 2)
@@ -215,10 +220,12 @@ def test_battery_runs_out(mission, plan_path):
 def test_what_a_real_plan_has_that_the_simulator_cannot_fly_is_listed(shared):
     compiled = CompiledPlan(read_flight_plan(shared / "data/paparazzi/flight_plans/EMAV2008.xml"))
     text = "\n".join(compiled.unsupported)
-    assert "<while>" in text and "<oval>" in text and "nav_compute_baseleg" in text
-    assert "<eight>" not in text and "<survey_rectangle>" not in text
+    assert "nav_compute_baseleg() is not simulated: taken as FALSE" in text
+    assert text.count("nav_compute_baseleg") == 1  # listed once, however often the plan calls it
+    assert not any(k in text for k in ("<while>", "<oval>", "<eight>", "<survey_rectangle>", "cannot parse"))
     mav07 = CompiledPlan(read_flight_plan(shared / "data/paparazzi/flight_plans/mav07.xml"))
-    assert any("InsideFonsorbes" in u and "never taken" in u for u in mav07.unsupported)
+    assert not any("InsideFonsorbes" in u for u in mav07.unsupported)  # its sector
+    assert ("function", "NavDropUpdateRelease") in mav07.unknown
 
 
 def test_a_scenario_that_does_not_fit_the_mission(mission, plan_path):

@@ -218,6 +218,9 @@ WIND = Definition("WIND", (
     Word("ac_id"), Real("dir", unit="deg_wind"), Real("wspeed", unit="m/s"), Real("mean_aspeed", unit="m/s"),
     Real("stddev", unit="m/s")), GROUND)
 """``dir`` is where the wind comes from, clockwise from north (pprzlink's ``deg_wind``)."""
+DL_VALUES = Definition("DL_VALUES", (Word("ac_id"), Word("values", "csv")), GROUND)
+"""The aircraft's settings in index order, each ``%f`` and a comma (``?,`` when unconfirmed): server.ml
+``send_dl_values``, every 500 ms for an aircraft that has settings."""
 # Ground -> server commands, accepted from any sender.
 JUMP_TO_BLOCK = Definition("JUMP_TO_BLOCK", (Word("ac_id"), Integer("block_id")))
 MOVE_WAYPOINT = Definition("MOVE_WAYPOINT", (

@@ -13,8 +13,10 @@ Two calls drive it, and nothing else (the Ivy shell and the in-process runner bo
 - ``advance(until) -> list[(time, line)]``: fly every aircraft to sim time ``until`` on a
   discrete-event clock (physics steps of at most ``dt``, cut at telemetry ticks and scenario
   events) and return every line published on the way, with its sim time. Telemetry goes out every
-  0.5 s per aircraft, WIND every 5 s, NEW_AIRCRAFT once at time 0; task results at the moment the
-  task ends.
+  0.5 s per aircraft (with DL_VALUES when the plan has settings), WIND every 5 s; NEW_AIRCRAFT at
+  time 0 and again every 5 s until a first line has come in (a peer whose handshake is done: what is
+  sent before it is lost, paparazzi-protocol.md section 1.6); task results at the moment the task
+  ends.
 
 The same sequence of calls gives the same lines: runs are deterministic. ``journal`` records what
 happened (blocks, stages, task entries and results, take-offs, landings, crashes, link losses) with
@@ -47,6 +49,9 @@ DT = 0.1
 MATCH = 5.0
 """m: a task's waypoints this close to a target's geometry are that target."""
 COLORS = ("#ff0000", "#00c000", "#2060ff", "#ff8000", "#c000c0", "#00c0c0", "#808000", "#804000")
+FIELD = 10.0
+"""A MOVE_WAYPOINT farther than this many ``max_dist_from_home`` from the plan's HOME is not on the
+plan's field: refused."""
 NO_FILE = "file:///dev/null"
 """CONFIG's airframe, radio and settings: a simulated aircraft has none of these files."""
 
@@ -98,7 +103,10 @@ class Simulator:
         self._timed = sorted(timed, key=lambda e: e[0])
         self._next_tick = 0.0
         self._next_wind = 0.0
-        self._announced = False
+        self._next_announce = 0.0
+        self._heard = False
+        home = self.plan.waypoint("HOME")
+        self._home = (home.x, home.y)
 
     # -- frames -------------------------------------------------------------------------------------
 
@@ -113,6 +121,7 @@ class Simulator:
     def handle(self, line: str) -> list[str]:
         """React to one bus line at sim time ``now``; returns the answers and echoes to publish."""
         parts = line.split()
+        self._heard = True
         request = next((p for p in parts[1:3] if p in ("AIRCRAFTS_REQ", "CONFIG_REQ")), None)
         if request:
             return self._request(line, request)
@@ -143,9 +152,13 @@ class Simulator:
                 return self._reject(line, f"no waypoint {msg.wp_id} (the plan has 1..{len(self.plan.waypoints)})")
             if not (-90 <= msg.lat <= 90 and -180 <= msg.long <= 180):
                 return self._reject(line, f"not a position: {msg.lat}, {msg.long}")
+            px, py = self.plan.frame.to_xy(msg.lat, msg.long)
+            far = math.hypot(px - self._home[0], py - self._home[1])
+            if far > FIELD * self.plan.max_dist_from_home:
+                return self._reject(line, f"{msg.lat}, {msg.long} is {far / 1000:.1f} km from the plan's HOME (its "
+                                          f"field: {FIELD:g} x max_dist_from_home = "
+                                          f"{FIELD * self.plan.max_dist_from_home / 1000:.1f} km)")
             x, y = self.frame.to_xy(msg.lat, msg.long)
-            if math.hypot(x, y) > 100_000:
-                return self._reject(line, f"{msg.lat}, {msg.long} is {math.hypot(x, y) / 1000:.0f} km from the field")
             a.waypoints[msg.wp_id] = [x, y, msg.alt]
             if msg.wp_id not in ac.moved:
                 ac.moved = tuple(sorted(ac.moved + (msg.wp_id,)))
@@ -190,7 +203,8 @@ class Simulator:
     def next_output(self) -> float:
         """Sim time at which periodic output (telemetry, wind, a scripted event) next falls due:
         a real-time shell can sleep until then."""
-        return min(self._next_tick, self._next_wind, self._timed[0][0] if self._timed else math.inf)
+        announce = math.inf if self._heard else self._next_announce
+        return min(self._next_tick, self._next_wind, announce, self._timed[0][0] if self._timed else math.inf)
 
     def advance(self, until: float) -> list[tuple[float, str]]:
         """Fly to sim time ``until``; every line published on the way, with its sim time."""
@@ -224,9 +238,9 @@ class Simulator:
             if ac.link_back_at is not None and ac.link_back_at <= t + 1e-9:
                 ac.aircraft.link_lost_at = ac.link_back_at = None
                 self._note(t, ac, "link_back")
-        if not self._announced:
-            self._announced = True
-            out.extend((t, P.NEW_AIRCRAFT.format(k)) for k in self.aircraft)
+        if not self._heard and t >= self._next_announce - 1e-9:
+            self._next_announce += WIND_PERIOD
+            out.extend((t, P.NEW_AIRCRAFT.format(k)) for k, ac in self.aircraft.items() if not ac.crashed)
         if t >= self._next_tick - 1e-9:
             self._next_tick += TELEMETRY_PERIOD
             for ac in self.aircraft.values():
@@ -346,6 +360,8 @@ class Simulator:
             P.AP_STATUS.format(k, "AUTO2", "COURSE", horizontal, gaz, "3D",
                                "ON" if a.variables.get("kill_throttle") else "OFF", int(a.flight_time), "OK"),
             P.ENGINE_STATUS.format(k, a.throttle, 0.0, 0.0, 0.0, a.volts, a.amps, a.charge_used),
+            *([P.DL_VALUES.format(k, "".join(f"{a.variables[v]:f}," for v in self.plan.settings))]
+              if self.plan.settings else []),
             *(self._waypoint_moved(ac, w) for w in ac.moved),
         ]
 
