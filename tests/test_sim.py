@@ -60,7 +60,7 @@ def test_ground_messages_fields_and_rates(mission, plan_path):
     sim.handle("x 1_1 AIRCRAFTS_REQ")  # a peer is there: no more
     assert not _lines(sim.advance(30.0), "NEW_AIRCRAFT")
     values = [P.DL_VALUES.parse(line) for _, line in _lines(out, "DL_VALUES", 2)]
-    assert len(values) == 21 and values[0].values == "40.000000,60.000000,"  # eight_radius, survey_grid
+    assert len(values) == 21 and values[0]["values"] == "40.000000,60.000000,"  # eight_radius, survey_grid
     for name, definition in (("FLIGHT_PARAM", P.FLIGHT_PARAM), ("NAV_STATUS", P.NAV_STATUS),
                              ("AP_STATUS", P.AP_STATUS), ("ENGINE_STATUS", P.ENGINE_STATUS)):
         got = _lines(out, name, 2)
