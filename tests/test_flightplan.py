@@ -5,7 +5,7 @@ from dataclasses import replace
 
 import pytest
 
-from patrol.agents.flightplan import (FlightPlanError, mission_flight_plan, parse_flight_plan, patrol_plan_path,
+from patrol.agents.flightplan import (FlightPlanError, flat_stages, mission_flight_plan, parse_flight_plan, patrol_plan_path,
                                       read_flight_plan, write_flight_plan)
 from patrol.agents.mission import Point
 from patrol.agents.missionfile import default_mission
@@ -155,3 +155,62 @@ def test_mission_copy_is_placed_on_the_mission_field(tmp_path):
     s0, s1 = source.waypoint("STDBY"), fp.waypoint("STDBY")  # moved with HOME
     assert (s1.x - s0.x, s1.y - s0.y) == pytest.approx((-150.0, 11.5), abs=0.06)
     assert "Takeoff" in mission_flight_plan(default_mission())
+
+
+# ------------------------------------------------------------------------------------------------
+# Paparazzi's preprocessing, construct by construct, on small synthetic plans.
+
+PROCEDURE = """<procedure>
+  <param name="R"/>
+  <param name="H" default_value="30"/>
+  <waypoints><waypoint name="P" x="50" y="0"/></waypoints>
+  <exceptions><exception cond="GetPosAlt() @GT H" deroute="up"/></exceptions>
+  <blocks>
+    <block name="up"><circle wp="P" radius="R" until="NavCircleCount() @GT RR"/><deroute block="out"/></block>
+    <block name="out"><deroute block="up"/></block>
+  </blocks>
+</procedure>"""
+
+
+def test_include_prefixes_blocks_reroutes_and_replaces_params(tmp_path):
+    (tmp_path / "proc.xml").write_text(PROCEDURE)
+    text = PLAN.replace("<blocks>", '<includes><include name="I" procedure="proc.xml"><arg name="R" value="75"/>'
+                                    '<with from="out" to="one"/></include></includes><blocks>').replace("BODY", "")
+    (tmp_path / "plan.xml").write_text(text)
+    fp = read_flight_plan(tmp_path / "plan.xml")
+    assert [b.name for b in fp.blocks] == ["one", "I.up", "I.out", "HOME"]
+    assert [w.name for w in fp.waypoints] == ["HOME", "A", "P"]  # waypoints keep their names (fp_proc.ml)
+    circle, deroute = fp.block("I.up").stages
+    assert circle.get("radius") == "75" and circle.get("until") == "NavCircleCount() @GT RR"  # whole names only
+    assert deroute.get("block") == "one"  # <with from="out" to="one">
+    assert fp.block("I.out").stages[0].get("block") == "I.up"  # prefixed
+    (exc,) = fp.exceptions
+    assert (exc.cond, exc.deroute) == ("GetPosAlt() @GT 30", "I.up")  # the default_value
+    with pytest.raises(FlightPlanError, match="value required for param 'R'"):
+        (tmp_path / "bad.xml").write_text(text.replace('<arg name="R" value="75"/>', ""))
+        read_flight_plan(tmp_path / "bad.xml")
+
+
+def test_path_becomes_go_stages():
+    fp = parse_flight_plan(PLAN.replace("BODY", '<path wpts="HOME, A HOME" approaching_time="1"/><path wpts="A"/>'))
+    stages = fp.block("one").stages
+    assert [(s.kind, s.get("from"), s.get("wp"), s.get("hmode"), s.no) for s in stages] == [
+        ("go", "HOME", "A", "route", 0), ("go", "A", "HOME", "route", 1), ("go", None, "A", None, 2)]
+    assert stages[0].get("approaching_time") == "1"
+
+
+def test_loops_flatten_as_the_generated_code_runs_them():
+    body = '<for var="i" from="1" to="3"><while cond="x @LT 2"><go wp="A"/></while></for><go wp="HOME"/>'
+    fp = parse_flight_plan(PLAN.replace("BODY", body))
+    flat = flat_stages(fp.block("one").stages)
+    assert [(s.kind, s.no, s.target) for s in flat] == [
+        ("for_init", 0, -1), ("for", 1, 6), ("while", 2, 5), ("go", 3, -1), ("goto", 4, 2), ("goto", 5, 1),
+        ("go", 6, -1)]
+
+
+def test_variables_with_init_and_settings():
+    fp = parse_flight_plan(PLAN.replace("<blocks>", '<variables><variable var="v" init="12.5"/>'
+                                        '<variable var="s" init="3" min="0" max="9" step="1"/></variables><blocks>')
+                           .replace("BODY", '<go wp="A"/>'))
+    assert [(v.name, v.init, v.setting) for v in fp.variables] == [("v", "12.5", False), ("s", "3", True)]
+    assert fp.settings == ("s",) and fp.setting_index("s") == 0

@@ -9,6 +9,7 @@ import pytest
 from patrol.agents import protocol as P
 from patrol.agents.environment.orders import commands
 from patrol.agents.flightplan import read_flight_plan, write_flight_plan
+from patrol.agents.mission import Point
 from patrol.agents.missionfile import default_mission
 from patrol.bench.fidelity import fly, plan_default
 from patrol.sim.aircraft import CompiledPlan
@@ -231,3 +232,90 @@ def test_what_a_real_plan_has_that_the_simulator_cannot_fly_is_listed(shared):
 def test_a_scenario_that_does_not_fit_the_mission(mission, plan_path):
     with pytest.raises(ValueError, match="no drone 9"):
         Simulator(mission, Scenario(crashes=(replace(load_scenario("scenario3").crashes[0], drone=9),)), plan_path)
+
+
+# ------------------------------------------------------------------------------------------------
+# Flight-plan constructs executed, on small synthetic plans placed on the default mission's field.
+
+@pytest.mark.parametrize("text, value", [
+    ("2 @GT 1", True), ("1 @GT 1", False), ("1 @LT 2", True), ("2 @GEQ 2", True), ("3 @LEQ 2", False),
+    ("1 @AND 0", False), ("0 @OR 1", True), ("@NOT 0", True), ("!(1 @GT 0) || FALSE", False),
+    ("$i * 2 @GEQ 6", True), ("s @DEREF z @LT 1", True), ("s.z + 1", 1.0),
+])
+def test_every_at_operator(text, value):
+    from patrol.sim.expr import compile_expr
+    f = compile_expr(text, (), {"_var_i", "s.z"})
+    assert f(({}, lambda name: {"_var_i": 3.0, "s.z": 0.0}[name])) == value
+
+
+def test_unknown_names_and_functions_get_the_callers_constant():
+    from patrol.sim.expr import ExprError, compile_expr
+    seen = []
+    f = compile_expr("payload_ready(WP_A) @OR gain", (), {"WP_A"}, lambda kind, name: seen.append((kind, name)) or 0)
+    assert f(({}, lambda name: 1.0)) is False and seen == [("function", "payload_ready"), ("name", "gain")]
+    with pytest.raises(ExprError, match="unknown function payload_ready"):
+        compile_expr("payload_ready()", (), ())
+
+
+FP = """<flight_plan name="t" lat0="43.539" lon0="1.245" alt="225" ground_alt="175" security_height="25"
+ max_dist_from_home="1500">
+  <waypoints><waypoint name="HOME" x="100" y="8.5"/><waypoint name="A" x="100" y="300"/></waypoints>
+  VARIABLES
+  <blocks>
+    BLOCKS
+  </blocks>
+</flight_plan>"""
+
+
+def _plan_sim(tmp_path, mission, blocks, variables=""):
+    path = tmp_path / "t.xml"
+    path.write_text(FP.replace("BLOCKS", blocks).replace("VARIABLES", variables))
+    return Simulator(mission, None, path)
+
+
+def test_while_waits_on_the_ground_until_its_condition(tmp_path, mission):
+    sim = _plan_sim(tmp_path, mission, '<block name="wait"><while cond="NavBlockTime() @LT 7"/></block>'
+                                       '<block name="go"><go wp="A"/></block>')
+    sim.advance(20.0)
+    takeoffs = [t for t, k, what, _ in sim.journal if what == "takeoff" and k == 1]
+    assert takeoffs == [pytest.approx(7.0, abs=0.11)]
+
+
+def test_for_runs_its_body_from_to(tmp_path, mission):
+    sim = _plan_sim(tmp_path, mission, '<block name="b"><for var="i" from="2" to="4"><set var="n" value="n + $i"/>'
+                                       '<go wp="HOME"/></for><set var="done" value="1"/>'
+                                       '<attitude roll="0" throttle="0" vmode="throttle"/></block>',
+                    '<variables><variable var="n" init="100"/><variable var="done"/></variables>')
+    sim.advance(2.0)
+    a = sim.aircraft["1"].aircraft
+    assert a.variables["n"] == 109 and a.variables["done"] == 1 and a.variables["_var_i"] == 5
+
+
+def test_call_repeats_while_true_call_once_does_not(tmp_path, mission):
+    sim = _plan_sim(tmp_path, mission, '<block name="b"><call_once fun="NavSetWaypointHere(WP_A)"/>'
+                                       '<call fun="LessThan(NavBlockTime(), 3)"/><set var="after" value="NavBlockTime()"/>'
+                                       '<attitude roll="0" throttle="0" vmode="throttle"/></block>',
+                    '<variables><variable var="after" init="-1"/></variables>')
+    sim.advance(10.0)
+    a = sim.aircraft["1"].aircraft
+    assert a.variables["after"] == pytest.approx(3.0, abs=0.11)
+    assert a.waypoints[2][:2] == [mission.home.x, mission.home.y]  # moved once, where the aircraft stood
+
+
+def test_a_killed_throttle_keeps_it_on_the_ground(tmp_path, mission):
+    sim = _plan_sim(tmp_path, mission, '<block name="b"><set var="autopilot.kill_throttle" value="1"/><go wp="A"/>'
+                                       '</block>')
+    out = sim.advance(10.0)
+    assert not any(what == "takeoff" for _, _, what, _ in sim.journal)
+    assert P.AP_STATUS.parse(_lines(out, "AP_STATUS", 1)[-1][1]).kill_mode == "ON"
+
+
+def test_move_waypoint_is_checked_against_the_plans_field(shared, mission):
+    fp = read_flight_plan(shared / "data/paparazzi/flight_plans/EMAV2008.xml")
+    home = fp.waypoint("HOME")
+    on_field = replace(mission, lat0=fp.lat0, lon0=fp.lon0, home=Point(home.x, home.y), ground_alt=fp.ground_alt)
+    sim = Simulator(on_field, None, shared / "data/paparazzi/flight_plans/EMAV2008.xml")
+    lat, lon = fp.frame.to_latlon(home.x + 300.0, home.y)
+    assert sim.handle(f"x MOVE_WAYPOINT 1 2 {lat:.7f} {lon:.7f} 150") != []  # echoed: accepted
+    lat, lon = fp.frame.to_latlon(home.x + 40000.0, home.y)
+    assert sim.handle(f"x MOVE_WAYPOINT 1 2 {lat:.7f} {lon:.7f} 150") == []  # 40 km: off its field
