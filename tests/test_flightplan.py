@@ -5,8 +5,8 @@ from dataclasses import replace
 
 import pytest
 
-from patrol.agents.flightplan import (FlightPlanError, flat_stages, mission_flight_plan, parse_flight_plan, patrol_plan_path,
-                                      read_flight_plan, write_flight_plan)
+from patrol.agents.flightplan import (FlightPlanError, flat_stages, mission_flight_plan, parse_flight_plan,
+                                      patrol_plan_path, read_flight_plan, write_flight_plan)
 from patrol.agents.mission import Point
 from patrol.agents.missionfile import default_mission
 

@@ -293,7 +293,8 @@ def test_for_runs_its_body_from_to(tmp_path, mission):
 
 def test_call_repeats_while_true_call_once_does_not(tmp_path, mission):
     sim = _plan_sim(tmp_path, mission, '<block name="b"><call_once fun="NavSetWaypointHere(WP_A)"/>'
-                                       '<call fun="LessThan(NavBlockTime(), 3)"/><set var="after" value="NavBlockTime()"/>'
+                                       '<call fun="LessThan(NavBlockTime(), 3)"/>'
+                                       '<set var="after" value="NavBlockTime()"/>'
                                        '<attitude roll="0" throttle="0" vmode="throttle"/></block>',
                     '<variables><variable var="after" init="-1"/></variables>')
     sim.advance(10.0)

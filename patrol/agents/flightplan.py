@@ -491,14 +491,6 @@ def _process_includes(root: Node, path: str) -> None:
                 raise FlightPlanError(f"value required for param {name!r} of {inc.attrs['procedure']}",
                                       path, inc.line, "include")
 
-        def transform(node: Node) -> Node:
-            keep = _NOT_EXPRESSIONS.get(node.tag, set())
-            attrs = {k: (v if k.lower() in keep else _substitute(v, env)) for k, v in node.attrs.items()}
-            key = {"exception": "deroute", "deroute": "block"}.get(node.tag)
-            if key and key in attrs:
-                attrs[key] = reroutes.get(attrs[key], prefix + attrs[key])
-            return Node(node.tag, attrs, node.line, [transform(c) for c in node.children], node.text)
-
         for tag in ("waypoints", "blocks", "modules", "exceptions", "sectors"):
             part = proc.child(tag)
             if part is None:
@@ -506,14 +498,25 @@ def _process_includes(root: Node, path: str) -> None:
             new = [c for c in part.elements()]
             if tag == "blocks":
                 new = [Node("block", {**b.attrs, "name": prefix + b.attrs.get("name", "")}, b.line,
-                            [transform(c) for c in b.children], b.text) for b in new]
+                            [_transform(c, prefix, reroutes, env) for c in b.children], b.text) for b in new]
             elif tag == "exceptions":
-                new = [transform(e) for e in new]
+                new = [_transform(e, prefix, reroutes, env) for e in new]
             mine = root.child(tag)
             if mine is None:
                 mine = Node(tag, {}, part.line)
                 _insert(root, mine)
             mine.children.extend(new)
+
+
+def _transform(node: Node, prefix: str, reroutes: Mapping[str, str], env: Mapping[str, str]) -> Node:
+    """A procedure's stage or exception as fp_proc.ml includes it: params replaced in its expressions,
+    its deroutes prefixed (or rerouted by ``<with>``)."""
+    keep = _NOT_EXPRESSIONS.get(node.tag, set())
+    attrs = {k: (v if k.lower() in keep else _substitute(v, env)) for k, v in node.attrs.items()}
+    key = {"exception": "deroute", "deroute": "block"}.get(node.tag)
+    if key and key in attrs:
+        attrs[key] = reroutes.get(attrs[key], prefix + attrs[key])
+    return Node(node.tag, attrs, node.line, [_transform(c, prefix, reroutes, env) for c in node.children], node.text)
 
 
 def _find_procedure(here: Path, name: str) -> Path | None:
