@@ -46,8 +46,8 @@ def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, 
     ids = [d.id for d in mission.drones]
     figures: dict[int, dict[str, list]] = {}
     rows = []
-    print(f"Table 2 on the default mission, {'over the real Ivy bus at x' + format(speed, 'g') if bus else 'in-process'}",
-          file=out, flush=True)
+    where = "over the real Ivy bus at x" + format(speed, "g") if bus else "in-process"
+    print(f"Table 2 on the default mission, {where}", file=out, flush=True)
     for s in PAPER:
         scenario = load_scenario(f"scenario{s}", mission)
         figures[s] = {}

@@ -31,7 +31,8 @@ class Outcome:
     @classmethod
     def of(cls, core: Reactive, scenario: str = "", **more) -> Outcome:
         left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
-        lost = {d.id: d.finished for d in core.drones.values() if d.status == DroneStatus.LOST and d.finished is not None}
+        lost = {d.id: d.finished for d in core.drones.values()
+                if d.status == DroneStatus.LOST and d.finished is not None}
         return cls(core.mode, scenario, core.mission_times(), list(core.done), left, core.finished,
                    dict(core.decisions), lost=lost, **more)
 

@@ -49,7 +49,8 @@ def test_solve_json_has_the_promised_keys(tmp_path):
     for key in ("makespan", "lower_bound", "optimal", "routes", "drone_times", "trace"):
         assert key in out
     assert out["optimal"] is True and out["lower_bound"] == pytest.approx(out["makespan"])
-    assert sorted(t for r in out["routes"].values() for t in r) == sorted(t.id for t in loads_mission(mission.read_text()).targets)
+    targets = loads_mission(mission.read_text()).targets
+    assert sorted(t for r in out["routes"].values() for t in r) == sorted(t.id for t in targets)
     assert max(out["drone_times"].values()) == pytest.approx(out["makespan"])
     assert all(len(p) == 2 for p in out["trace"]) and out["trace"][-1][1] == pytest.approx(out["makespan"])
 

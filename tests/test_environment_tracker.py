@@ -56,7 +56,8 @@ def test_take_off_is_a_command_and_ends_in_standby(tracker):
     drone = MISSION.drone(2)
     s = last_state(out)
     assert (s.phase, s.order, s.target) == (Phase.TAKING_OFF, Order.TOFF, None)
-    assert s.task_end == pytest.approx(4.0 + takeoff_path(MISSION, drone, MISSION.wind).duration(drone.airspeed, MISSION.wind))
+    takeoff = takeoff_path(MISSION, drone, MISSION.wind)
+    assert s.task_end == pytest.approx(4.0 + takeoff.duration(drone.airspeed, MISSION.wind))
     assert tracker.order(7, 2, Order.TOFF) == []  # the same order again: carried out once
     assert tracker.observe(state(2, 20.0, Stage.TAKING_OFF)) == []
     assert events(tracker.observe(state(2, 30.0, Stage.STANDBY))) == [(2, Event.FLYING, None)]

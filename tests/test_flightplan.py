@@ -21,14 +21,15 @@ def test_patrol_plan_ids_are_the_contract():
          "AF", "TD"], 1))
     assert fp.settings == ("eight_radius", "survey_grid") and fp.setting_index("survey_grid") == 1
     assert [(v.min, v.max) for v in fp.variables] == [(10, 200), (10, 500)]
-    assert (fp.lat0, fp.lon0, fp.ground_alt, fp.waypoint("HOME").x, fp.waypoint("HOME").y) == (43.539, 1.245, 175, 100, 8.5)
+    home = fp.waypoint("HOME")
+    assert (fp.lat0, fp.lon0, fp.ground_alt, home.x, home.y) == (43.539, 1.245, 175, 100, 8.5)
     assert fp.waypoint("TD").alt == 175 and fp.waypoint("AF").alt == fp.alt == 225
     # Stage numbers as the generator gives them: eight and survey_rectangle take two (init + loop).
     assert [(s.kind, s.no) for s in fp.block("Identify").stages] == [("eight", 1)]
     assert [(s.kind, s.no) for s in fp.block("Scan").stages] == [("survey_rectangle", 1)]
     assert [s.kind for s in fp.block("Drop").stages] == ["go", "go", "call", "go", "call", "deroute"]
     eight = fp.block("Identify").stages[0]
-    assert (eight.get("center"), eight.get("turn_around"), eight.get("radius")) == ("EIGHT_C", "EIGHT_T", "eight_radius")
+    assert [eight.get(key) for key in ("center", "turn_around", "radius")] == ["EIGHT_C", "EIGHT_T", "eight_radius"]
     (exc,) = fp.block("Takeoff").exceptions
     assert exc.deroute == "Standby" and exc.cond == "GetPosAlt() > WaypointAlt(WP_CLIMB)"
     # Valid strict XML, as the generator's parser needs.
@@ -52,7 +53,8 @@ def test_emav2008_competition_plan(shared):
     eight = fp.block("Figure 8 around wp 1").stages[0]
     assert (eight.kind, eight.get("center"), eight.get("turn_around")) == ("eight", "1", "2")
     survey = fp.block("Survey S1-S2").stages[0]
-    assert (survey.kind, survey.get("grid"), survey.get("wp1"), survey.get("wp2")) == ("survey_rectangle", "150", "S1", "S2")
+    assert survey.kind == "survey_rectangle"
+    assert (survey.get("grid"), survey.get("wp1"), survey.get("wp2")) == ("150", "S1", "S2")
     (exc,) = fp.exceptions
     assert (exc.cond, exc.deroute) == ("datalink_time > 60", "Standby")
     assert fp.block("Takeoff").exceptions[0].cond == "GetPosAlt() > GetAltRef()+40"

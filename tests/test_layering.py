@@ -157,7 +157,8 @@ CLEAN = {
 
 def test_the_checker_passes_a_clean_tree_and_resolves_relative_imports(tmp_path):
     graph = imports(_tree(tmp_path, CLEAN), "patrol")
-    assert {t for t, _ in graph["patrol.sim.simulator"]} == {"patrol.agents.mission", "patrol.sim.shell", "patrol.stats"}
+    assert {t for t, _ in graph["patrol.sim.simulator"]} == {"patrol.agents.mission", "patrol.sim.shell",
+                                                             "patrol.stats"}
     assert {t for t, _ in graph["patrol.agents.reactive"]} == {"patrol.agents.reactive.core"}
     assert {t for t, _ in graph["patrol.agents.deliberative.solve"]} == {"patrol.agents.mission"}
     assert {t for t, _ in graph["patrol.sim.shell"]} == {"patrol.stats"}

@@ -86,7 +86,8 @@ def test_paparazzi_wind_convention():
 
 
 BAD = [
-    ("unknown kind", ('kind = "identify"\nx = 100', 'kind = "idenfity"\nx = 100'), "targets[1] (A).kind", "unknown kind"),
+    ("unknown kind", ('kind = "identify"\nx = 100', 'kind = "idenfity"\nx = 100'), "targets[1] (A).kind",
+     "unknown kind"),
     ("duplicate target", ('id = "B"', 'id = "A"'), "targets[id=A].id", "duplicate target id"),
     ("drop but no balls", ("balls = 1", "balls = 0"), "targets", "no drone carries a ball"),
     ("scan but no camera", ("camera = true", "camera = false"), "targets", "no drone has a camera"),
@@ -97,10 +98,12 @@ BAD = [
     ("missing position", ("x = -100\ny = 50", ""), "targets[2] (B)", "needs a position"),
     ("unknown field", ("balls = 1", "balls = 1\nairsped = 3"), "drones[1].airsped", "unknown field"),
     ("string for a number", ("airspeed = 14.0", 'airspeed = "fast"'), "drones[1].airspeed", "must be a number"),
-    ("corners inverted", ("ne = { x = 100, y = 80 }", "ne = { x = -10, y = 80 }"), "targets[3] (C).ne", "north and east"),
+    ("corners inverted", ("ne = { x = 100, y = 80 }", "ne = { x = -10, y = 80 }"), "targets[3] (C).ne",
+     "north and east"),
     ("bad ac_id", ("id = 1", "id = 300"), "drones[1].id", "ac_id"),
     ("bad target id", ('id = "A"', 'id = "A B"'), "targets[1] (A B).id", "letters"),
-    ("both xy and latlon", ("x = 100\ny = 200", "x = 100\ny = 200\nlat = 43.5\nlon = 1.2"), "targets[1] (A)", "not both"),
+    ("both xy and latlon", ("x = 100\ny = 200", "x = 100\ny = 200\nlat = 43.5\nlon = 1.2"), "targets[1] (A)",
+     "not both"),
     ("no drones", ("[[drones]]", "[[nodrones]]"), "nodrones", "unknown field"),
 ]
 

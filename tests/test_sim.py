@@ -184,7 +184,8 @@ def test_scenario_failures_crashes_link_losses_and_wind(mission, plan_path):
         _order(sim, mission, "EIGHT", 1, "T7")
     assert [(r.ac_id, r.target, r.kind, r.result) for r in results] == [
         ("1", "T7", "identify", "FAIL"), ("1", "T7", "identify", "FAIL"), ("1", "T7", "identify", "SUCCESS")]
-    assert all(r.time == pytest.approx(t, abs=1e-3) for r, t in zip(results, [j[0] for j in sim.journal if j[2] == "result"]))
+    result_times = [j[0] for j in sim.journal if j[2] == "result"]
+    assert all(r.time == pytest.approx(t, abs=1e-3) for r, t in zip(results, result_times))
     assert sim.aircraft["1"].crashed  # right after its 3rd task
 
 

@@ -139,7 +139,8 @@ def test_an_external_agent_sees_commands_and_watches_the_aircraft_fly(sim_proces
                      "test_agent DL_SETTING 1 0 abc"]:
             agent.send(line)
         before = agent.until(_msg(P.FLIGHT_PARAM, 1))
-        after = agent.until(lambda line: (m := _msg(P.FLIGHT_PARAM, 1)(line)) and m.unix_time >= before.unix_time + 5 and m)
+        after = agent.until(lambda line: (m := _msg(P.FLIGHT_PARAM, 1)(line))
+                            and m.unix_time >= before.unix_time + 5 and m)
         assert after.speed > 10 and after.agl > 40
         nav = agent.until(_msg(P.NAV_STATUS, 1))
         assert nav.cur_block == plan.block_id("Identify")

@@ -372,7 +372,8 @@ def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
             raise FlightPlanError(f"block {name!r} defined twice", path, b.line, "block")
         block_id = int(_number(b, "no", path)) if all(numbered) else i
         if block_id != i:
-            raise FlightPlanError(f"block {name!r} has no={block_id} but is number {i} in the file", path, b.line, "block")
+            raise FlightPlanError(f"block {name!r} has no={block_id} but is number {i} in the file",
+                                  path, b.line, "block")
         counter = [-1]
         stages, exceptions = [], []
         for s in b.elements():

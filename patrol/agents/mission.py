@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from functools import cached_property
 from collections.abc import Iterable
 
@@ -102,7 +102,7 @@ class Wind:
         return math.degrees(math.atan2(-self.east, -self.north)) % 360.0, self.speed
 
 
-class Kind(str, Enum):
+class Kind(StrEnum):
     """What a target asks for."""
 
     IDENTIFY = "identify"

@@ -104,8 +104,8 @@ def bench_sim_lag(n: int = 20, speed: float = 20.0, seconds: float = 30.0, out: 
     figures: dict = {"aircraft": n, "speed": speed, "wall_seconds": seconds, "bus": bus}
     with tempfile.TemporaryDirectory(prefix="patrol-sim-lag-") as tmp:
         sim = Simulator(mission, None, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
-        listener = subprocess.Popen([sys.executable, "-m", "patrol.bench.simlag", bus, str(n), str(seconds + 5), str(speed)],
-                                    stdout=subprocess.PIPE, text=True)
+        listener = subprocess.Popen([sys.executable, "-m", "patrol.bench.simlag", bus, str(n), str(seconds + 5),
+                                     str(speed)], stdout=subprocess.PIPE, text=True)
         try:
             if len(cores) > 1:
                 os.sched_setaffinity(listener.pid, set(cores[1:]))

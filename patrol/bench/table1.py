@@ -70,10 +70,12 @@ def table1(names, seeds, lns_budget: float, jobs: int = 2, out=sys.stdout) -> di
                              "first_max": first, "optimum": [r.makespan for r in ex],
                              "paper": dict(zip(("OT", "ER", "LT", "L/C"), paper)) if paper else None}
             row = [name, _fmt(ot), _fmt(statistics.mean(er)), _fmt(max(er)), _fmt(lt), f"{lc:.1f}%", _fmt(first)]
-            row += [_fmt(paper[0]), _fmt(paper[1]), _fmt(paper[2]), f"{paper[3]:g}%"] if paper else ["(beyond the paper)", "", "", ""]
+            row += ([_fmt(paper[0]), _fmt(paper[1]), _fmt(paper[2]), f"{paper[3]:g}%"] if paper
+                    else ["(beyond the paper)", "", "", ""])
             rows.append(row)
             print(f"  {name}: ER {_fmt(max(er))} max, L/C {lc:.1f}%", file=sys.stderr, flush=True)
-    headers = ("instance", "OT", "ER", "ER max", "LT", "L/C", "1st plan", "paper OT", "paper ER", "paper LT", "paper L/C")
+    headers = ("instance", "OT", "ER", "ER max", "LT", "L/C", "1st plan",
+               "paper OT", "paper ER", "paper LT", "paper L/C")
     print(table(headers, rows, "lrrrrrrrrrr"), file=out)
     print("\n" + LEGEND, file=out, flush=True)
     return figures

@@ -326,12 +326,12 @@ class Aircraft:
         m.climb = self._number(cs, "climb", 0.0)
         return m
 
-    def _attitude(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def attitude_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """Wings at the stage's roll, no path."""
         return self._vertical(cs, Motion(None, roll=math.radians(self._number(cs, "roll", 0.0)),
                                          horizontal="ATTITUDE"), self.air.alt)
 
-    def _go(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def go_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """A route from ``from`` to ``wp`` (reached by a leg unless already on it), or a leg to ``wp``
         arriving on the next stage's route."""
         s, drone, wind = cs.stage, self.drone, self.wind
@@ -361,7 +361,7 @@ class Aircraft:
         m.inputs = frozenset(inputs)
         return m
 
-    def _circle(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def circle_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``circle`` (and ``home``, round HOME): onto the circle, then round it, never tighter than
         the aircraft can turn."""
         s = cs.stage
@@ -378,7 +378,7 @@ class Aircraft:
         return self._vertical(cs, Motion(Follower(lead, (arc,), repeat=True), horizontal="CIRCLE", target=center,
                                          inputs=frozenset(inputs)), self.waypoints[self.wp_ids[name]][2])
 
-    def _eight(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def eight_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """The leg to the crossing point on the figure's entry course, then eights (the first is the task)."""
         s, drone, wind = cs.stage, self.drone, self.wind
         radius_min = drone.turn_radius(wind)
@@ -401,7 +401,7 @@ class Aircraft:
                                          geometry=(center,), target=center, inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["center"]]][2])
 
-    def _survey(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def survey_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``survey_rectangle``: the leg to the first sweep, then the lawnmower, again and again (the
         first whole survey is the task)."""
         s, drone, wind = cs.stage, self.drone, self.wind
@@ -507,7 +507,8 @@ class Aircraft:
         if m.vmode == "glide" and m.glide is not None:
             route, a0, a1 = m.glide
             if m.follower.finished or m.follower.segment is route:
-                along = 1.0 if m.follower.finished else max(0.0, min(1.0, m.follower.tracker.progress / max(route.length, 1e-9)))
+                along = (1.0 if m.follower.finished
+                         else max(0.0, min(1.0, m.follower.tracker.progress / max(route.length, 1e-9))))
                 air.alt = a0 + (a1 - a0) * along
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))
@@ -561,7 +562,8 @@ class Aircraft:
 
 
 MOTIONS: dict[str, Callable[[Aircraft, CompiledStage, Point, float | None], Motion]] = {
-    "attitude": Aircraft._attitude, "go": Aircraft._go, "circle": Aircraft._circle, "home": Aircraft._circle,
-    "eight": Aircraft._eight, "survey_rectangle": Aircraft._survey,
+    "attitude": Aircraft.attitude_motion, "go": Aircraft.go_motion,
+    "circle": Aircraft.circle_motion, "home": Aircraft.circle_motion,
+    "eight": Aircraft.eight_motion, "survey_rectangle": Aircraft.survey_motion,
 }
 """The motion stages simulated, each kind with its builder (the stage, where the aircraft is, its course)."""

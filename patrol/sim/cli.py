@@ -24,7 +24,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--mission", help="mission file (TOML); default: the embedded default mission")
     p.add_argument("--scenario", help="scenario file or name (scenario0 ... scenario5); default: nominal")
     p.add_argument("--speed", type=speed, default=1.0, help="times real time (default 1)")
-    p.add_argument("-b", "--bus", type=bus, default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("-b", "--bus", type=bus, default=None,
+                   help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--flight-plan", help="fly this flight plan as it is (default: the patrol's plan placed on the "
                                          "mission's field)")
     p.add_argument("--duration", type=seconds, help="stop after this many simulated seconds")
@@ -33,7 +34,8 @@ def add_parsers(sub) -> None:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
-    p.add_argument("-b", "--bus", type=bus, default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("-b", "--bus", type=bus, default=None,
+                   help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--filter", help="only lines matching this regular expression (searched anywhere in the line)")
     p.add_argument("--count", type=int, help="stop after this many lines")
     p.add_argument("--duration", type=seconds, help="stop after this many seconds")
@@ -85,7 +87,8 @@ def cmd_sim(args) -> int:
     scenario = _scenario(args.scenario, mission)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
         try:
-            path = Path(args.flight_plan) if args.flight_plan else write_flight_plan(mission, Path(tmp) / "flight_plan.xml")
+            path = (Path(args.flight_plan) if args.flight_plan
+                    else write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
             sim = Simulator(mission, scenario, path)
         except FlightPlanError as e:
             raise UsageError(f"bad flight plan: {e}") from None

@@ -336,9 +336,11 @@ class Simulator:
         horizontal = m.horizontal if m else "ATTITUDE"
         if m is not None and m.follower is not None and m.follower.segment is not None:
             horizontal = "CIRCLE" if isinstance(m.follower.segment, Arc) else "ROUTE"
-        gaz = {"alt": "ALT", "climb": "CLIMB", "glide": "CLIMB", "throttle": "THROTTLE"}.get(m.vmode if m else "", "ALT")
+        gaz = {"alt": "ALT", "climb": "CLIMB", "glide": "CLIMB",
+               "throttle": "THROTTLE"}.get(m.vmode if m else "", "ALT")
         return [
-            P.FLIGHT_PARAM.format(k, -math.degrees(air.bank), math.degrees(math.atan2(air.climb, max(air.airspeed, 1.0))),
+            P.FLIGHT_PARAM.format(k, -math.degrees(air.bank),
+                                  math.degrees(math.atan2(air.climb, max(air.airspeed, 1.0))),
                                   _deg_north(air.heading), lat, lon, speed, _deg_north(course), air.alt, air.climb,
                                   air.alt - self.plan.ground_alt, unix, itow, air.airspeed),
             P.NAV_STATUS.format(k, a.block, stage_no, t - a.block_start, t - a.stage_start, tlat, tlon, air.climb,

@@ -36,8 +36,9 @@ class Deliberative(AgentCore):
         drones = []
         try:
             for d in decode_drones(req.drones):
-                drones.append(DroneState(d["id"], Point(d["x"], d["y"]), balls=d["balls"], endurance=max(0.0, d["endurance"]),
-                                         ready_in=max(0.0, d["ready_in"]), airborne=d["airborne"], course=d["course"]))
+                drones.append(DroneState(d["id"], Point(d["x"], d["y"]), balls=d["balls"],
+                                         endurance=max(0.0, d["endurance"]), ready_in=max(0.0, d["ready_in"]),
+                                         airborne=d["airborne"], course=d["course"]))
             problem = Problem(self.mission, tuple(drones), tuple(decode_list(req.pending)),
                               Wind(req.wind_east, req.wind_north))
         except MissionError as e:

@@ -61,7 +61,7 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
         internal = sum(table.arc[k, a, b] for c in chains for a, b in zip(c[:-1], c[1:]))
         arcs, terms = [], []
 
-        def lit(u: int, v: int, cost: float):
+        def lit(u: int, v: int, cost: float, arcs: list = arcs, terms: list = terms) -> cp_model.IntVar:
             x = model.NewBoolVar("")
             arcs.append((u, v, x))
             if cost:
@@ -116,11 +116,11 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
         for t in free:
             if t not in route:
                 hint_arcs.add((k, index[(t, t)], index[(t, t)]))
-    for t, options in visits.items():
+    for options in visits.values():
         if not options:
             return None
         model.AddExactlyOne(options)
-    for k, (nodes, succ, skip) in graphs.items():
+    for k, (_nodes, succ, _skip) in graphs.items():
         for (u, v), x in succ.items():
             model.AddHint(x, (k, u, v) in hint_arcs)
     model.Minimize((len(drones) + 1) * 10 * z + sum(costs))
@@ -132,7 +132,7 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         return None
     out = {}
-    for k, (nodes, succ, skip) in graphs.items():
+    for k, (nodes, succ, _skip) in graphs.items():
         chains = {c[0]: c for c in _chains(routes[k], freed)}
         nxt = {u: v for (u, v), x in succ.items() if u != v and solver.BooleanValue(x)}
         route, node = [], nxt.get(0, 0)

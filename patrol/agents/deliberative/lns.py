@@ -32,7 +32,11 @@ from .params import LNSParams
 from .result import Infeasible, Search
 
 
-def lns(search: Search, seed: int = 0, params: LNSParams = LNSParams()) -> dict[str, int]:
+DEFAULT_PARAMS = LNSParams()
+"""The search's numbers unless told otherwise (frozen, so one shared default is safe)."""
+
+
+def lns(search: Search, seed: int = 0, params: LNSParams = DEFAULT_PARAMS) -> dict[str, int]:
     """Improve the incumbent until the search stops; returns statistics of the search."""
     table = search.table
     n, m = table.n_targets, table.n_drones

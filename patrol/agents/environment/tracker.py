@@ -273,7 +273,8 @@ class Tracker:
                 out += self._lost(ac, f"no telemetry for {self.clock - ac.seen:.0f} s")
                 continue
             if ac.phase is Phase.TASK and self.clock > ac.task_end + self.outcome_grace:
-                log.warning("aircraft %s: no outcome for %s from the payload agent; counted as failed", ac.id, ac.target)
+                log.warning("aircraft %s: no outcome for %s from the payload agent; counted as failed",
+                            ac.id, ac.target)
                 out += self._task_over(ac, Event.FAIL)
             if self.clock - ac.state_sent >= self.state_period:
                 out.append(self._report(ac))

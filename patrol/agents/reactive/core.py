@@ -275,7 +275,8 @@ class Reactive(AgentCore):
         self.pending.discard(target)
         here, course = self._end_of_task(drone, now)
         t = self.mission.target(target)
-        drone.task_end = now + finish_time(self.mission.drone(drone.id), self.wind, here, course, task_path(t, self.wind))
+        drone.task_end = now + finish_time(self.mission.drone(drone.id), self.wind, here, course,
+                                           task_path(t, self.wind))
         drone.target = target
         return [self._order(drone, ORDER_OF_KIND[t.kind], target, now)]
 

@@ -5,8 +5,9 @@ before any of that is sent: an agent stopped in between has acted on nothing, an
 again (the environment repeats events until an order answers them, states come every second).
 The agent's logic is deterministic, so a reactive agent restarted mid-mission replays what it took
 in and is exactly where it was: the same pendings, the same targets under way, no target lost and
-none done twice. Lines it had decided but not yet sent when it stopped are sent on resume. The moments the agent settled (took in a burst of lines and asked for a plan) are
-inputs too: each is written as a ``SETTLE`` line.
+none done twice. Lines it had decided but not yet sent when it stopped are sent on resume. The
+moments the agent settled (took in a burst of lines and asked for a plan) are inputs too: each is
+written as a ``SETTLE`` line.
 """
 
 from __future__ import annotations

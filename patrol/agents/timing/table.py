@@ -134,11 +134,13 @@ def task_ends(problem: Problem) -> TaskEnds:
     targets = [mission.target(t) for t in problem.pending]
     paths = [task_path(t, wind) for t in targets]
     n, m = len(targets), len(problem.drones)
-    ex = np.array([p.entry.x for p in paths]); ey = np.array([p.entry.y for p in paths])
+    ex = np.array([p.entry.x for p in paths])
+    ey = np.array([p.entry.y for p in paths])
     eh = np.array([dubins_course(p.entry_course) for p in paths])
-    xx = np.array([p.exit.x for p in paths]); xy = np.array([p.exit.y for p in paths])
+    xx = np.array([p.exit.x for p in paths])
+    xy = np.array([p.exit.y for p in paths])
     xh = np.array([dubins_course(p.exit_course) for p in paths])
-    start = np.empty((m, n)); land = np.empty((m, n)); empty = np.empty(m); durations = np.empty((m, n))
+    start, land, empty, durations = np.empty((m, n)), np.empty((m, n)), np.empty(m), np.empty((m, n))
     allowed = np.zeros((m, n), bool)
     is_drop = np.array([t.kind is Kind.DROP for t in targets], bool)
     needs_camera = np.array([t.kind.needs_camera for t in targets], bool)
