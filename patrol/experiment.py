@@ -16,7 +16,7 @@ from .agents.mission import Mission
 from .agents.missionfile import default_mission
 
 # The paper's per-drone mission times (s); None for the drone that crashed.
-PAPER = {
+PAPER: dict[int, dict[str, list[int | None]]] = {
     0: {"reactive": [431, 416, 747], "offline": [461, 487, 487], "online": [461, 487, 487]},
     1: {"reactive": [452, 621, 589], "offline": [377, 554, 600], "online": [592, 567, 566]},
     2: {"reactive": [602, 1216, 772], "offline": [940, 796, 722], "online": [907, 718, 903]},
@@ -108,7 +108,7 @@ def verdicts(figures: dict, best: Result) -> list[str]:
     lines = []
     for s, modes in figures.items():
         on, off, re_ = (_makespan(modes[m]) for m in ("online", "offline", "reactive"))
-        if None in (on, off, re_):
+        if on is None or off is None or re_ is None:
             lines.append(f"scenario {s}: a mode left no drone landed")
             continue
         if s <= 4:

@@ -391,13 +391,14 @@ def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
     for exc in plan_exceptions + tuple(e for b in blocks for e in b.exceptions):
         if exc.deroute not in block_names:
             raise FlightPlanError(f"deroute to unknown block {exc.deroute!r}", path, exc.line, "exception")
-    for b in blocks:
-        for s in _walk(b.stages):
-            if s.kind == "deroute" and s.attrs["block"] not in block_names:
-                raise FlightPlanError(f"deroute to unknown block {s.attrs['block']!r}", path, s.line, "deroute")
-            for key in _WAYPOINT_ATTRS.get(s.kind, ()):
-                if key in s.attrs and s.attrs[key] not in names:
-                    raise FlightPlanError(f"{key}={s.attrs[key]!r} is not a waypoint of the plan", path, s.line, s.kind)
+    for block in blocks:
+        for st in _walk(block.stages):
+            if st.kind == "deroute" and st.attrs["block"] not in block_names:
+                raise FlightPlanError(f"deroute to unknown block {st.attrs['block']!r}", path, st.line, "deroute")
+            for key in _WAYPOINT_ATTRS.get(st.kind, ()):
+                if key in st.attrs and st.attrs[key] not in names:
+                    raise FlightPlanError(f"{key}={st.attrs[key]!r} is not a waypoint of the plan", path, st.line,
+                                          st.kind)
     return FlightPlan(name=root.attrs.get("name", ""), waypoints=waypoints, blocks=tuple(blocks),
                       exceptions=plan_exceptions, variables=variables, path=path, **numbers)
 

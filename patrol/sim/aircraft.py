@@ -30,7 +30,7 @@ import numpy as np
 
 from ..agents.flightplan import HOME, FlightPlan, Stage
 from ..agents.mission import Drone, Point, Wind
-from ..agents.timing import Eight, Line, Survey, dubins, leg_path
+from ..agents.timing import Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr
 from .flight import Airframe, Follower, circle_arc, wrap
 
@@ -315,7 +315,7 @@ class Aircraft:
 
     def _vertical(self, cs: CompiledStage, m: Motion, wp_alt: float) -> Motion:
         """The stage's vertical mode on ``m``: its alt, else its height above ground, else ``wp_alt``."""
-        m.vmode = cs.stage.get("vmode", "alt")
+        m.vmode = cs.stage.attrs.get("vmode", "alt")
         if "alt" in cs.exprs:
             m.alt = self._number(cs, "alt", wp_alt)
         elif "height" in cs.exprs:
@@ -345,7 +345,7 @@ class Aircraft:
             c = math.atan2(target.y - start.y, target.x - start.x)
             near = math.dist((here.x, here.y), (start.x, start.y)) < ON_ROUTE
             if near and (course is None or abs(wrap(course - c)) < 0.35):
-                lead = (route,)
+                lead: tuple[Segment, ...] = (route,)
             else:
                 lead = leg_path(drone, wind, here, course, start, c) + (route,)
             m = self._vertical(cs, Motion(Follower(lead), horizontal="ROUTE", target=target), self.waypoints[wp][2])
@@ -456,7 +456,7 @@ class Aircraft:
         no = self.plan.blocks[self.block][self.stage].stage.no
         if what == "entry":
             self.events.append(Event(t, "entry", (self.block, no)))
-        elif what == "lap" and m is not None and m.task and m.follower.laps == 1:
+        elif what == "lap" and m is not None and m.task and m.follower is not None and m.follower.laps == 1:
             self.events.append(Event(t, "task", (m.task, *m.geometry)))
 
     # -- flight -----------------------------------------------------------------------------------
@@ -505,10 +505,12 @@ class Aircraft:
                         self.events.append(Event(ended_at, "task", ("drop", self.drop_target)))
                         self.drop_target = None
         if m.vmode == "glide" and m.glide is not None:
+            assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
             route, a0, a1 = m.glide
+            tracker = m.follower.tracker  # not None while the follower is on the route
             if m.follower.finished or m.follower.segment is route:
-                along = (1.0 if m.follower.finished
-                         else max(0.0, min(1.0, m.follower.tracker.progress / max(route.length, 1e-9))))
+                along = (1.0 if m.follower.finished or tracker is None
+                         else max(0.0, min(1.0, tracker.progress / max(route.length, 1e-9))))
                 air.alt = a0 + (a1 - a0) * along
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))

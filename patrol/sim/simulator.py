@@ -34,7 +34,7 @@ from ..agents.mission import Kind, Mission, Point, Wind
 from ..agents.protocol import BadMessage
 from ..agents.timing import Arc
 from .aircraft import Aircraft, CompiledPlan, Event
-from .scenario import Scenario
+from .scenario import Scenario, Trigger, WindChange
 
 log = logging.getLogger("patrol.sim")
 
@@ -92,7 +92,8 @@ class Simulator:
             str(d.id): _Ac(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt))
             for d in mission.drones}
         self._failures = {f.target: f.times for f in self.scenario.failures}
-        timed = [(c.at, "crash", c) for c in self.scenario.crashes if c.at is not None]
+        timed: list[tuple[float, str, Trigger | WindChange]] = [
+            (c.at, "crash", c) for c in self.scenario.crashes if c.at is not None]
         timed += [(c.at, "link_loss", c) for c in self.scenario.link_losses if c.at is not None]
         timed += [(w.at, "wind", w) for w in self.scenario.winds]
         self._timed = sorted(timed, key=lambda e: e[0])
@@ -216,7 +217,7 @@ class Simulator:
         t = self.now
         while self._timed and self._timed[0][0] <= t + 1e-9:
             _, kind, what = self._timed.pop(0)
-            if kind == "wind":
+            if isinstance(what, WindChange):
                 self._set_wind(what.wind, t)
             else:
                 self._befall(self.aircraft[str(what.drone)], kind, what, t, out)
@@ -288,9 +289,9 @@ class Simulator:
         for c in self.scenario.crashes:
             if c.drone == d and c.after_tasks == ac.tasks:
                 self._befall(ac, "crash", c, e.time, out)
-        for c in self.scenario.link_losses:
-            if c.drone == d and c.after_tasks == ac.tasks:
-                self._befall(ac, "link_loss", c, e.time, out)
+        for loss in self.scenario.link_losses:
+            if loss.drone == d and loss.after_tasks == ac.tasks:
+                self._befall(ac, "link_loss", loss, e.time, out)
 
     def _match(self, kind: str, geometry: tuple) -> str:
         """The mission target whose geometry the task's waypoints match ('-' if none)."""
@@ -300,6 +301,7 @@ class Simulator:
             if t.kind is not want:
                 continue
             if want is Kind.SCAN:
+                assert t.sw is not None and t.ne is not None  # a scan has both corners (Target checks)
                 sw, ne = geometry
                 d = max(math.dist((sw.x, sw.y), (t.sw.x, t.sw.y)), math.dist((ne.x, ne.y), (t.ne.x, t.ne.y)))
             else:

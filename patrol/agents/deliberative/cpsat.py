@@ -2,7 +2,7 @@
 
 The routes' targets that are not freed stay as fixed chains (the paper keeps route, prev and next of
 the tasks it does not free); CP-SAT places the freed targets and re-orders the chains, one circuit
-per drone (``AddCircuit``), a makespan variable, the incumbent as hint.
+per drone (``add_circuit``), a makespan variable, the incumbent as hint.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ def relatedness(table: TimeTable) -> np.ndarray:
 
 def _chains(route: list[int], freed: set[int]) -> list[list[int]]:
     """The route's runs of kept targets."""
-    out, run = [], []
+    out: list[list[int]] = []
+    run: list[int] = []
     for t in route:
         if t in freed:
             if run:
@@ -52,17 +53,18 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
     visits: dict[int, list] = {t: [] for t in freed}
     costs, graphs = [], {}
     horizon = int(math.ceil(float(table.endurance[drones].max()) * SCALE)) + 1
-    z = model.NewIntVar(int(math.floor(floor * SCALE)), horizon, "makespan")
+    z = model.new_int_var(int(math.floor(floor * SCALE)), horizon, "makespan")
     hint_arcs: set = set()
     for k in drones:
         chains = _chains(routes[k], freed)
         free = [t for t in sorted(freed) if table.allowed[k, t]]
         nodes = [(c[0], c[-1]) for c in chains] + [(t, t) for t in free]
         internal = sum(table.arc[k, a, b] for c in chains for a, b in zip(c[:-1], c[1:]))
-        arcs, terms = [], []
+        arcs: list[tuple[int, int, cp_model.IntVar]] = []
+        terms: list[tuple[int, cp_model.IntVar]] = []
 
         def lit(u: int, v: int, cost: float, arcs: list = arcs, terms: list = terms) -> cp_model.IntVar:
-            x = model.NewBoolVar("")
+            x = model.new_bool_var("")
             arcs.append((u, v, x))
             if cost:
                 terms.append((int(round(cost * SCALE)), x))
@@ -81,19 +83,19 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
         skip = {}
         for i, t in enumerate(free, len(chains) + 1):
             skip[t] = lit(i, i, 0.0)
-            visits[t].append(skip[t].Not())
-        model.AddCircuit(arcs)
+            visits[t].append(skip[t].negated())
+        model.add_circuit(arcs)
         if not chains:  # an idle drone: its free targets must not make a circuit of their own
             for t in free:
-                model.AddImplication(succ[(0, 0)], skip[t])
-        drops = [skip[t].Not() for t in free if table.is_drop[t]]
+                model.add_implication(succ[(0, 0)], skip[t])
+        drops = [skip[t].negated() for t in free if table.is_drop[t]]
         kept_drops = int(sum(table.is_drop[t] for c in chains for t in c))
         if drops:
-            model.Add(sum(drops) <= int(table.balls[k]) - kept_drops)
-        cost = model.NewIntVar(0, horizon, f"cost{k}")
-        model.Add(cost == int(round(internal * SCALE)) + sum(c * x for c, x in terms))
-        model.Add(cost <= int(math.floor(float(table.endurance[k]) * SCALE)))
-        model.Add(z >= cost)
+            model.add(sum(drops) <= int(table.balls[k]) - kept_drops)
+        cost = model.new_int_var(0, horizon, f"cost{k}")
+        model.add(cost == int(round(internal * SCALE)) + sum(c * x for c, x in terms))
+        model.add(cost <= int(math.floor(float(table.endurance[k]) * SCALE)))
+        model.add(z >= cost)
         costs.append(cost)
         graphs[k] = (nodes, succ, skip)
         # The incumbent, as a hint: follow the route through its chains and freed targets.
@@ -119,26 +121,26 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
     for options in visits.values():
         if not options:
             return None
-        model.AddExactlyOne(options)
+        model.add_exactly_one(options)
     for k, (_nodes, succ, _skip) in graphs.items():
         for (u, v), x in succ.items():
-            model.AddHint(x, (k, u, v) in hint_arcs)
-    model.Minimize((len(drones) + 1) * 10 * z + sum(costs))
+            model.add_hint(x, (k, u, v) in hint_arcs)
+    model.minimize((len(drones) + 1) * 10 * z + sum(costs))
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = max(0.01, time_limit)
     solver.parameters.num_workers = 1
     solver.parameters.random_seed = seed
-    status = solver.Solve(model)
+    status = solver.solve(model)
     if status not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         return None
     out = {}
     for k, (nodes, succ, _skip) in graphs.items():
-        chains = {c[0]: c for c in _chains(routes[k], freed)}
-        nxt = {u: v for (u, v), x in succ.items() if u != v and solver.BooleanValue(x)}
+        chain_at = {c[0]: c for c in _chains(routes[k], freed)}
+        nxt = {u: v for (u, v), x in succ.items() if u != v and solver.boolean_value(x)}
         route, node = [], nxt.get(0, 0)
         while node != 0:
             first, last = nodes[node - 1]
-            route.extend(chains.get(first, [first]))
+            route.extend(chain_at.get(first, [first]))
             node = nxt[node]
         out[k] = route
     return out

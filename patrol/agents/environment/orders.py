@@ -96,18 +96,22 @@ def commands(order: Order | str, ac_id: int | str, mission: Mission, wind: Wind,
         move(names.standby_wp, Point(path.exit.x + r * math.sin(course), path.exit.y - r * math.cos(course)))
         block = names.takeoff
     elif order is Order.EIGHT:
+        assert target is not None  # an order of a kind: its target was checked above
         eight = eight_of(target, wind)
         move(names.eight_center, eight.center)
         move(names.eight_turn, eight.turn_around)
         setting(names.eight_radius, target.radius or EIGHT_RADIUS)
         block = names.identify
     elif order is Order.DROP:
+        assert target is not None  # an order of a kind: its target was checked above
         drop = drop_of(target, wind)
         move(names.drop_start, drop.start)
         move(names.drop_target, drop.target)
         move(names.drop_end, drop.end)
         block = names.drop
     elif order is Order.SCAN:
+        # an order of a kind: its target was checked above; a scan has both corners (Target checks)
+        assert target is not None and target.sw is not None and target.ne is not None
         move(names.survey_sw, target.sw)
         move(names.survey_ne, target.ne)
         setting(names.survey_grid, target.grid or SURVEY_GRID)

@@ -174,8 +174,8 @@ class Reactive(AgentCore):
         """Per drone, take-off to landing (s); None for a lost drone or one that never flew."""
         out: dict[int, float | None] = {}
         for d in self.drones.values():
-            ok = d.status is DroneStatus.LANDED and d.started is not None and d.finished is not None
-            out[d.id] = d.finished - d.started if ok else None
+            ok = d.status is DroneStatus.LANDED
+            out[d.id] = d.finished - d.started if ok and d.started is not None and d.finished is not None else None
         return out
 
     # -- messages -------------------------------------------------------------------------------
@@ -210,6 +210,7 @@ class Reactive(AgentCore):
             return [self._order(drone, Order.TOFF, None, now)]
         if action is Action.COMPLETE:
             target, drone.target = drone.target, None
+            assert target is not None  # a COMPLETE rule is of a task: _event checked the drone has one
             self.done.append(target)
             if self.mission.target(target).kind is Kind.DROP:
                 drone.balls = max(0, drone.balls - 1)
@@ -413,6 +414,7 @@ class Reactive(AgentCore):
         if target is not None:
             t = self.mission.target(target)
             if t.kind is Kind.SCAN:
+                assert t.sw is not None and t.ne is not None  # a scan has both corners (Target checks)
                 lat1, lon1 = self.frame.to_latlon(t.sw.x, t.sw.y)
                 lat2, lon2 = self.frame.to_latlon(t.ne.x, t.ne.y)
                 param = t.grid or 0.0

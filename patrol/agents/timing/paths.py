@@ -295,13 +295,13 @@ def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point
                                                     q.x, q.y, dubins_course(course1))
     segments: list[Segment] = []
     lx, ly = -math.sin(gamma), math.cos(gamma)
-    if r0 and sw0:
+    if r0 and sw0 and course0 is not None:  # a free course has no turn (r0 = 0)
         c0 = Point(p.x - r0 * math.sin(course0), p.y + r0 * math.cos(course0))
         segments.append(Arc(c0, abs(r0), math.atan2(p.y - c0.y, p.x - c0.x), sw0))
         a = Point(c0.x - r0 * lx, c0.y - r0 * ly)
     else:
         a = p
-    if r1 and sw1:
+    if r1 and sw1 and course1 is not None:
         c1 = Point(q.x - r1 * math.sin(course1), q.y + r1 * math.cos(course1))
         b = Point(c1.x - r1 * lx, c1.y - r1 * ly)
     else:
