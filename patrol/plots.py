@@ -58,6 +58,7 @@ def mission_map(mission: Mission, planned: dict, flown: dict, path: Path, title:
     for t in mission.targets:
         c = t.center
         if t.kind is Kind.SCAN:
+            assert t.sw is not None and t.ne is not None  # a scan has both corners (Target checks)
             ax.add_patch(Rectangle((t.sw.x, t.sw.y), t.ne.x - t.sw.x, t.ne.y - t.sw.y, fill=False,
                                    edgecolor="0.3", linewidth=1.2, linestyle=":"))
         marker = {"identify": "o", "drop": "v", "scan": "s"}[t.kind.value]
@@ -94,6 +95,7 @@ def mission_map(mission: Mission, planned: dict, flown: dict, path: Path, title:
 def gantt(rows: dict[int, list[Bar]], path: Path, title: str = "", lost: dict[int, float] | None = None) -> None:
     """One row per drone, a bar per task; a failed task hatched, the task a lost drone was cut in crossed,
     and where it was lost (``lost``: drone -> mission time) marked."""
+    from matplotlib.artist import Artist
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -121,8 +123,8 @@ def gantt(rows: dict[int, list[Bar]], path: Path, title: str = "", lost: dict[in
     ax.set_xlim(left=0)
     ax.set_xlabel("mission time (s)")
     ax.grid(True, axis="x", alpha=0.3)
-    handles = [Patch(color=c, label=k) for k, c in KIND_COLOURS.items()] + [
-        Patch(facecolor="w", edgecolor="k", hatch="//", label="failed")]
+    handles: list[Artist] = [Patch(color=c, label=k) for k, c in KIND_COLOURS.items()]
+    handles.append(Patch(facecolor="w", edgecolor="k", hatch="//", label="failed"))
     if lost:
         handles += [Patch(facecolor="w", edgecolor=LOST_COLOUR, hatch="xx", label="cut (drone lost)"),
                     Line2D([], [], marker="X", color=LOST_COLOUR, markeredgecolor="k", linestyle="none",

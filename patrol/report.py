@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,7 +98,7 @@ def make_report(run_dir: Path) -> Report:
     return Report(outcome, map_png, gantt_png)
 
 
-def task_bars(rows: list[tuple], drones: list[int]) -> dict[int, list[Bar]]:
+def task_bars(rows: Sequence[Sequence], drones: list[int]) -> dict[int, list[Bar]]:
     """Each drone's tasks, from the journal's ``rows``: a bar from each order to the next event of its drone."""
     bars: dict[int, list[Bar]] = {d: [] for d in drones}
     open_bar: dict[int, tuple[float, str, str]] = {}

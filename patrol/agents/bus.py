@@ -41,6 +41,8 @@ def _no_delay(agent) -> None:
     small message back until the previous one is acknowledged (up to 40 ms with delayed ACKs)."""
     sock = getattr(agent, "socket", None)
     try:
+        if sock is None:
+            raise AttributeError("the agent has no socket")
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     except (AttributeError, OSError) as e:
         log.debug("no TCP_NODELAY for %s: %s", getattr(agent, "agent_name", agent), e)

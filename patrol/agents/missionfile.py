@@ -175,7 +175,8 @@ def _target(r: Reader, frame: LocalFrame | None) -> Target | None:
         r.complete &= position is not None
     values = dict(radius=r.real("radius", None), grid=r.real("grid", None), duration=r.real("duration", None))
     # The file has no "position" field: a target's position is its own x/y or lat/lon.
-    return r.build(lambda: Target(id=tid, kind=kind, position=position, **corners, **values),
+    return r.build(lambda: Target(id=tid, kind=kind, position=position, sw=corners.get("sw"),
+                                  ne=corners.get("ne"), **values),
                    rename={"position": ""})
 
 
@@ -212,7 +213,8 @@ def mission_from_dict(data: dict, source: str = "") -> Mission:
     # Built even when a part was bad, to report what can be seen across drones and targets
     # (duplicates, payload, wind) with the rest.
     mission = top.build(lambda: Mission(
-        lat0=lat0, lon0=lon0, home=home, drones=tuple(d for d in drones if d is not None),
+        # home None means a problem is already listed: this mission is built only to report the others
+        lat0=lat0, lon0=lon0, home=home, drones=tuple(d for d in drones if d is not None),  # type: ignore[arg-type]
         targets=tuple(t for t in targets if t is not None), wind=wind,
         ground_alt=ground_alt, height=height, name=name or source))
     if problems or mission is None:

@@ -14,7 +14,7 @@ import re
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 from .mission import Kind
 from .vocabulary import Event, Order, Phase, Verdict
@@ -184,7 +184,8 @@ class Definition:
 
     def pattern(self, sender: str | None = None) -> str:
         """The anchored Ivy subscription for this message (from ``sender``, else the defined one or any)."""
-        who = re.escape(sender or self.sender) if (sender or self.sender) else r"\S+"
+        who = sender or self.sender
+        who = re.escape(who) if who else r"\S+"
         return rf"^{who} +{self.name}( .*|$)"
 
 
@@ -319,7 +320,7 @@ def decode_list(text: str) -> list[str]:
     return [] if text == "-" else [t for t in text.split(",") if t]
 
 
-def encode_routes(routes: dict[int, Iterable[str]]) -> str:
+def encode_routes(routes: Mapping[int, Iterable[str]]) -> str:
     return ";".join(f"{d}:{','.join(r)}" for d, r in routes.items()) or "-"
 
 
@@ -359,6 +360,7 @@ def decode_drones(text: str) -> list[dict]:
         fields = part.split(":")
         if len(fields) != 8:
             raise BadMessage(f"drone state {part!r} needs 8 fields id:x:y:course:ready_in:balls:endurance:airborne")
+        values: dict[str, Any]
         try:
             values = dict(id=int(fields[0]), x=float(fields[1]), y=float(fields[2]),
                           course=None if fields[3] == "-" else float(fields[3]), ready_in=float(fields[4]),

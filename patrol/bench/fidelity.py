@@ -102,8 +102,8 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
             sim.handle(line)
 
     sim.advance(0.0)
-    for dr in drones.values():
-        order(dr)
+    for drone in drones.values():
+        order(drone)
     seen = 0
     while sim.now < limit and not all(dr.done for dr in drones.values()):
         sim.advance(sim.now + sim.dt)

@@ -62,7 +62,8 @@ def _is_prime(n: int) -> bool:
 @lru_cache(maxsize=1)
 def _primes() -> tuple[int, ...]:
     """Primes below 2^31, so that a product of two residues fits in int64."""
-    out, n = [], 2**31 - 1
+    out: list[int] = []
+    n = 2**31 - 1
     while len(out) < 64:
         if _is_prime(n):
             out.append(n)
@@ -389,7 +390,7 @@ def _same(f: np.ndarray, g: np.ndarray) -> bool:
 
 
 def _offer(search: Search, table: TimeTable, fam: _Families, c: float, masks: list[int] | None = None) -> None:
-    routes = []
+    routes: list[list[int]] = []
     for k, mask in enumerate(masks if masks is not None else fam.partition(c)):
         idx = [j for j in range(table.n_targets) if mask >> j & 1]
         if not idx:

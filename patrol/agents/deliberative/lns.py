@@ -73,6 +73,7 @@ def lns(search: Search, seed: int = 0, params: LNSParams = DEFAULT_PARAMS) -> di
             cpsat_steps += 1
             if _intensify(search, best, related, rng, params):
                 cpsat_wins += 1
+                assert search.routes is not None  # the greedy plan was offered first
                 best = Plans(table, nodes, search.routes, params)
                 current = best.copy()
             next_cpsat = search.elapsed + params.cpsat_every

@@ -406,7 +406,7 @@ MOVES: tuple[Move, ...] = (or_opt, relocate, swap, exchange_tails)
 def _strings(size: int, longest: int, lengths: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """First and last places (1-based, as in the route's node sequence) of every string of
     ``lengths`` targets, ``longest`` at most, in a route of ``size`` targets."""
-    lengths = [length for length in lengths if length <= min(size, longest)]
+    lengths = tuple(length for length in lengths if length <= min(size, longest))
     if not lengths:
         return np.zeros(0, int), np.zeros(0, int)
     s = np.concatenate([np.arange(1, size - length + 2) for length in lengths])

@@ -109,7 +109,7 @@ class Search:
         if improved:
             self.trace.append((self.elapsed, makespan))
             if self.on_improvement is not None:
-                self.on_improvement(self.plan(), self.lower_bound)
+                self.on_improvement(Plan.from_indices(self.table, self.routes), self.lower_bound)
         return True
 
     def bound(self, value: float) -> None:
@@ -118,11 +118,12 @@ class Search:
     def plan(self) -> Plan | None:
         return None if self.routes is None else Plan.from_indices(self.table, self.routes)
 
-    def result(self, method: str, optimal: bool = False, message: str = "", **stats) -> Result:
+    def result(self, method: str, optimal: bool = False, message: str = "",
+               stats: dict[str, int] | None = None) -> Result:
         plan = self.plan()
         lb = self.lower_bound
         if plan is not None and optimal:
             lb = plan.makespan
         return Result(plan=plan, lower_bound=min(lb, plan.makespan) if plan else lb, optimal=optimal,
-                      trace=list(self.trace), method=method, runtime=self.elapsed, stats=stats,
+                      trace=list(self.trace), method=method, runtime=self.elapsed, stats=dict(stats or {}),
                       message=message)

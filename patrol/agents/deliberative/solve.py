@@ -61,7 +61,7 @@ def solve(problem: Problem | TimeTable, method: str = "auto", time_limit: float 
             optimal, message = exact(search)
             return search.result(method, optimal=optimal, message=message)
         stats = lns(search, seed=seed)
-        return search.result(method, optimal=search.best <= search.lower_bound + 1e-9, **stats)
+        return search.result(method, optimal=search.best <= search.lower_bound + 1e-9, stats=stats)
     except Infeasible as e:
         return search.result(method, message=str(e))
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..mission import Mission
@@ -56,11 +57,11 @@ class Journal:
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return row["value"] if row else None
 
-    def set_meta(self, **values: str) -> None:
+    def set_meta(self, **values: object) -> None:
         with self.db:
             self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", [(k, str(v)) for k, v in values.items()])
 
-    def write(self, direction: str, now: float, lines: list[str], then: list[str] = ()) -> None:
+    def write(self, direction: str, now: float, lines: list[str], then: Sequence[str] = ()) -> None:
         """One transaction: ``lines`` in ``direction``, then ``then`` out (a line taken in and what it
         made the agent decide)."""
         wall = time.time()
