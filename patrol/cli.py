@@ -20,7 +20,7 @@ def _out(text: str) -> None:
     sys.stdout.flush()
 
 
-def cmd_generate(args) -> int:
+def cmd_generate(args: argparse.Namespace) -> int:
     from .agents.missionfile import dumps_mission
     from .bench.instances import generate
 
@@ -37,7 +37,7 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def cmd_solve(args) -> int:
+def cmd_solve(args: argparse.Namespace) -> int:
     from .agents.deliberative import solve
     from .agents.plan import validate
     from .agents.problem import Problem
@@ -74,7 +74,7 @@ def _logging(verbose: bool) -> None:
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
 
-def cmd_environment(args) -> int:
+def cmd_environment(args: argparse.Namespace) -> int:
     from .agents.bus import default_bus
     from .agents.environment.main import serve
 
@@ -83,7 +83,7 @@ def cmd_environment(args) -> int:
     return 0
 
 
-def cmd_reactive(args) -> int:
+def cmd_reactive(args: argparse.Namespace) -> int:
     from .agents.bus import default_bus
     from .agents.reactive.journal import JournalError
     from .agents.reactive.main import serve
@@ -96,7 +96,7 @@ def cmd_reactive(args) -> int:
     return 0
 
 
-def cmd_deliberative(args) -> int:
+def cmd_deliberative(args: argparse.Namespace) -> int:
     from .agents.bus import default_bus
     from .agents.deliberative.main import serve
 
@@ -106,7 +106,7 @@ def cmd_deliberative(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
+def cmd_run(args: argparse.Namespace) -> int:
     import time as _time
 
     from .agents.bus import free_bus
@@ -133,7 +133,7 @@ def cmd_run(args) -> int:
     return 0 if result.finished else 1
 
 
-def cmd_report(args) -> int:
+def cmd_report(args: argparse.Namespace) -> int:
     from .report import ReportError, make_report
 
     try:
@@ -145,7 +145,7 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_experiment(args) -> int:
+def cmd_experiment(args: argparse.Namespace) -> int:
     from .experiment import table2
 
     figures = table2(bus=args.bus, speed=args.speed, out_png=Path(args.output),

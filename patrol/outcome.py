@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from .agents.reactive.core import Reactive
 from .agents.vocabulary import DroneStatus
@@ -29,7 +29,7 @@ class Outcome:
     """Mission time at which each lost drone was counted out of the patrol."""
 
     @classmethod
-    def of(cls, core: Reactive, scenario: str = "", **more) -> Outcome:
+    def of(cls, core: Reactive, scenario: str = "", **more: Any) -> Outcome:
         left = sorted(core.pending | {d.target for d in core.drones.values() if d.target})
         lost = {d.id: d.finished for d in core.drones.values()
                 if d.status == DroneStatus.LOST and d.finished is not None}

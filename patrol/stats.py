@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 
-def quantiles(values) -> dict:
+def quantiles(values: Iterable[float]) -> dict:
     """n, mean, p50, p90, p95, p99 and max of ``values``; ``{"n": 0}`` when there are none.
 
     pXX is the nearest rank: the smallest sample with at least XX % of the samples at or below it.

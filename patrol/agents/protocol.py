@@ -13,11 +13,14 @@ import math
 import re
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from collections.abc import Iterable, Mapping
 
 from .mission import Kind
 from .vocabulary import Event, Order, Phase, Verdict
+
+if TYPE_CHECKING:
+    from .problem import DroneState
 
 TOKEN = re.compile(r"^[^\s]+$")
 
@@ -341,7 +344,7 @@ def decode_routes(text: str) -> dict[int, tuple[str, ...]]:
     return out
 
 
-def encode_drones(drones) -> str:
+def encode_drones(drones: Iterable[DroneState]) -> str:
     """Planning states (``DroneState``) as ``id:x:y:course:ready_in:balls:endurance:airborne;...``."""
     parts = []
     for d in drones:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -11,7 +12,7 @@ from ..args import UsageError, seconds
 CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if there, else run and written"
 
 
-def add_bench_parser(sub) -> None:
+def add_bench_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
     bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib, fidelity, sim-lag, latency")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True
@@ -77,7 +78,7 @@ def _add_latency(bsub) -> None:
     p.set_defaults(func=cmd_latency)
 
 
-def cmd_latency(args) -> int:
+def cmd_latency(args: argparse.Namespace) -> int:
     from .latency import measure
 
     if not 1 <= args.drones <= 50 or args.targets < 1 or args.speed <= 0:
@@ -99,7 +100,7 @@ def _report(figures: dict, as_json: bool) -> int:
     return 0
 
 
-def cmd_table1(args) -> int:
+def cmd_table1(args: argparse.Namespace) -> int:
     from .instances import parse_name
     from .table1 import BEYOND, PAPER, table1
 
@@ -113,7 +114,7 @@ def cmd_table1(args) -> int:
     return _report(table1(names, args.seeds, args.time_limit, _jobs(args), out=out), args.json)
 
 
-def cmd_fig9(args) -> int:
+def cmd_fig9(args: argparse.Namespace) -> int:
     from .instances import parse_name
     from .table1 import fig9
 
@@ -126,7 +127,7 @@ def cmd_fig9(args) -> int:
     return 0
 
 
-def cmd_scale(args) -> int:
+def cmd_scale(args: argparse.Namespace) -> int:
     from .scale import scale_instances, versus
 
     out = sys.stderr if args.json else sys.stdout
@@ -134,7 +135,7 @@ def cmd_scale(args) -> int:
     return _report(figures, args.json)
 
 
-def cmd_mtsplib(args) -> int:
+def cmd_mtsplib(args: argparse.Namespace) -> int:
     from .runs import find_shared
     from .scale import mtsplib_instances, versus
 
@@ -154,13 +155,13 @@ def cmd_mtsplib(args) -> int:
     return _report(figures, args.json)
 
 
-def cmd_fidelity(args) -> int:
+def cmd_fidelity(args: argparse.Namespace) -> int:
     from .fidelity import bench_fidelity
 
     return _report(bench_fidelity(out=sys.stderr if args.json else sys.stdout), args.json)
 
 
-def cmd_sim_lag(args) -> int:
+def cmd_sim_lag(args: argparse.Namespace) -> int:
     from .simlag import bench_sim_lag
 
     if args.aircraft < 1 or args.aircraft > 255:

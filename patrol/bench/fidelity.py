@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 from ..agents.environment.orders import PATROL_NAMES, commands
 from ..agents.flightplan import write_flight_plan
 from ..agents.mission import Mission
+from ..agents.plan import Plan
 from ..agents.problem import DroneState
 from ..agents.timing import PhaseKind, PlannedPhase, schedule
 from ..agents.vocabulary import ORDER_OF_KIND, Order
@@ -134,7 +135,7 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
                   {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
 
 
-def plan_default(time_limit: float = 5.0):
+def plan_default(time_limit: float = 5.0) -> tuple[Mission, Plan]:
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem

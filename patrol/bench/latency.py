@@ -25,6 +25,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 from ..agents.bus import free_bus
 from ..agents.protocol import EVENT, ORDER
@@ -77,7 +78,7 @@ class Answers:
 
 
 def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str = "online",
-            seeds: tuple[int, ...] = (0, 1, 2), out=sys.stdout) -> dict:
+            seeds: tuple[int, ...] = (0, 1, 2), out: TextIO = sys.stdout) -> dict:
     from ..launch import launch
 
     samples: list[tuple[float, int, int, str, float]] = []  # ms, seed, drone, event, mission time

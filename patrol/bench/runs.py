@@ -5,6 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -65,7 +66,7 @@ def run_ortools(mission: Mission, time_limit: float) -> Run:
 
 
 @contextmanager
-def pool(jobs: int):
+def pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
     """Worker processes (spawned: OR-Tools keeps threads a fork would not carry over), all stopped on
     the way out, also when the bench is interrupted."""
     executor = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=multiprocessing.get_context("spawn"))

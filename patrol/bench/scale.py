@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Container, Iterable
 from pathlib import Path
+from typing import TextIO
+
+from ..agents.mission import Mission
 
 from .instances import generate, mtsp_mission, read_tsplib
 from .runs import Run, pool, run_ortools, run_patrol
@@ -13,7 +17,8 @@ from .runs import Run, pool, run_ortools, run_patrol
 SALESMEN = (2, 3, 5, 7)
 
 
-def versus(instances, budget: float, jobs: int = 2, out=sys.stdout, cache: Path | None = None) -> dict:
+def versus(instances: Iterable[tuple[str, Mission]], budget: float, jobs: int = 2, out: TextIO = sys.stdout,
+           cache: Path | None = None) -> dict:
     """Ours (LNS) and OR-Tools routing on each (name, mission), side by side; one core each.
 
     With ``cache`` (a JSON file), OR-Tools' makespans are read from it when there and written to it
@@ -58,11 +63,12 @@ def _below(ours, theirs) -> str:
     return "tie" if abs(ours.makespan - theirs.makespan) <= 1e-6 else "NO"
 
 
-def scale_instances(seeds) -> list:
+def scale_instances(seeds: Iterable[int]) -> list[tuple[str, Mission]]:
     return [(f"MAV{m}-{n} seed {s}", generate(f"MAV{m}-{n}", s)) for m, n in ((5, 50), (10, 100)) for s in seeds]
 
 
-def mtsplib_instances(folder: Path, salesmen=SALESMEN, only=None) -> list:
+def mtsplib_instances(folder: Path, salesmen: Iterable[int] = SALESMEN,
+                      only: Container[str] | None = None) -> list[tuple[str, Mission]]:
     files = sorted(folder.glob("*.tsp"))
     if not files:
         raise FileNotFoundError(f"no .tsp files in {folder}")

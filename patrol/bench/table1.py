@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import statistics
 import sys
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TextIO
 
 from .instances import generate
 from .runs import pool, run_patrol
@@ -44,7 +46,8 @@ def _fmt(seconds: float) -> str:
     return f"{seconds * 1000:.0f}ms"
 
 
-def table1(names, seeds, lns_budget: float, jobs: int = 2, out=sys.stdout) -> dict:
+def table1(names: Iterable[str], seeds: Iterable[int], lns_budget: float, jobs: int = 2,
+           out: TextIO = sys.stdout) -> dict:
     """Run every instance and seed; print a row per instance as it completes; return the figures."""
     from ..tables import table
 
@@ -81,7 +84,7 @@ def table1(names, seeds, lns_budget: float, jobs: int = 2, out=sys.stdout) -> di
     return figures
 
 
-def fig9(names, seed: int, budget: float, path: Path, jobs: int = 2, out=sys.stdout) -> Path:
+def fig9(names: Iterable[str], seed: int, budget: float, path: Path, jobs: int = 2, out: TextIO = sys.stdout) -> Path:
     """Makespan over time of the exact method and of the LNS on each instance, as a PNG."""
     from ..plots import convergence
 

@@ -231,7 +231,7 @@ class Aircraft:
         self.drop_target = None
         self.events.append(Event(t, "block", (block,)))
 
-    def moved(self, changed, t: float) -> None:
+    def moved(self, changed: int | str, t: float) -> None:
         """A waypoint or variable changed: rebuild the current path if it was built from it."""
         if self.motion is not None and changed in self.motion.inputs:
             self.motion = None

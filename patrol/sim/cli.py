@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import re
 import signal
@@ -17,7 +18,7 @@ from collections.abc import Iterator
 from ..args import UsageError, bus, load, seconds, speed
 
 
-def add_parsers(sub) -> None:
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
     from ..agents.bus import default_bus
 
     p = sub.add_parser("sim", help="the patrol simulator alone on an Ivy bus, standing in for Paparazzi's server")
@@ -74,7 +75,7 @@ def _stopped_by_signals() -> Iterator[threading.Event]:
             signal.signal(sig, handler)
 
 
-def cmd_sim(args) -> int:
+def cmd_sim(args: argparse.Namespace) -> int:
     import logging
 
     from ..agents.flightplan import FlightPlanError, write_flight_plan
@@ -111,7 +112,7 @@ def cmd_sim(args) -> int:
     return 0
 
 
-def cmd_bus_monitor(args) -> int:
+def cmd_bus_monitor(args: argparse.Namespace) -> int:
     from ..agents.bus import IvyBus
 
     bus = _bus(args.bus)

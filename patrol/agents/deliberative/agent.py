@@ -30,7 +30,7 @@ class Deliberative(AgentCore):
     def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0) -> None:
         self.mission, self.method, self.max_time = mission, method, max_time
 
-    def problem(self, line: str):
+    def problem(self, line: str) -> tuple[int, float, float, Problem]:
         """(version, deadline, time, problem) of a request line; BadMessage if it does not fit."""
         req = PLAN_REQUEST.parse(line)
         drones = []

@@ -22,6 +22,7 @@ optimum; above that, the plan comes from the monotone hull of ``f`` and no optim
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -129,7 +130,8 @@ def _max_zeta(a: np.ndarray, n: int) -> np.ndarray:
     return a
 
 
-def held_karp(start: np.ndarray, arc: np.ndarray, land: np.ndarray, empty: float, should_stop=None):
+def held_karp(start: np.ndarray, arc: np.ndarray, land: np.ndarray, empty: float,
+              should_stop: Callable[[], bool] | None = None) -> np.ndarray | None:
     """Best time to fly every subset of targets (start -> targets in any order -> landing).
 
     Returns an array over masks; ``None`` if ``should_stop()`` turned true on the way.

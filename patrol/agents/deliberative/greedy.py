@@ -10,6 +10,8 @@ instances. (The reactive rule is not built on it: it is :func:`patrol.agents.rea
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from ..timing import TimeTable
@@ -26,7 +28,8 @@ def insertion_costs(table: TimeTable, k: int, matrix: np.ndarray, route: list[in
     return cost + delta[pos, np.arange(len(candidates))], pos
 
 
-def insert_all(table: TimeTable, routes: list[list[int]], targets, matrices=None) -> list[list[int]] | None:
+def insert_all(table: TimeTable, routes: list[list[int]], targets: Iterable[int],
+               matrices: list[np.ndarray] | None = None) -> list[list[int]] | None:
     """Insert ``targets`` into ``routes`` (modified in place) by regret; None if one does not fit."""
     m = table.n_drones
     matrices = matrices or [table.matrix(k) for k in range(m)]

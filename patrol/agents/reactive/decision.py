@@ -7,6 +7,8 @@ when no deliberation fits, and the whole of the purely reactive mode.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from ..mission import Mission, Wind
@@ -14,7 +16,7 @@ from ..problem import DroneState, Problem
 from ..timing import task_ends
 
 
-def soonest_target(mission: Mission, wind: Wind, drone: DroneState, pending) -> str | None:
+def soonest_target(mission: Mission, wind: Wind, drone: DroneState, pending: Iterable[str]) -> str | None:
     """Among ``pending``, the target ``drone`` can finish first and still land in time."""
     pending = sorted(pending)
     if not pending:

@@ -11,6 +11,7 @@ import math
 from functools import lru_cache
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..mission import Drone, Point, Wind
 
@@ -38,7 +39,7 @@ def _gauss_lists(n: int) -> tuple[list[float], list[float]]:
 # Ground speed, and the time along a line and along an arc: arrays, then single values.
 
 
-def ground_speed(airspeed: float, wind: Wind, ux, uy):
+def ground_speed(airspeed: float, wind: Wind, ux: ArrayLike, uy: ArrayLike) -> np.ndarray:
     """Ground speed along unit direction(s) u: ``w.u + sqrt(va^2 - (w x u)^2)``; 0 where not flyable."""
     ux, uy = np.asarray(ux, float), np.asarray(uy, float)
     along = wind.east * ux + wind.north * uy
@@ -57,7 +58,7 @@ def ground_speed_one(airspeed: float, wind: Wind, ux: float, uy: float) -> float
     return gs if disc > 0.0 and gs > 0.0 else 0.0
 
 
-def line_times(airspeed: float, wind: Wind, length, course):
+def line_times(airspeed: float, wind: Wind, length: ArrayLike, course: ArrayLike) -> np.ndarray:
     """Time(s) of straight lines of ``length`` flown on ``course``."""
     gs = ground_speed(airspeed, wind, np.cos(course), np.sin(course))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -73,7 +74,7 @@ def line_time_one(airspeed: float, wind: Wind, length: float, course: float) -> 
     return length / gs if gs > 0 else math.inf
 
 
-def arc_times(airspeed: float, wind: Wind, radius, course, sweep):
+def arc_times(airspeed: float, wind: Wind, radius: ArrayLike, course: ArrayLike, sweep: ArrayLike) -> np.ndarray:
     """Time(s) along arcs of ``radius`` starting on ``course`` and turning by ``sweep`` (rad, > 0 left)."""
     nodes, weights = _gauss(QUADRATURE)
     course, sweep, radius = np.asarray(course, float), np.asarray(sweep, float), np.asarray(radius, float)
@@ -126,7 +127,8 @@ def _turn_one(angle: float) -> float:
     return 0.0 if turn > 2.0 * math.pi - TURN_SLACK else turn
 
 
-def dubins(airspeed: float, wind: Wind, radius: float, px, py, h0, qx, qy, h1):
+def dubins(airspeed: float, wind: Wind, radius: float, px: ArrayLike, py: ArrayLike, h0: ArrayLike,
+           qx: ArrayLike, qy: ArrayLike, h1: ArrayLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Shortest turn-straight-turn path from (p, course h0) to (q, course h1) and its time in wind,
     broadcasting arrays.
 

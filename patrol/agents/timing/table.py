@@ -7,6 +7,7 @@ j for drone k.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +57,7 @@ class TimeTable:
         m[n, n + 1] = self.empty[k]
         return m
 
-    def route_cost(self, k: int, route) -> float:
+    def route_cost(self, k: int, route: Sequence[int]) -> float:
         """Cost of drone k flying target indices ``route`` in order."""
         if len(route) == 0:
             return float(self.empty[k])
