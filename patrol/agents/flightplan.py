@@ -394,7 +394,8 @@ def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
             raise FlightPlanError(f"block {name!r} defined twice", path, b.line, "block")
         block_id = int(_number(b, "no", path)) if all(numbered) else i
         if block_id != i:
-            raise FlightPlanError(f"block {name!r} has no={block_id} but is number {i} in the file", path, b.line, "block")
+            raise FlightPlanError(f"block {name!r} has no={block_id} but is number {i} in the file",
+                                  path, b.line, "block")
         counter = [-1]
         stages, exceptions = [], []
         for s in b.elements():
@@ -412,13 +413,14 @@ def parse_flight_plan(text: str, path: str = "") -> FlightPlan:
     for exc in plan_exceptions + tuple(e for b in blocks for e in b.exceptions):
         if exc.deroute not in block_names:
             raise FlightPlanError(f"deroute to unknown block {exc.deroute!r}", path, exc.line, "exception")
-    for b in blocks:
-        for s in _walk(b.stages):
-            if s.kind == "deroute" and s.attrs["block"] not in block_names:
-                raise FlightPlanError(f"deroute to unknown block {s.attrs['block']!r}", path, s.line, "deroute")
-            for key in _WAYPOINT_ATTRS.get(s.kind, ()):
-                if key in s.attrs and s.attrs[key] not in names:
-                    raise FlightPlanError(f"{key}={s.attrs[key]!r} is not a waypoint of the plan", path, s.line, s.kind)
+    for block in blocks:
+        for st in _walk(block.stages):
+            if st.kind == "deroute" and st.attrs["block"] not in block_names:
+                raise FlightPlanError(f"deroute to unknown block {st.attrs['block']!r}", path, st.line, "deroute")
+            for key in _WAYPOINT_ATTRS.get(st.kind, ()):
+                if key in st.attrs and st.attrs[key] not in names:
+                    raise FlightPlanError(f"{key}={st.attrs[key]!r} is not a waypoint of the plan", path, st.line,
+                                          st.kind)
     sectors = _sectors(root, path, names)
     return FlightPlan(name=root.attrs.get("name", ""), waypoints=waypoints, blocks=tuple(blocks),
                       exceptions=plan_exceptions, variables=variables, path=path, sectors=sectors, **numbers)

@@ -22,6 +22,7 @@ from collections.abc import Mapping, Sequence
 from ..agents.environment.orders import PATROL_NAMES, commands
 from ..agents.flightplan import write_flight_plan
 from ..agents.mission import Mission
+from ..agents.plan import Plan
 from ..agents.problem import DroneState
 from ..agents.timing import PhaseKind, PlannedPhase, schedule
 from ..agents.vocabulary import ORDER_OF_KIND, Order
@@ -107,8 +108,8 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
             sim.handle(line)
 
     sim.advance(0.0)
-    for dr in drones.values():
-        order(dr)
+    for drone in drones.values():
+        order(drone)
     seen = 0
     while sim.now < limit and not all(dr.done for dr in drones.values()):
         sim.advance(sim.now + sim.dt)
@@ -139,7 +140,7 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
                   {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
 
 
-def plan_default(time_limit: float = 5.0):
+def plan_default(time_limit: float = 5.0) -> tuple[Mission, Plan]:
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem

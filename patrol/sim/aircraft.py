@@ -16,7 +16,7 @@ out of stages goes on to the next. The motion stages are flown on the timing mod
 - ``attitude``: wings at the given roll, throttle as given (on the ground with no throttle it stays).
 
 - ``oval``: two half circles round ``p1`` and ``p2`` joined by two straight lines, again and again
-  (a minimal builder over the same follower, see :meth:`Aircraft._oval`).
+  (a minimal builder over the same follower, see :meth:`Aircraft.oval_motion`).
 
 The blocks run as gen_flight_plan.ml's code runs them (:func:`~patrol.agents.flightplan.flat_stages`):
 ``while`` and ``for`` are tests and jumps, ``call`` calls its function again each cycle while it
@@ -36,7 +36,7 @@ import numpy as np
 
 from ..agents.flightplan import HOME, FlightPlan, Stage, flat_stages
 from ..agents.mission import Drone, Point, Wind
-from ..agents.timing import Arc, Eight, Line, Survey, dubins, leg_path
+from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
 from .nav import Circle, Goto, NavParams, Navigator
@@ -305,7 +305,7 @@ class Aircraft:
         self.drop_target = None
         self.events.append(Event(t, "block", (block,)))
 
-    def moved(self, changed, t: float) -> None:
+    def moved(self, changed: int | str, t: float) -> None:
         """A waypoint or variable changed: rebuild the current path if it was built from it."""
         if self.motion is not None and changed in self.motion.inputs:
             self.motion = None
@@ -372,14 +372,14 @@ class Aircraft:
             self.variables["kill_throttle" if var == "autopilot.kill_throttle" else var] = \
                 float(cs.exprs["value"](self._env))
             self._next_stage(t)
-        elif s.kind == "call_once" or (s.kind == "call" and s.get("loop", "TRUE").upper() == "FALSE"):
+        elif s.kind == "call_once" or (s.kind == "call" and (s.get("loop") or "TRUE").upper() == "FALSE"):
             cs.exprs["fun"](self._env)
             self._next_stage(t)
-            return s.get("break", "FALSE").upper() == "TRUE"
+            return (s.get("break") or "FALSE").upper() == "TRUE"
         elif s.kind == "call":  # called again every cycle while it returns true
             if not cs.exprs["fun"](self._env):
                 self._next_stage(t)
-                return s.get("break", "FALSE").upper() == "TRUE"
+                return (s.get("break") or "FALSE").upper() == "TRUE"
             until = cs.exprs.get("until")
             if until is not None and until(self._env):
                 self._next_stage(t)
@@ -442,7 +442,7 @@ class Aircraft:
 
     def _vertical(self, cs: CompiledStage, m: Motion, wp_alt: float) -> Motion:
         """The stage's vertical mode on ``m``: its alt, else its height above ground, else ``wp_alt``."""
-        m.vmode = cs.stage.get("vmode", "alt")
+        m.vmode = cs.stage.attrs.get("vmode", "alt")
         if "alt" in cs.exprs:
             m.alt = self._number(cs, "alt", wp_alt)
         elif "height" in cs.exprs:
@@ -453,12 +453,12 @@ class Aircraft:
         m.climb = self._number(cs, "climb", 0.0)
         return m
 
-    def _attitude(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def attitude_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """Wings at the stage's roll, no path."""
         return self._vertical(cs, Motion(None, roll=math.radians(self._number(cs, "roll", 0.0)),
                                          horizontal="ATTITUDE"), self.air.alt)
 
-    def _go(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def go_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """A route from ``from`` to ``wp`` (reached by a leg unless already on it), or a leg to ``wp``
         arriving on the next stage's route."""
         s, drone, wind = cs.stage, self.drone, self.wind
@@ -474,7 +474,7 @@ class Aircraft:
             c = math.atan2(target.y - start.y, target.x - start.x)
             near = math.dist((here.x, here.y), (start.x, start.y)) < ON_ROUTE
             if near and (course is None or abs(wrap(course - c)) < 0.35):
-                lead = (route,)
+                lead: tuple[Segment, ...] = (route,)
             else:
                 lead = leg_path(drone, wind, here, course, start, c) + (route,)
             m = self._vertical(cs, Motion(Follower(lead), horizontal="ROUTE", target=target), self.waypoints[wp][2])
@@ -513,7 +513,7 @@ class Aircraft:
     def _alt_of(self, name: str | None) -> float:
         return self.waypoints[self.wp_ids[name]][2] if name else self.air.alt
 
-    def _circle(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def circle_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``circle`` (and ``home``, round HOME): onto the circle, then round it, never tighter than
         the aircraft can turn."""
         s = cs.stage
@@ -534,7 +534,7 @@ class Aircraft:
         return self._vertical(cs, Motion(follower, horizontal="CIRCLE", target=center,
                                          inputs=frozenset(inputs)), self.waypoints[self.wp_ids[name]][2])
 
-    def _eight(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def eight_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """The leg to the crossing point on the figure's entry course, then eights (the first is the task)."""
         s, drone, wind = cs.stage, self.drone, self.wind
         radius_min = drone.turn_radius(wind)
@@ -562,7 +562,7 @@ class Aircraft:
                                          geometry=(center,), target=center, inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["center"]]][2])
 
-    def _survey(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def survey_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``survey_rectangle``: the leg to the first sweep, then the lawnmower, again and again (the
         first whole survey is the task)."""
         s, drone, wind = cs.stage, self.drone, self.wind
@@ -591,7 +591,7 @@ class Aircraft:
                                          inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
 
-    def _oval(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def oval_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``oval p1 p2 radius``: round ``p1`` and ``p2`` (radius > 0 clockwise) joined by two lines,
         again and again. A minimal builder over the existing follower: the leg onto the first line,
         then line, half circle round ``p2``, line, half circle round ``p1``."""
@@ -643,7 +643,7 @@ class Aircraft:
         no = self.plan.blocks[self.block][self.stage].stage.no
         if what == "entry":
             self.events.append(Event(t, "entry", (self.block, no)))
-        elif what == "lap" and m is not None and m.task and m.follower.laps == 1:
+        elif what == "lap" and m is not None and m.task and m.follower is not None and m.follower.laps == 1:
             self.events.append(Event(t, "task", (m.task, *m.geometry)))
 
     # -- flight -----------------------------------------------------------------------------------
@@ -697,6 +697,7 @@ class Aircraft:
                         self.events.append(Event(ended_at, "task", ("drop", self.drop_target)))
                         self.drop_target = None
         if m.vmode == "glide" and m.glide is not None:
+            assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
             route, a0, a1 = m.glide
             along = 1.0 if m.follower.finished else m.follower.along(route)
             if along is not None:
@@ -770,8 +771,8 @@ _OLD_NAMES: dict[str, Callable[[Aircraft], float]] = {
 
 
 MOTIONS: dict[str, Callable[[Aircraft, CompiledStage, Point, float | None], Motion]] = {
-    "attitude": Aircraft._attitude, "go": Aircraft._go, "circle": Aircraft._circle, "home": Aircraft._circle,
-    "eight": Aircraft._eight, "survey_rectangle": Aircraft._survey,
-    "oval": Aircraft._oval,
+    "attitude": Aircraft.attitude_motion, "go": Aircraft.go_motion,
+    "circle": Aircraft.circle_motion, "home": Aircraft.circle_motion,
+    "eight": Aircraft.eight_motion, "survey_rectangle": Aircraft.survey_motion, "oval": Aircraft.oval_motion,
 }
 """The motion stages simulated, each kind with its builder (the stage, where the aircraft is, its course)."""

@@ -97,8 +97,8 @@ def compile_expr(text: str, functions: Collection[str], names: Collection[str],
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords:
             fname = node.func.id
             if fname not in functions:
-                for a in node.args:  # the arguments must still make sense
-                    build(a)
+                for arg in node.args:  # the arguments must still make sense
+                    build(arg)
                 return constant("function", fname)
             args = [build(a) for a in node.args]
             return lambda env: env[0][fname](*(a(env) for a in args))

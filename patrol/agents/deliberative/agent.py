@@ -30,14 +30,15 @@ class Deliberative(AgentCore):
     def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0) -> None:
         self.mission, self.method, self.max_time = mission, method, max_time
 
-    def problem(self, line: str):
+    def problem(self, line: str) -> tuple[int, float, float, Problem]:
         """(version, deadline, time, problem) of a request line; BadMessage if it does not fit."""
         req = PLAN_REQUEST.parse(line)
         drones = []
         try:
             for d in decode_drones(req.drones):
-                drones.append(DroneState(d["id"], Point(d["x"], d["y"]), balls=d["balls"], endurance=max(0.0, d["endurance"]),
-                                         ready_in=max(0.0, d["ready_in"]), airborne=d["airborne"], course=d["course"]))
+                drones.append(DroneState(d["id"], Point(d["x"], d["y"]), balls=d["balls"],
+                                         endurance=max(0.0, d["endurance"]), ready_in=max(0.0, d["ready_in"]),
+                                         airborne=d["airborne"], course=d["course"]))
             problem = Problem(self.mission, tuple(drones), tuple(decode_list(req.pending)),
                               Wind(req.wind_east, req.wind_north))
         except MissionError as e:

@@ -22,6 +22,7 @@ optimum; above that, the plan comes from the monotone hull of ``f`` and no optim
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -62,7 +63,8 @@ def _is_prime(n: int) -> bool:
 @lru_cache(maxsize=1)
 def _primes() -> tuple[int, ...]:
     """Primes below 2^31, so that a product of two residues fits in int64."""
-    out, n = [], 2**31 - 1
+    out: list[int] = []
+    n = 2**31 - 1
     while len(out) < 64:
         if _is_prime(n):
             out.append(n)
@@ -128,7 +130,8 @@ def _max_zeta(a: np.ndarray, n: int) -> np.ndarray:
     return a
 
 
-def held_karp(start: np.ndarray, arc: np.ndarray, land: np.ndarray, empty: float, should_stop=None):
+def held_karp(start: np.ndarray, arc: np.ndarray, land: np.ndarray, empty: float,
+              should_stop: Callable[[], bool] | None = None) -> np.ndarray | None:
     """Best time to fly every subset of targets (start -> targets in any order -> landing).
 
     Returns an array over masks; ``None`` if ``should_stop()`` turned true on the way.
@@ -389,7 +392,7 @@ def _same(f: np.ndarray, g: np.ndarray) -> bool:
 
 
 def _offer(search: Search, table: TimeTable, fam: _Families, c: float, masks: list[int] | None = None) -> None:
-    routes = []
+    routes: list[list[int]] = []
     for k, mask in enumerate(masks if masks is not None else fam.partition(c)):
         idx = [j for j in range(table.n_targets) if mask >> j & 1]
         if not idx:

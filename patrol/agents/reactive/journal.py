@@ -5,14 +5,16 @@ before any of that is sent: an agent stopped in between has acted on nothing, an
 again (the environment repeats events until an order answers them, states come every second).
 The agent's logic is deterministic, so a reactive agent restarted mid-mission replays what it took
 in and is exactly where it was: the same pendings, the same targets under way, no target lost and
-none done twice. Lines it had decided but not yet sent when it stopped are sent on resume. The moments the agent settled (took in a burst of lines and asked for a plan) are
-inputs too: each is written as a ``SETTLE`` line.
+none done twice. Lines it had decided but not yet sent when it stopped are sent on resume. The
+moments the agent settled (took in a burst of lines and asked for a plan) are inputs too: each is
+written as a ``SETTLE`` line.
 """
 
 from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..mission import Mission
@@ -55,11 +57,11 @@ class Journal:
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return row["value"] if row else None
 
-    def set_meta(self, **values: str) -> None:
+    def set_meta(self, **values: object) -> None:
         with self.db:
             self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", [(k, str(v)) for k, v in values.items()])
 
-    def write(self, direction: str, now: float, lines: list[str], then: list[str] = ()) -> None:
+    def write(self, direction: str, now: float, lines: list[str], then: Sequence[str] = ()) -> None:
         """One transaction: ``lines`` in ``direction``, then ``then`` out (a line taken in and what it
         made the agent decide)."""
         wall = time.time()
