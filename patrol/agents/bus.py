@@ -4,6 +4,8 @@ Ivy calls back in one thread per peer; an :class:`IvyBus` only puts the received
 and the agent's own loop takes them out (``get()``), so the agent's logic runs in one thread.
 Paparazzi's conventions: the bus is ``-b addr:port`` or ``IVY_BUS``, default
 ``127.255.255.255:2010``; subscriptions are anchored regexes with the sender token written out.
+Given the patrol's key, it signs every line of ours it sends and drops every line of ours that fails
+verification before it reaches the inbox (:mod:`.auth`); Paparazzi's messages pass unchanged.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import threading
 import time
 
 from ivy.ivy import IvyApplicationConnected, IvyApplicationDisconnected, IvyServer
+
+from .auth import Reason, Signer, Verifier
 
 DEFAULT_BUS = "127.255.255.255:2010"
 log = logging.getLogger("patrol.bus")
@@ -60,8 +64,13 @@ def check_bus(bus: str) -> str:
 class IvyBus:
     """An agent on an Ivy bus: subscribe to anchored patterns, send lines, read what arrived."""
 
-    def __init__(self, name: str, bus: str | None = None, ready: str | None = None):
+    def __init__(self, name: str, bus: str | None = None, ready: str | None = None, key: bytes | None = None):
         self.name = name
+        self.signer = Signer(key) if key is not None else None
+        self.verifier = Verifier(key, name=name) if key is not None else None
+        # Several threads send and receive: lines are signed and sent one at a time, and verified one at
+        # a time, under two locks (a receiving thread never waits for a send).
+        self._signing, self._checking = threading.Lock(), threading.Lock()
         self.bus = check_bus(bus or default_bus())
         self.inbox: queue.Queue[tuple[float, str]] = queue.Queue()  # (monotonic time received, line)
         self._peers: set[str] = set()
@@ -86,8 +95,25 @@ class IvyBus:
         """Receive every line matching ``pattern`` (anchored with ``^``; it should name the sender)."""
         if not pattern.startswith("^"):
             raise ValueError(f"Ivy patterns must be anchored with ^: {pattern!r}")
-        self._server.bind_msg(lambda agent, line, *groups: self.inbox.put((time.monotonic(), line)),
-                             "^(" + pattern[1:] + ")")
+        self._server.bind_msg(lambda agent, line, *groups: self.receive(line), "^(" + pattern[1:] + ")")
+
+    def receive(self, line: str) -> None:
+        """What the bus does with a line that matched a subscription: verified if it is ours (and a
+        key is given), without its trailer, into the inbox; a rejected line is counted and dropped."""
+        received = time.monotonic()
+        if self.verifier is not None:
+            with self._checking:
+                line = self.verifier.verify(line)
+        if line is not None:
+            self.inbox.put((received, line))
+
+    @property
+    def rejected(self) -> dict[Reason, int]:
+        """How many lines of ours were rejected, per reason (empty without a key)."""
+        if self.verifier is None:
+            return {}
+        with self._checking:
+            return dict(self.verifier.rejected)
 
     def start(self) -> IvyBus:
         self._server.start(self.bus)
@@ -98,7 +124,10 @@ class IvyBus:
         """Send one line; returns how many subscriptions received it (0: nobody listening)."""
         if "\n" in line or "\x02" in line or "\x03" in line:
             raise ValueError("an Ivy message is one line without \\x02 or \\x03")
-        return self._server.send_msg(line)
+        if self.signer is None:
+            return self._server.send_msg(line)
+        with self._signing:  # signed and sent in one go: readers see the sequence numbers in order
+            return self._server.send_msg(self.signer.sign(line))
 
     @property
     def peers(self) -> set[str]:
@@ -132,8 +161,12 @@ class IvyBus:
             return None
 
     def stop(self) -> None:
+        """Leave the bus, and say how many lines of ours were rejected, if any."""
         if self._started:
             self._started = False
+            if self.verifier is not None and self.rejected:
+                with self._checking:
+                    log.warning("%s: lines of ours rejected: %s", self.name, self.verifier.summary())
             try:
                 self._server.stop()
             except Exception as e:  # already gone: nothing left to release
