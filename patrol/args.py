@@ -55,3 +55,13 @@ def bus(text: str) -> str:
         return check_bus(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def key(text: str) -> bytes:
+    """The patrol's key, from a file made by ``patrol key new`` and readable by its owner only."""
+    from .agents.auth import KeyFileError, load_key
+
+    try:
+        return load_key(text)
+    except KeyFileError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None

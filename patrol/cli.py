@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .agents.mission import MissionError
-from .args import UsageError, bus, load, seconds, speed
+from .args import UsageError, bus, key, load, seconds, speed
 
 
 MODE_HELP = ("how the reactive agent decides: online re-plans after every change (default), offline plans once "
@@ -74,12 +74,34 @@ def _logging(verbose: bool) -> None:
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
 
+def _key(args) -> bytes | None:
+    """The key an agent was given, or None with a warning: unsigned, it trusts every peer on the bus."""
+    if args.key is None:
+        import logging
+
+        logging.getLogger("patrol").warning("no --key: lines of ours are neither signed nor checked, any peer "
+                                            "on the bus can act as a patrol agent")
+    return args.key
+
+
+def cmd_key(args) -> int:
+    from .agents.auth import KeyFileError, new_key
+
+    try:
+        path = new_key(Path(args.output), force=args.force)
+    except KeyFileError as e:
+        raise UsageError(str(e)) from None
+    print(f"wrote {path} (readable by you only): give it to every agent with --key {path}", file=sys.stderr)
+    return 0
+
+
 def cmd_environment(args) -> int:
     from .agents.bus import default_bus
     from .agents.environment.main import serve
 
     _logging(True)
-    serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after)
+    serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
+          key=_key(args))
     return 0
 
 
@@ -90,7 +112,8 @@ def cmd_reactive(args) -> int:
 
     _logging(True)
     try:
-        serve(load(args.mission), args.bus or default_bus(), args.mode, Path(args.journal), speed=args.speed)
+        serve(load(args.mission), args.bus or default_bus(), args.mode, Path(args.journal), speed=args.speed,
+              key=_key(args))
     except JournalError as e:
         raise UsageError(str(e)) from None
     return 0
@@ -102,7 +125,7 @@ def cmd_deliberative(args) -> int:
 
     _logging(True)
     serve(load(args.mission), args.bus or default_bus(), speed=args.speed, method=args.method,
-          max_time=args.max_time)
+          max_time=args.max_time, key=_key(args))
     return 0
 
 
@@ -198,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--mission", help="mission file (default: the embedded default mission)")
         p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: IVY_BUS or 127.255.255.255:2010)")
         p.add_argument("--speed", type=speed, default=1.0, help="how much faster than real time the patrol flies (1)")
+        p.add_argument("--key", type=key, help="the patrol's key file (patrol key new): sign our lines, reject "
+                                              "forged ones")
         p.set_defaults(func=func)
         if name == "environment":
             p.add_argument("--lost-after", type=seconds, default=10.0, metavar="S",
@@ -209,6 +234,14 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--method", choices=("greedy", "exact", "lns", "auto"), default="auto")
             p.add_argument("--max-time", type=seconds, default=10.0, metavar="S",
                            help="most wall seconds per plan request (default 10)")
+
+    p = sub.add_parser("key", help="the patrol's key, which authenticates its agents' lines on the bus")
+    ksub = p.add_subparsers(dest="key_command", metavar="ACTION")
+    ksub.required = True
+    k = ksub.add_parser("new", help="write a new random key, readable by you only (mode 0600)")
+    k.add_argument("-o", "--output", required=True, help="the key file to write")
+    k.add_argument("--force", action="store_true", help="replace the file if it exists")
+    k.set_defaults(func=cmd_key)
 
     p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder")
     p.add_argument("run_dir")

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TextIO
 from collections.abc import Callable, Iterator
 
+from .agents.auth import load_key, new_key
 from .agents.bus import IvyBus
 from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission
@@ -60,7 +61,8 @@ class Patrol:
         mission_file.write_text(dumps_mission(mission))
         plan_file = write_flight_plan(mission, run_dir / "flight_plan.xml")
         self.journal = run_dir / "journal.sqlite"
-        common = ("--mission", str(mission_file), "-b", bus)
+        key_file = new_key(run_dir / "patrol.key", force=True)  # a key per run: every process gets it
+        common = ("--mission", str(mission_file), "-b", bus, "--key", str(key_file))
         self.commands = {
             "deliberative": _command("deliberative", *common, "--speed", str(speed)),
             "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
@@ -71,7 +73,7 @@ class Patrol:
         }
         self.procs: dict[str, subprocess.Popen] = {}
         self.watching = False
-        self.monitor = IvyBus("patrol_run", bus)
+        self.monitor = IvyBus("patrol_run", bus, key=load_key(key_file))
         self.monitor.subscribe(EVENT.pattern())
         self.monitor.subscribe(ORDER.pattern())
 

@@ -14,7 +14,7 @@ from datetime import datetime
 from pathlib import Path
 from collections.abc import Iterator
 
-from ..args import UsageError, bus, load, seconds, speed
+from ..args import UsageError, bus, key, load, seconds, speed
 
 
 def add_parsers(sub) -> None:
@@ -30,6 +30,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--duration", type=seconds, help="stop after this many simulated seconds")
     p.add_argument("--status", type=seconds, default=10.0, metavar="S",
                    help="wall seconds between status lines (0: none; default 10)")
+    p.add_argument("--key", type=key, help="the patrol's key file (patrol key new): sign the task results")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
@@ -90,10 +91,11 @@ def cmd_sim(args) -> int:
         except FlightPlanError as e:
             raise UsageError(f"bad flight plan: {e}") from None
         print(f"patrol sim: {len(mission.drones)} aircraft ({', '.join(str(d.id) for d in mission.drones)}) on {bus}, "
-              f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}", flush=True)
+              f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}, task results "
+              f"{'signed' if args.key else 'unsigned'}", flush=True)
         try:
             lag = run(sim, bus, args.speed, duration=args.duration, status_every=args.status or None,
-                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set)
+                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set, key=args.key)
         except KeyboardInterrupt:
             print("patrol sim: stopped", flush=True)
             return 0

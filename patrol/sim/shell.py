@@ -57,12 +57,14 @@ def status_line(sim: Simulator) -> str:
 
 def run(sim: Simulator, bus: str, speed: float = 1.0, *, duration: float | None = None,
         status_every: float | None = 10.0, say: Callable[[str], None] = print, lag: Lag | None = None,
-        should_stop: Callable[[], bool] = lambda: False) -> Lag:
-    """Run ``sim`` on ``bus`` until ``duration`` sim seconds have passed (None: until interrupted)."""
+        should_stop: Callable[[], bool] = lambda: False, key: bytes | None = None) -> Lag:
+    """Run ``sim`` on ``bus`` until ``duration`` sim seconds have passed (None: until interrupted).
+
+    With ``key``, the task results it sends as the payload agent are signed (docs/messages.md)."""
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be a positive number, got {speed!r}")
     lag = lag or Lag()
-    ivy = IvyBus(AGENT_NAME, bus, ready="READY")
+    ivy = IvyBus(AGENT_NAME, bus, ready="READY", key=key)
     for pattern in SUBSCRIPTIONS:
         ivy.subscribe(pattern)
     ivy.start()

@@ -15,11 +15,12 @@ log = logging.getLogger("patrol.deliberative")
 
 
 def serve(mission: Mission, bus: str, speed: float = 1.0, method: str = "auto", max_time: float = 10.0,
-          stop: threading.Event | None = None) -> None:
+          stop: threading.Event | None = None, key: bytes | None = None) -> None:
+    """Run the deliberative agent until stopped; with ``key``, its lines of ours are signed and checked."""
     stop = stop or threading.Event()
     stop_on_signals(stop)
     core = Deliberative(mission, method=method, max_time=max_time)
-    ivy = IvyBus(DELIBERATIVE, bus)
+    ivy = IvyBus(DELIBERATIVE, bus, key=key)
     for pattern in core.subscriptions:
         ivy.subscribe(pattern)
     worker = AnytimeWorker(core, ivy.send, speed=speed)
