@@ -237,8 +237,8 @@ def test_a_stranger_on_the_bus_cannot_land_a_drone_nor_lock_out_plans(tmp_path):
     captured: list[str] = []
     intruder.subscribe(ORDER.pattern())
     try:
-        patrol.start()
         intruder.start()
+        patrol.start()
         assert intruder.wait_for(ENVIRONMENT, REACTIVE, DELIBERATIVE, "patrol_run", timeout=60)
         attacked = threading.Event()
 
@@ -249,8 +249,10 @@ def test_a_stranger_on_the_bus_cannot_land_a_drone_nor_lock_out_plans(tmp_path):
             while (raw := intruder.get(timeout=0)) is not None:
                 captured.append(raw)
             assert captured and " ~" in captured[0]  # genuine orders go out signed
+            altered = captured[0].split()
+            altered[3] = "LAND" if altered[3] != "LAND" else "TOFF"
             sent = [intruder.send(captured[0]),  # replay
-                    intruder.send(captured[0].replace(" TOFF ", " LAND ")),  # altered
+                    intruder.send(" ".join(altered)),
                     intruder.send(ORDER.format(1_000_000, 1, "LAND", "-", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
                     intruder.send(PLAN.format(1_000_000_000, 1.0, 1.0, 1, "1:;2:;3:"))]
             assert all(n > 0 for n in sent), sent  # each reached an agent of ours
