@@ -72,7 +72,8 @@ def test_an_altered_field_a_wrong_key_and_a_missing_trailer_are_rejected(clock):
     assert reason(verifier, signed.replace("patrol_env", "patrol_envy", 1)) is Reason.BAD_MAC
     assert reason(verifier, Signer(OTHER_KEY, clock).sign(LINE)) is Reason.BAD_MAC
     assert reason(verifier, LINE) is Reason.UNSIGNED
-    assert reason(verifier, LINE + " ~nonsense") is Reason.BAD_MAC
+    for trailer in ("~nonsense", "~a.1.2.", "~a.¹.2.x", "~a.1.2.é", "~a.-1.2.x", "~a..2.x", "~.1.2.x"):
+        assert reason(verifier, f"{LINE} {trailer}") is Reason.BAD_MAC, trailer
     assert verifier.verify(signed) == LINE  # none of those moved the sender's sequence on
 
 

@@ -172,7 +172,7 @@ class Verifier:
         if not body or not trailer.startswith(TRAILER):
             raise Rejected(Reason.UNSIGNED, "no trailer")
         parts = trailer[len(TRAILER):].split(".")
-        if len(parts) != 4 or not all(parts) or not parts[1].isdigit() or not parts[2].isdigit():
+        if len(parts) != 4 or not all(p and p.isascii() for p in parts) or not (parts[1] + parts[2]).isdigit():
             raise Rejected(Reason.BAD_MAC, "malformed trailer")
         boot, seq_text, ms_text, mac = parts
         if not hmac.compare_digest(mac, _mac(self.key, line[: len(line) - len(mac)])):
