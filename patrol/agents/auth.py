@@ -134,6 +134,8 @@ class Reason(StrEnum):
 
 
 class Rejected(Exception):
+    """A line of ours that did not pass, and why."""
+
     def __init__(self, reason: Reason, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
         self.reason = reason
@@ -163,11 +165,11 @@ class Verifier:
         self._logged = 0
         self._quiet: Counter[Reason] = Counter()
 
-    def check(self, line: str, now: float | None = None) -> str:
+    def check(self, line: str) -> str:
         """The line without its trailer, or :class:`Rejected`. Lines not ours are returned as they are."""
         if not ours(line):
             return line
-        now = self.clock() if now is None else now
+        now = self.clock()
         body, _, trailer = line.rpartition(" ")
         if not body or not trailer.startswith(TRAILER):
             raise Rejected(Reason.UNSIGNED, "no trailer")
@@ -190,10 +192,10 @@ class Verifier:
         boots[boot] = _Boot(seq, max(stamp, seen.stamp) if seen else stamp)
         return body
 
-    def verify(self, line: str, now: float | None = None) -> str | None:
+    def verify(self, line: str) -> str | None:
         """The line without its trailer, or None if it is rejected (counted and logged)."""
         try:
-            return self.check(line, now)
+            return self.check(line)
         except Rejected as e:
             self._reject(e.reason, line, str(e))
             return None
