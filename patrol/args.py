@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 from .agents.mission import Mission
 from .agents.missionfile import default_mission, load_mission
@@ -54,4 +55,14 @@ def bus(text: str) -> str:
     try:
         return check_bus(text)
     except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def key(text: str) -> bytes:
+    """The patrol's key, from a file made by ``patrol key new`` and readable by its owner only."""
+    from .agents.auth import KeyFileError, load_key
+
+    try:
+        return load_key(Path(text))
+    except KeyFileError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
