@@ -23,5 +23,15 @@ def test_ci_runs_the_readme_test_command():
 
 
 def test_pytest_exit_code_5_cannot_pass():
-    # pytest exits 5 when it collects nothing; `set -e` in .ci/run turns that into a red CI.
-    assert "set -euo pipefail" in (ROOT / ".ci" / "run").read_text()
+    # pytest exits 5 when it collects nothing; `set -e` in .ci/run turns that into a red CI, as long
+    # as nothing after the test command can swallow its status (no `|| true`, no `; exit 0`).
+    script = (ROOT / ".ci" / "run").read_text()
+    _, tests = _commands()
+    assert "set -euo pipefail" in script
+    after = script.split(tests, 1)[1]
+    assert "||" not in after and "exit 0" not in after
+
+
+def test_ci_lints_and_type_checks():
+    script = (ROOT / ".ci" / "run").read_text()
+    assert "ruff check patrol tests" in script and "mypy" in script
