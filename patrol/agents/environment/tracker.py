@@ -13,13 +13,19 @@ aircraft through its :class:`~..vocabulary.Phase` and:
   task, and the drone's new phase;
 - reports each drone's state (position, current task and its expected end, balls, endurance).
 
-Its clock is the telemetry's: it runs at any simulation speed.
+Its clock is the telemetry's: it runs at any simulation speed. The bus is shared with strangers, so
+what it is told is checked first (docs/agents.md, "Plausible telemetry"): a state whose time goes back
+or jumps ahead, or whose speed or altitude the drone and the field do not allow, and a wind no drone
+could fly in, are rejected with a reason (logged, counted in :attr:`Tracker.rejected`) and change
+nothing. An aircraft ordered into a stage that is seen elsewhere for longer than :data:`TAMPER_GRACE`
+was moved by someone else: an alarm (counted in :attr:`Tracker.alarms`), and the order is sent again.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -32,6 +38,21 @@ FINAL_REPEATS = 3
 """LANDED and LOST_AC call for no order: they are said again only this many times."""
 WIND_CHANGE = 0.3
 """m/s: a wind estimate this close to the believed wind changes nothing."""
+TIME_AHEAD = 5.0
+"""Mission s: a state further ahead of the clock (the telemetry's, or the shell's estimate) is rejected."""
+SPEED_FACTOR = 3.0
+"""A ground speed above this many times the drone's airspeed is rejected (a tail wind twice its airspeed)."""
+WIND_FACTOR = 1.0
+"""A wind above this many times the fastest drone's airspeed is rejected (no drone could fly against it)."""
+BELOW_GROUND = 50.0
+"""m: an altitude this far below the field's ground altitude is rejected (GPS error allows less)."""
+CEILING = 1000.0
+"""m above the field's ground altitude: higher is rejected (a mini-drone never climbs that high)."""
+TAMPER_GRACE = 3.0
+"""Mission s an aircraft may be seen out of the stage (or block, waypoint) it was ordered into before
+it counts as moved by someone else (the order's own effect shows within a telemetry period or two)."""
+FOUND = "found again"
+"""The :attr:`Tracker.alarms` key of a lost aircraft whose telemetry came back."""
 
 
 class Stage(Enum):
@@ -46,6 +67,16 @@ class Stage(Enum):
     LANDING = "landing"
     LANDED = "landed"
     """On the ground after landing."""
+
+
+ORDERED_STAGES: dict[Order, frozenset[Stage]] = {
+    Order.TOFF: frozenset({Stage.TAKING_OFF, Stage.STANDBY}),
+    Order.EIGHT: frozenset({Stage.TASK}),
+    Order.SCAN: frozenset({Stage.TASK}),
+    Order.DROP: frozenset({Stage.TASK, Stage.STANDBY}),  # a drop ends in standby on its own
+    Order.LAND: frozenset({Stage.LANDING, Stage.LANDED}),
+}
+"""The stages an aircraft carrying out each order may be seen in."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,6 +184,14 @@ class TrackedAircraft:
     """Said again while no order answers it (the bus may have lost it)."""
     event_sent: float = -math.inf
     repeats: int = 0
+    command: Command | None = None
+    """The command of the order under way: sent again when the aircraft is seen elsewhere."""
+    astray_since: float | None = None
+    """Since when it has been seen out of the stages of the order under way."""
+    dropped_at: float | None = None
+    """When the link said it dropped the aircraft: lost unless newer telemetry comes."""
+    heard_again: bool = False
+    """Lost, then heard again (said once)."""
 
     @property
     def seen(self) -> float | None:
@@ -171,7 +210,14 @@ class Tracker:
         self.wind: Wind = mission.wind
         self.aircraft = {d.id: TrackedAircraft(d.id, AircraftState(d.id), balls=d.balls) for d in mission.drones}
         self.clock = 0.0
+        self.now = 0.0
+        """The shell's estimate of mission time (wall time x speed since the last fix)."""
         self.seq = 0
+        self.airspeed = {d.id: d.airspeed for d in mission.drones}
+        self.rejected: Counter[str] = Counter()
+        """Rejected states and winds, per reason."""
+        self.alarms: Counter[str] = Counter()
+        """Aircraft seen out of their ordered stage (``"stage"``), lost ones found again."""
 
     def warm(self) -> None:
         """Before the mission: the frame's transformer and the timing model's first calls."""
@@ -184,26 +230,66 @@ class Tracker:
 
     # -- what the link tells --------------------------------------------------------------------
 
-    def observe(self, state: AircraftState) -> list[Output]:
-        """The aircraft's latest state: the events it shows."""
+    def implausible(self, state: AircraftState) -> tuple[str, str] | None:
+        """Why the state cannot be the aircraft's (a reason, then details), or None; changes nothing."""
         ac = self.aircraft[state.ac_id]
         if state.time is not None:
-            self.clock = max(self.clock, state.time)
-        if ac.phase is Phase.LOST:
+            if ac.seen is not None and state.time < ac.seen:
+                return "time back", f"{state.time:.1f} s, its last was {ac.seen:.1f} s"
+            if state.time > max(self.clock, self.now) + TIME_AHEAD:
+                return "time ahead", f"{state.time:.1f} s, the clock is at {max(self.clock, self.now):.1f} s"
+        fastest = SPEED_FACTOR * self.airspeed[ac.id]
+        if not 0.0 <= state.speed <= fastest:
+            return "speed", f"{state.speed:.1f} m/s, at most {fastest:.1f} for this drone"
+        ground = self.mission.ground_alt
+        if state.time is not None and not ground - BELOW_GROUND <= state.alt <= ground + CEILING:
+            return "altitude", f"{state.alt:.0f} m, the field allows {ground - BELOW_GROUND:.0f}..{ground + CEILING:.0f}"
+        return None
+
+    def observe(self, state: AircraftState) -> list[Output]:
+        """The aircraft's latest state: the events it shows (none for an implausible state, rejected)."""
+        ac = self.aircraft[state.ac_id]
+        why = self.implausible(state)
+        if why is not None:
+            self.reject(ac.id, *why)
             return []
+        if state.time is not None:
+            self.clock = max(self.clock, state.time)
+        newer = state.time is not None and (ac.seen is None or state.time > ac.seen)
+        if ac.dropped_at is not None and newer:
+            log.warning("aircraft %s: the ground station dropped it, but its telemetry goes on: kept", ac.id)
+            ac.dropped_at = None
         before = ac.state
         ac.state = state
         if (state.time, state.lat, state.lon) != (before.time, before.lat, before.lon):
             ac.position = Point(*self.frame.to_xy(state.lat, state.lon))
+        if ac.phase is Phase.LOST:
+            return self._found(ac) if newer else []
         if state.killed and ac.phase not in (Phase.UNKNOWN, Phase.LANDED):
             return self._lost(ac, "killed")
-        return self._progress(ac)
+        return self._progress(ac) + self._astray(ac)
+
+    def reject(self, ac_id: int | None, reason: str, detail: str) -> None:
+        """Log and count a rejected state or wind (the link's own checks count here too)."""
+        self.rejected[reason] += 1
+        log.warning("rejected %s of aircraft %s: %s", reason, "-" if ac_id is None else ac_id, detail)
 
     def dropped(self, news: Dropped) -> list[Output]:
-        return self._lost(self.aircraft[news.ac_id], "dropped by the ground station")
+        """The link dropped the aircraft: lost if no newer telemetry comes within :data:`TAMPER_GRACE`
+        (a stranger's AIRCRAFT_DIE does not abandon a drone that is still talking)."""
+        ac = self.aircraft[news.ac_id]
+        if ac.phase.final or ac.phase is Phase.UNKNOWN or ac.dropped_at is not None:
+            return []
+        ac.dropped_at = self.clock
+        return []
 
     def wind_seen(self, wind: Wind) -> list[Output]:
-        """The link's wind estimate: believed (and reported) when it differs from the believed one."""
+        """The link's wind estimate: believed (and reported) when it differs from the believed one;
+        rejected when no drone of the mission could fly in it."""
+        strongest = WIND_FACTOR * max(self.airspeed.values(), default=0.0)
+        if math.hypot(wind.east, wind.north) > strongest:
+            self.reject(None, "wind", f"{math.hypot(wind.east, wind.north):.1f} m/s, at most {strongest:.1f}")
+            return []
         if math.hypot(wind.east - self.wind.east, wind.north - self.wind.north) < WIND_CHANGE:
             return []
         self.wind = wind
@@ -246,6 +332,7 @@ class Tracker:
             assert target is not None
             ac.phase, ac.order, ac.target = Phase.TASK, order, target.id
             ac.task_end = self.clock + finish_time(drone, self.wind, here, course, task_path(target, self.wind))
+        ac.command, ac.astray_since = command, None
         return [command, self._report(ac)]
 
     # -- time passes ----------------------------------------------------------------------------
@@ -257,6 +344,7 @@ class Tracker:
         ``lost_after``. ``now`` (the shell's estimate of mission time) only moves the clock when the
         whole feed is silent for three times that: a simulator that stalls does not lose its aircraft.
         """
+        self.now = max(self.now, now)
         if now - self.clock > 3 * self.lost_after:
             self.clock = now
         out: list[Output] = []
@@ -271,6 +359,9 @@ class Tracker:
                 continue
             if ac.seen is not None and self.clock - ac.seen > self.lost_after:
                 out += self._lost(ac, f"no telemetry for {self.clock - ac.seen:.0f} s")
+                continue
+            if ac.dropped_at is not None and max(self.clock, self.now) - ac.dropped_at > TAMPER_GRACE:
+                out += self._lost(ac, "dropped by the ground station, and no telemetry since")
                 continue
             if ac.phase is Phase.TASK and self.clock > ac.task_end + self.outcome_grace:
                 log.warning("aircraft %s: no outcome for %s from the payload agent; counted as failed", ac.id, ac.target)
@@ -290,12 +381,41 @@ class Tracker:
             ac.phase = Phase.READY
             return self._event(ac, Event.READY)
         if ac.phase is Phase.TAKING_OFF and state.stage is Stage.STANDBY:
-            ac.phase, ac.order = Phase.FLYING, None
+            ac.phase, ac.order, ac.command = Phase.FLYING, None, None
             return self._event(ac, Event.FLYING)
         if ac.phase is Phase.LANDING and state.stage is Stage.LANDED:
-            ac.phase, ac.order = Phase.LANDED, None
+            ac.phase, ac.order, ac.command = Phase.LANDED, None, None
             return self._event(ac, Event.LANDED)
         return []
+
+    def _astray(self, ac: TrackedAircraft) -> list[Output]:
+        """An aircraft seen out of the stages of its order for longer than the grace was moved by
+        someone else: an alarm, and the order's command again."""
+        stage, now = ac.state.stage, ac.state.time
+        if ac.order is None or ac.command is None or stage is None or now is None or stage in ORDERED_STAGES[ac.order]:
+            ac.astray_since = None
+            return []
+        if ac.astray_since is None:
+            ac.astray_since = now
+            return []
+        if now - ac.astray_since <= TAMPER_GRACE:
+            return []
+        self.alarms["stage"] += 1
+        log.error("ALARM aircraft %s: ordered %s but in stage %s for %.1f s: order sent again", ac.id, ac.order,
+                  stage.value, now - ac.astray_since)
+        ac.astray_since = now
+        return [ac.command]
+
+    def _found(self, ac: TrackedAircraft) -> list[Output]:
+        """A lost aircraft talks again. It stays lost to the patrol (the reactive agent's rules have no
+        way back from LOST_AC: its target went back to pendings); it is reported, once, so that an
+        operator can bring it home."""
+        if ac.heard_again:
+            return []
+        ac.heard_again = True
+        self.alarms[FOUND] += 1
+        log.error("ALARM aircraft %s: lost, but its telemetry came back; it stays out of the patrol", ac.id)
+        return [self._report(ac)]
 
     def _task_over(self, ac: TrackedAircraft, event: Event) -> list[Output]:
         target = ac.target
@@ -305,7 +425,7 @@ class Tracker:
                     ac.balls = max(0, ac.balls - 1)
             except KeyError:
                 pass  # a waypoint task the mission does not list: no ball
-        ac.phase, ac.order, ac.target = Phase.FLYING, None, None
+        ac.phase, ac.order, ac.target, ac.command = Phase.FLYING, None, None, None
         return self._event(ac, event, target)
 
     def _lost(self, ac: TrackedAircraft, why: str) -> list[Output]:
@@ -313,7 +433,7 @@ class Tracker:
             return []
         log.warning("aircraft %s lost: %s", ac.id, why)
         target = ac.target
-        ac.phase, ac.order, ac.target = Phase.LOST, None, None
+        ac.phase, ac.order, ac.target, ac.command, ac.dropped_at = Phase.LOST, None, None, None, None
         return self._event(ac, Event.LOST_AC, target)
 
     def _event(self, ac: TrackedAircraft, event: Event, target: str | None = None) -> list[Output]:
