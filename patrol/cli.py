@@ -78,8 +78,17 @@ def cmd_environment(args) -> int:
     from .agents.bus import default_bus
     from .agents.environment.main import serve
 
+    from .agents.flightplan import patrol_plan_path
+
     _logging(True)
-    serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after)
+    # Default: the patrol's own plan's folder and the run folder (the mission file's, else here).
+    folders = [Path(d) for d in args.flight_plans] if args.flight_plans else [
+        patrol_plan_path().parent, Path(args.mission).resolve().parent if args.mission else Path.cwd()]
+    try:
+        serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
+              flight_plans=folders, journal=Path(args.journal) if args.journal else None)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     return 0
 
 
@@ -202,6 +211,11 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "environment":
             p.add_argument("--lost-after", type=seconds, default=10.0, metavar="S",
                            help="no telemetry for this long (mission s): the aircraft is lost (default 10)")
+            p.add_argument("--flight-plans", action="append", metavar="DIR",
+                           help="a folder flight plans may be read from (repeatable; default: the patrol's "
+                                "plan folder and the run folder, the mission file's)")
+            p.add_argument("--journal", metavar="FILE",
+                           help="the reactive agent's journal, read-only: a restarted agent resumes the patrol")
         elif name == "reactive":
             p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
             p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")

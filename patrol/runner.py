@@ -91,7 +91,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
         plan_path = write_flight_plan(mission, Path(tmp.name) / "flight_plan.xml")
         journal = Journal(":memory:")
     sim = Simulator(mission, scenario, plan_path)
-    env = Environment(mission, request_prefix="env")
+    env = Environment(mission, request_prefix="env", flight_plans=(plan_path.parent,))
     reactive = JournaledReactive(mission, mode, journal)
     planner = Deliberative(mission, method="auto", max_time=planning_time)
     sim_part = _Part("sim", _SimPart(sim))

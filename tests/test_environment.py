@@ -24,7 +24,7 @@ def events(lines):
 @pytest.fixture
 def env(tmp_path):
     plan = write_flight_plan(MISSION, tmp_path / "flight_plan.xml")
-    e = Environment(MISSION, request_prefix="42", lost_after=10.0)
+    e = Environment(MISSION, request_prefix="42", lost_after=10.0, flight_plans=(tmp_path,))
     first = e.start(0.0)
     assert first == ["patrol_env 42_1 AIRCRAFTS_REQ"]
     out = e.handle("42_1 ground AIRCRAFTS 1,2,3,99,", 0.0)

@@ -24,7 +24,7 @@ def plan(tmp_path):
 @pytest.fixture
 def link(plan):
     """A link that has found aircraft 1 and read its flight plan."""
-    link = PaparazziLink(MISSION, request_prefix="42")
+    link = PaparazziLink(MISSION, request_prefix="42", flight_plans=(plan.parent,))
     assert link.start(0.0) == ["patrol_env 42_1 AIRCRAFTS_REQ"]
     asked, news = link.handle("42_1 ground AIRCRAFTS 1,replay1,99,")
     assert asked == ["patrol_env 42_2 CONFIG_REQ 1"] and news == []  # replay1 and 99 are not the mission's

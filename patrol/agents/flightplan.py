@@ -16,12 +16,15 @@ rejects; the reader escapes them first, keeping line numbers. Whatever it cannot
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
+import time
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from xml.parsers import expat
 
 from .geo import LocalFrame
@@ -31,6 +34,10 @@ if TYPE_CHECKING:
 
 PATROL_PLAN = "patrol.xml"
 HOME = "HOME"
+MAX_PLAN_BYTES = 4_000_000
+"""A flight plan larger than this is refused (the biggest competition plans are a few hundred kB)."""
+MAX_READ_SECONDS = 2.0
+"""Reading a flight plan that takes longer than this is given up."""
 
 
 class FlightPlanError(ValueError):
@@ -316,14 +323,50 @@ def _number(node: Node, key: str, path: str, default: float | None = None) -> fl
     return value
 
 
-def read_flight_plan(path: str | Path) -> FlightPlan:
-    """Read a Paparazzi flight plan file (or the generator's expanded dump)."""
+def read_flight_plan(path: str | Path, within: Sequence[Path] | None = None, *, max_bytes: int = MAX_PLAN_BYTES,
+                     timeout: float = MAX_READ_SECONDS) -> FlightPlan:
+    """Read a Paparazzi flight plan file (or the generator's expanded dump).
+
+    Only a regular file (no FIFO, device or directory), under one of the folders ``within`` when it
+    is given (symbolic links followed, and refused when they lead out), at most ``max_bytes`` long
+    and read in at most ``timeout`` s: anything else is a :class:`FlightPlanError` saying why, at once.
+    """
     path = Path(path)
+    return parse_flight_plan(_read_limited(path, within, max_bytes, timeout), str(path))
+
+
+def _read_limited(path: Path, within: Sequence[Path] | None, max_bytes: int, timeout: float) -> str:
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        real = path.resolve(strict=True)
+    except (OSError, RuntimeError) as e:
+        raise FlightPlanError(f"cannot read the flight plan: {getattr(e, 'strerror', None) or e}", str(path)) from None
+    if within is not None and not any(real.is_relative_to(Path(d).resolve()) for d in within):
+        raise FlightPlanError(f"{real} is outside the flight-plan folders ({', '.join(map(str, within))})", str(path))
+    try:
+        # Non-blocking and no link followed: a FIFO or a file swapped in meanwhile cannot hang us.
+        fd = os.open(real, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0))
     except OSError as e:
         raise FlightPlanError(f"cannot read the flight plan: {e.strerror or e}", str(path)) from None
-    return parse_flight_plan(text, str(path))
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise FlightPlanError("not a regular file", str(path))
+        if info.st_size > max_bytes:
+            raise FlightPlanError(f"{info.st_size} bytes, more than the {max_bytes} allowed", str(path))
+        deadline = time.monotonic() + timeout
+        chunks, size = [], 0
+        while chunk := os.read(fd, 65536):
+            size += len(chunk)
+            if size > max_bytes:
+                raise FlightPlanError(f"more than the {max_bytes} bytes allowed", str(path))
+            if time.monotonic() > deadline:
+                raise FlightPlanError(f"not read within {timeout:g} s", str(path))
+            chunks.append(chunk)
+    except OSError as e:
+        raise FlightPlanError(f"cannot read the flight plan: {e.strerror or e}", str(path)) from None
+    finally:
+        os.close(fd)
+    return b"".join(chunks).decode("utf-8", errors="replace")
 
 
 def parse_flight_plan(text: str, path: str = "") -> FlightPlan:

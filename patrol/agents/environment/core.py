@@ -8,21 +8,102 @@ link, as ground commands.
 
 A plain object: lines in, lines out; the clock is the telemetry's (``unix_time``), so it runs at any
 simulation speed.
+
+A restarted environment agent rebuilds the patrol from the reactive agent's journal (read-only,
+:func:`read_journal`): each drone's latest order and what answered it, its balls and the expected
+end of its task, the event numbers used, and the mission time. The telemetry then shows where each
+aircraft is, and events resume (docs/agents.md, "Restart").
 """
 
 from __future__ import annotations
 
 import logging
+import sqlite3
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 
 from ..core import AgentCore
 from ..mission import Kind, Mission, MissionError, Point, Target, Wind
 from ..protocol import EVENT, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
-from ..vocabulary import KIND_OF_ORDER, Order, Verdict
+from ..vocabulary import KIND_OF_ORDER, Event, Order, Phase, Verdict
 from .orders import PATROL_NAMES, OrderNames
 from .paparazzi import News, PaparazziLink, aircraft_id
-from .tracker import AircraftState, EventReport, Output, PatrolState, Tracker, WindReport
+from .tracker import AircraftState, Command, EventReport, Output, PatrolState, Tracker, WindReport
 
 log = logging.getLogger("patrol.environment")
+ANSWERS = {Order.TOFF: {Event.FLYING}, Order.EIGHT: {Event.SUCCESS, Event.FAIL},
+           Order.DROP: {Event.SUCCESS, Event.FAIL}, Order.SCAN: {Event.SUCCESS, Event.FAIL}, Order.LAND: {Event.LANDED}}
+"""The events that end each order (LOST_AC ends any)."""
+AFTER_EVENT = {Event.READY: Phase.READY, Event.FLYING: Phase.FLYING, Event.SUCCESS: Phase.FLYING,
+               Event.FAIL: Phase.FLYING, Event.LANDED: Phase.LANDED, Event.LOST_AC: Phase.LOST}
+PHASE_OF_ORDER = {Order.TOFF: Phase.TAKING_OFF, Order.LAND: Phase.LANDING}
+"""The phase an order puts a drone in (a task's: TASK)."""
+
+
+@dataclass
+class Journaled:
+    """One drone as the reactive agent's journal tells it: its latest order, events and state."""
+
+    order: str | None = None
+    """Its latest PATROL_ORDER line."""
+    event: Event | None = None
+    """The latest event about it after that order (None: the order is under way)."""
+    carried_out: bool = False
+    """A PATROL_STATE after the order names it: the old environment carried it out."""
+    task_end: float = 0.0
+    balls: int | None = None
+
+
+@dataclass
+class JournalView:
+    """What a restarted environment recovers from the journal."""
+
+    drones: dict[int, Journaled] = field(default_factory=dict)
+    seq: int = 0
+    """The highest event number used."""
+    time: float = 0.0
+    """Mission time of the journal's latest line."""
+    wall: float = 0.0
+    """Unix time when it was written."""
+
+
+def read_journal(path: str | Path) -> JournalView:
+    """The reactive agent's journal (SQLite, opened read-only), as the environment needs it; ValueError
+    if it cannot be read (the tables are :mod:`patrol.agents.reactive.journal`'s)."""
+    try:
+        db = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            rows = db.execute("SELECT wall, time, direction, name, line FROM journal ORDER BY id").fetchall()
+        finally:
+            db.close()
+    except sqlite3.Error as e:
+        raise ValueError(f"cannot read the journal {path}: {e}") from None
+    view = JournalView()
+    for wall, when, direction, name, line in rows:
+        view.time, view.wall = max(view.time, when), wall
+        try:
+            if direction == "out" and name == ORDER.name:
+                o = ORDER.parse(line)
+                view.drones[o.ac_id] = Journaled(order=line, balls=view.drones.get(o.ac_id, Journaled()).balls)
+            elif direction == "in" and name == EVENT.name:
+                e = EVENT.parse(line)
+                view.seq = max(view.seq, e.seq)
+                d = view.drones.setdefault(e.ac_id, Journaled())
+                if d.order is None or e.event in ANSWERS[Order(ORDER.parse(d.order).order)] | {Event.LOST_AC}:
+                    d.event = e.event
+            elif direction == "in" and name == STATE.name:
+                st = STATE.parse(line)
+                d = view.drones.setdefault(st.ac_id, Journaled())
+                d.balls = st.balls
+                if d.order is not None and d.event is None:
+                    o = ORDER.parse(d.order)
+                    if st.task == o.order and st.target == o.target:
+                        d.carried_out, d.task_end = True, st.task_end
+        except BadMessage as e:
+            log.warning("journal %s: ignored: %s", path, e)
+    return view
 
 
 class Environment(AgentCore):
@@ -32,12 +113,30 @@ class Environment(AgentCore):
 
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
                  state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0,
-                 repeat_after: float = 5.0) -> None:
+                 repeat_after: float = 5.0, flight_plans: Sequence[Path] | None = None,
+                 journal: JournalView | None = None, clock: float | None = None) -> None:
+        """``journal``: resume the patrol it tells (a restarted agent), at mission time ``clock``
+        (default: the journal's latest)."""
         self.mission = mission
-        self.link = PaparazziLink(mission, names, request_prefix)
         self.tracker = Tracker(mission, lost_after=lost_after, state_period=state_period,
                                outcome_grace=outcome_grace, repeat_after=repeat_after)
+        self.link = PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible)
         self.subscriptions = self.link.subscriptions + (TASK_RESULT.pattern(), ORDER.pattern())
+        self.unfinished: dict[int, str] = {}
+        """Orders the journal holds that the old agent had not carried out: carried out once the
+        aircraft's flight plan and a fix are in."""
+        if journal is not None:
+            self._resume(journal, journal.time if clock is None else clock)
+
+    @property
+    def rejected(self) -> Counter[str]:
+        """Rejected lines, per reason (the link's and the tracker's)."""
+        return self.link.rejected + self.tracker.rejected
+
+    @property
+    def alarms(self) -> Counter[str]:
+        """Strangers' doings seen (blocks, stages, waypoints), and lost aircraft heard again."""
+        return self.link.alarms + self.tracker.alarms
 
     @property
     def clock(self) -> float:  # type: ignore[override]  # read-only: the tracker's
@@ -51,6 +150,9 @@ class Environment(AgentCore):
         return self.link.start(now)
 
     def handle(self, line: str, now: float) -> list[str]:
+        self.tracker.now = max(self.tracker.now, now)
+        if self.link.t0 is None:
+            self.link.first_fix_at = max(now, self.tracker.clock)
         try:
             parts = line.split()
             ours = self._ours.get(parts[1]) if len(parts) > 1 else None
@@ -60,13 +162,51 @@ class Environment(AgentCore):
             out = list(requests)
             for item in news:
                 out += self._lines(self._told(item))
-            return out
+            return out + self._carry_out_unfinished(now)
         except BadMessage as e:
             log.warning("ignored: %s", e)
             return []
 
     def tick(self, now: float) -> list[str]:
         return self.link.tick(now) + self._lines(self.tracker.tick(now))
+
+    # -- a restarted agent ------------------------------------------------------------------------
+
+    def _resume(self, journal: JournalView, clock: float) -> None:
+        """The patrol as the journal tells it: phases, orders under way, balls, event numbers, time."""
+        t = self.tracker
+        t.seq, t.clock, t.now = journal.seq, clock, clock
+        for ac_id, d in journal.drones.items():
+            ac = t.aircraft.get(ac_id)
+            if ac is None:
+                continue
+            if d.balls is not None:
+                ac.balls = d.balls
+            if d.order is None:
+                ac.phase = AFTER_EVENT.get(d.event, Phase.UNKNOWN) if d.event is not None else Phase.UNKNOWN
+                continue
+            o = ORDER.parse(d.order)
+            order = Order(o.order)
+            if d.event is not None:
+                ac.phase, ac.last_order = AFTER_EVENT[d.event], o.seq
+            elif d.carried_out:
+                target = self._target_of(o, order)
+                ac.phase = PHASE_OF_ORDER.get(order, Phase.TASK)
+                ac.order, ac.target, ac.task_end, ac.last_order = order, target.id if target else None, d.task_end, o.seq
+                ac.command = Command(ac_id, order, t.wind, target=target)
+            else:
+                ac.phase, ac.last_order = Phase.FLYING if order is not Order.TOFF else Phase.READY, o.seq - 1
+                self.unfinished[ac_id] = d.order
+            log.info("aircraft %s resumed: %s%s", ac_id, ac.phase, f", {order} {o.target}" if ac.order else "")
+
+    def _carry_out_unfinished(self, now: float) -> list[str]:
+        out: list[str] = []
+        for ac_id, line in list(self.unfinished.items()):
+            if self.link.carries_out(ac_id) and self.tracker.aircraft[ac_id].seen is not None:
+                del self.unfinished[ac_id]
+                log.info("aircraft %s: carrying out the order the old agent had not: %s", ac_id, line)
+                out += self._order(line)
+        return out
 
     # -- from the link ----------------------------------------------------------------------------
 

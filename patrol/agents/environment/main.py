@@ -4,21 +4,29 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
 
 from ..bus import IvyBus
 from ..mission import Mission
 from ..protocol import ENVIRONMENT, REACTIVE
 from ..shell import MissionClock, run, stop_on_signals
-from .core import Environment
+from .core import Environment, read_journal
 
 log = logging.getLogger("patrol.environment")
 
 
 def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10.0,
-          stop: threading.Event | None = None) -> None:
+          stop: threading.Event | None = None, flight_plans: Sequence[Path] | None = None,
+          journal: Path | None = None) -> None:
+    """``journal``: the reactive agent's, read once to resume the patrol (a restarted agent); its
+    latest mission time moves on by the wall time since it was written, times ``speed``."""
     stop = stop or threading.Event()
     stop_on_signals(stop)
-    core = Environment(mission, lost_after=lost_after)
+    view = read_journal(journal) if journal is not None and journal.exists() else None
+    clock = view.time + max(0.0, time.time() - view.wall) * speed if view is not None and view.wall else None
+    core = Environment(mission, lost_after=lost_after, flight_plans=flight_plans, journal=view, clock=clock)
     log.info("environment agent on %s, %d drone(s) expected", bus, len(mission.drones))
     # Events sent before the reactive agent is on the bus are lost (they are said again, later).
     run(core, IvyBus(ENVIRONMENT, bus), MissionClock(speed), stop, wait_for=(REACTIVE,))

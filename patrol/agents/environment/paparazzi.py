@@ -6,6 +6,15 @@ Paparazzi agent does (``AIRCRAFTS_REQ``, then ``CONFIG_REQ`` per aircraft, readi
 the server names), and tells where in its flight an aircraft is by the flight plan's block
 (:class:`~.orders.OrderNames`). Commands become ``MOVE_WAYPOINT`` / ``DL_SETTING`` /
 ``JUMP_TO_BLOCK`` with the flight plan's ids (:mod:`.orders`).
+
+The bus is shared with strangers (docs/agents.md, environment section): a fix farther than
+:data:`FIELD_RANGE` from the flight plan's reference, or one the tracker's ``judge`` finds
+implausible, is rejected before it changes anything; the flight plan is read only from the allowed
+folders, a regular file within the size and time limits, and only from the answer to our own
+outstanding CONFIG_REQ (a refused plan leaves the aircraft unconfigured, asked again after
+:data:`CONFIG_RETRY` s). What only Paparazzi shows is watched here: an aircraft in another task block
+than the one we jumped it to, or a waypoint we moved reported elsewhere (WAYPOINT_MOVED), for longer
+than :data:`~.tracker.TAMPER_GRACE`, is an alarm, answered with our lines again.
 """
 
 from __future__ import annotations
@@ -13,24 +22,36 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-from ..flightplan import FlightPlan, FlightPlanError, read_flight_plan
+from ..flightplan import FlightPlan, FlightPlanError, patrol_plan_path, read_flight_plan
+from ..geo import LocalFrame
 from ..mission import Mission, Wind
 from ..protocol import (AIRCRAFT_DIE, AIRCRAFTS, AIRCRAFTS_REQ, AP_STATUS, CONFIG, CONFIG_REQ, ENGINE_STATUS,
-                        ENVIRONMENT, FLIGHT_PARAM, NAV_STATUS, NEW_AIRCRAFT, WIND, BadMessage, Definition,
-                        format_request, parse_answer)
+                        ENVIRONMENT, FLIGHT_PARAM, JUMP_TO_BLOCK, MOVE_WAYPOINT, NAV_STATUS, NEW_AIRCRAFT,
+                        WAYPOINT_MOVED, WIND, BadMessage, Definition, format_request, parse_answer)
 from .orders import PATROL_NAMES, OrderNames, commands
-from .tracker import AircraftState, Command, Dropped, Stage
+from .tracker import TAMPER_GRACE, AircraftState, Command, Dropped, Stage
 
 log = logging.getLogger("patrol.environment")
 AUTOMATIC = "AUTO2"
 """Paparazzi's autopilot mode that flies the flight plan."""
 
+FIELD_RANGE = 10_000.0
+"""m: a fix farther than this from the flight plan's reference (lat0, lon0) is rejected."""
+CONFIG_RETRY = 10.0
+"""s: an aircraft whose flight plan was refused is asked for again after this long."""
+WAYPOINT_TOLERANCE = 1.0
+"""m: a waypoint reported this close to where we moved it is where we moved it (the uplink rounds)."""
+
 News = AircraftState | Dropped | Wind
 """What the link tells the tracker: an aircraft's latest state, its loss, a wind estimate."""
+Judge = Callable[[AircraftState], "tuple[str, str] | None"]
+"""Why a state is implausible (reason, details), or None: the tracker's :meth:`~.tracker.Tracker.implausible`."""
 
 
 def aircraft_id(text: str, known: set[int]) -> int | None:
@@ -61,6 +82,10 @@ class LinkedAircraft:
     flight_plan: FlightPlan | None = None
     configured: bool = False
     """CONFIG_REQ sent (its answer loads the flight plan)."""
+    request: str | None = None
+    """The id of our outstanding CONFIG_REQ: only its answer is read."""
+    refused_at: float | None = None
+    """When its flight plan was last refused (asked again :data:`CONFIG_RETRY` s later)."""
     time: float | None = None
     lat: float = 0.0
     lon: float = 0.0
@@ -71,13 +96,33 @@ class LinkedAircraft:
     ap_mode: str = ""
     killed: bool = False
     flight_time: float = 0.0
+    sent: list[str] = field(default_factory=list)
+    """The ground lines of the order under way (sent again when a stranger undoes them)."""
+    jumped_to: str | None = None
+    """The block of the order under way."""
+    astray_since: float | None = None
+    """Since when it has been in another block of the same stage than ``jumped_to``."""
+    moves: dict[int, tuple[str, float, float, float]] = field(default_factory=dict)
+    """Per waypoint we moved: our MOVE_WAYPOINT line, and where (lat, lon, alt)."""
+    moved_astray: dict[int, float] = field(default_factory=dict)
+    """Per waypoint reported elsewhere than we moved it: since when."""
 
 
 class PaparazziLink:
     """Ground lines in: requests to send and news for the tracker; commands in: ground lines."""
 
-    def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, request_prefix: str | None = None) -> None:
+    def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, request_prefix: str | None = None,
+                 flight_plans: Sequence[Path] | None = None, judge: Judge | None = None) -> None:
         self.mission, self.names = mission, names
+        self.flight_plans = tuple(flight_plans) if flight_plans is not None else (patrol_plan_path().parent,)
+        """The folders flight plans may be read from."""
+        self.judge = judge
+        self.rejected: Counter[str] = Counter()
+        """Lines rejected here (position, flight plan), per reason."""
+        self.alarms: Counter[str] = Counter()
+        """Blocks and waypoints a stranger changed (``"block"``, ``"waypoint"``)."""
+        self.first_fix_at = 0.0
+        """Mission time of the first fix (a restarted agent continues the patrol's clock)."""
         self.stages = stages(names)
         self.known = {d.id for d in mission.drones}
         self.aircraft: dict[int, LinkedAircraft] = {}
@@ -90,7 +135,7 @@ class PaparazziLink:
         self.asked_at = -math.inf
         self.subscriptions = (
             FLIGHT_PARAM.pattern(), NAV_STATUS.pattern(), AP_STATUS.pattern(), ENGINE_STATUS.pattern(),
-            WIND.pattern(), NEW_AIRCRAFT.pattern(), AIRCRAFT_DIE.pattern(),
+            WIND.pattern(), NEW_AIRCRAFT.pattern(), AIRCRAFT_DIE.pattern(), WAYPOINT_MOVED.pattern(),
             rf"^{self.prefix}_\d+ +\S+ +({AIRCRAFTS.name}|{CONFIG.name})( .*|$)")
 
     def start(self, now: float) -> list[str]:
@@ -99,8 +144,13 @@ class PaparazziLink:
         return [self._request(AIRCRAFTS_REQ)]
 
     def tick(self, now: float) -> list[str]:
-        """Ask again while the server has not answered (it was not there yet)."""
-        return self.start(now) if not self.listed and now - self.asked_at >= 1.0 else []
+        """Ask again while the server has not answered (it was not there yet), and for the flight
+        plans refused a while ago."""
+        out = self.start(now) if not self.listed and now - self.asked_at >= 1.0 else []
+        for ac in self.aircraft.values():
+            if not ac.configured and ac.refused_at is not None and now - ac.refused_at >= CONFIG_RETRY:
+                out += self._configure(ac)
+        return out
 
     def handle(self, line: str) -> tuple[list[str], list[News]]:
         """The requests to send (first) and the news of one ground line; BadMessage if it is none."""
@@ -122,8 +172,17 @@ class PaparazziLink:
         ac = self.aircraft.get(command.ac_id)
         if ac is None or ac.flight_plan is None:
             raise ValueError(f"aircraft {command.ac_id} has no flight plan")
-        return commands(command.order, ac.id, self.mission, command.wind, self.mission.drone(ac.id), ac.flight_plan,
-                        command.target, sender=ENVIRONMENT, names=self.names)
+        lines = commands(command.order, ac.id, self.mission, command.wind, self.mission.drone(ac.id), ac.flight_plan,
+                         command.target, sender=ENVIRONMENT, names=self.names)
+        ac.sent, ac.astray_since = lines, None
+        for line in lines:
+            if line.split()[1] == MOVE_WAYPOINT.name:
+                m = MOVE_WAYPOINT.parse(line)
+                ac.moves[m.wp_id] = (line, m.lat, m.long, m.alt)
+                ac.moved_astray.pop(m.wp_id, None)
+            elif line.split()[1] == JUMP_TO_BLOCK.name:
+                ac.jumped_to = ac.flight_plan.blocks[JUMP_TO_BLOCK.parse(line).block_id].name
+        return lines
 
     # -- ground messages ------------------------------------------------------------------------
 
@@ -141,16 +200,29 @@ class PaparazziLink:
                              stage=stage, automatic=ac.ap_mode == AUTOMATIC, killed=ac.killed,
                              flight_time=ac.flight_time)
 
+    def _reject(self, ac: LinkedAircraft, reason: str, detail: str) -> tuple[list[str], list[News]]:
+        self.rejected[reason] += 1
+        log.warning("rejected %s of aircraft %s: %s", reason, ac.id, detail)
+        return [], []
+
     def _flight_param(self, line: str) -> tuple[list[str], list[News]]:
         m = FLIGHT_PARAM.parse(line)
         ac = self._ac(m.ac_id)
         if ac is None:
             return [], []
-        if self.t0 is None:
-            self.t0 = m.unix_time
-        ac.time = m.unix_time - self.t0
-        ac.lat, ac.lon, ac.alt, ac.course, ac.speed = m.lat, m.long, m.alt, m.course, m.speed
-        return ([] if ac.configured else self._configure(ac)), [self._state(ac)]
+        t0 = self.t0 if self.t0 is not None else m.unix_time - self.first_fix_at
+        fix = replace(ac, time=m.unix_time - t0, lat=m.lat, lon=m.long, alt=m.alt, course=m.course, speed=m.speed)
+        ref = ac.flight_plan.frame if ac.flight_plan is not None else self.mission.frame
+        away = _distance(ref, m.lat, m.long)
+        if away > FIELD_RANGE:
+            return self._reject(ac, "position", f"{m.lat:.5f}, {m.long:.5f} is {away / 1000:.1f} km from its field")
+        state = self._state(fix)
+        why = self.judge(state) if self.judge is not None else None
+        if why is not None:
+            return self._reject(ac, *why)
+        self.t0 = t0
+        ac.time, ac.lat, ac.lon, ac.alt, ac.course, ac.speed = fix.time, fix.lat, fix.lon, fix.alt, fix.course, fix.speed
+        return ([] if ac.configured or ac.refused_at is not None else self._configure(ac)), [state]
 
     def _nav_status(self, line: str) -> tuple[list[str], list[News]]:
         m = NAV_STATUS.parse(line)
@@ -162,7 +234,46 @@ class PaparazziLink:
             log.warning("aircraft %s in block %s, not in its flight plan", ac.id, m.cur_block)
             return [], []
         ac.block = blocks[m.cur_block].name
-        return [], [self._state(ac)]
+        return self._block_astray(ac), [self._state(ac)]
+
+    def _block_astray(self, ac: LinkedAircraft) -> list[str]:
+        """In another block than the one we jumped to, of the same stage (the tracker sees other
+        stages): after the grace, an alarm and our lines again."""
+        ordered = self.stages.get(ac.jumped_to) if ac.jumped_to is not None else None
+        if ordered is None or ac.block == ac.jumped_to or self.stages.get(ac.block) is not ordered or ac.time is None:
+            ac.astray_since = None
+            return []
+        if ac.astray_since is None:
+            ac.astray_since = ac.time
+            return []
+        if ac.time - ac.astray_since <= TAMPER_GRACE:
+            return []
+        self.alarms["block"] += 1
+        log.error("ALARM aircraft %s: jumped to %s but in %s for %.1f s: order sent again", ac.id, ac.jumped_to,
+                  ac.block, ac.time - ac.astray_since)
+        ac.astray_since = ac.time
+        return list(ac.sent)
+
+    def _waypoint_moved(self, line: str) -> tuple[list[str], list[News]]:
+        """A waypoint reported elsewhere than we moved it, after the grace: an alarm, our move again."""
+        m = WAYPOINT_MOVED.parse(line)
+        ac = self._ac(m.ac_id)
+        if ac is None or m.wp_id not in ac.moves or ac.flight_plan is None or ac.time is None:
+            return [], []
+        ours, lat, lon, alt = ac.moves[m.wp_id]
+        x, y = ac.flight_plan.frame.to_xy(lat, lon)
+        mx, my = ac.flight_plan.frame.to_xy(m.lat, m.long)
+        off = math.hypot(mx - x, my - y, m.alt - alt)
+        if off <= WAYPOINT_TOLERANCE:
+            ac.moved_astray.pop(m.wp_id, None)
+            return [], []
+        since = ac.moved_astray.setdefault(m.wp_id, ac.time)
+        if ac.time - since <= TAMPER_GRACE:
+            return [], []
+        self.alarms["waypoint"] += 1
+        log.error("ALARM aircraft %s: waypoint %s is %.0f m from where we moved it: moved again", ac.id, m.wp_id, off)
+        ac.moved_astray[m.wp_id] = ac.time
+        return [ours], []
 
     def _ap_status(self, line: str) -> tuple[list[str], list[News]]:
         m = AP_STATUS.parse(line)
@@ -193,7 +304,7 @@ class PaparazziLink:
     _handlers = {
         FLIGHT_PARAM.name: _flight_param, NAV_STATUS.name: _nav_status, AP_STATUS.name: _ap_status,
         ENGINE_STATUS.name: _engine_status, WIND.name: _wind, NEW_AIRCRAFT.name: _new_aircraft,
-        AIRCRAFT_DIE.name: _aircraft_die,
+        AIRCRAFT_DIE.name: _aircraft_die, WAYPOINT_MOVED.name: _waypoint_moved,
     }
 
     # -- discovery ------------------------------------------------------------------------------
@@ -204,7 +315,16 @@ class PaparazziLink:
 
     def _configure(self, ac: LinkedAircraft) -> list[str]:
         ac.configured = True  # asked; the answer loads the flight plan
-        return [self._request(CONFIG_REQ, str(ac.id))]
+        line = self._request(CONFIG_REQ, str(ac.id))
+        ac.request = line.split()[1]
+        return [line]
+
+    def _refuse(self, ac: LinkedAircraft, reason: str, detail: str) -> tuple[list[str], list[News]]:
+        """The flight plan cannot be used: the aircraft stays unconfigured, asked again later."""
+        self.rejected[reason] += 1
+        log.error("aircraft %s: flight plan refused: %s (asked again in %g s)", ac.id, detail, CONFIG_RETRY)
+        ac.configured, ac.refused_at, ac.flight_plan = False, ac.time if ac.time is not None else 0.0, None
+        return [], []
 
     def _answer(self, line: str, name: str) -> tuple[list[str], list[News]]:
         if name == AIRCRAFTS.name:
@@ -219,22 +339,26 @@ class PaparazziLink:
                     out += self._configure(ac)
             return out, []
         if name == CONFIG.name:
-            _, m = parse_answer(line, CONFIG)
+            request, m = parse_answer(line, CONFIG)
             ac = self._ac(m.ac_id)
             if ac is None:
                 return [], []
+            if request != ac.request or ac.flight_plan is not None:
+                log.warning("aircraft %s: CONFIG %s answers no request of ours: ignored", ac.id, request)
+                return [], []
+            ac.request = None
             url = urlparse(m.flight_plan)
-            path = Path(unquote(url.path)) if url.scheme in ("file", "") else None
-            if path is None:
-                log.error("aircraft %s: cannot read flight plan %s (only file:// URLs)", ac.id, m.flight_plan)
-                return [], []
+            if url.scheme != "file" or url.netloc not in ("", "localhost"):
+                return self._refuse(ac, "flight plan", f"{m.flight_plan} is not a local file:// URL")
+            path = Path(unquote(url.path))
             try:
-                ac.flight_plan = read_flight_plan(path)
-                self._check(ac.flight_plan)
-            except (FlightPlanError, OSError, KeyError) as e:
-                log.error("aircraft %s: flight plan %s unusable: %s", ac.id, path, e)
-                ac.flight_plan = None
-                return [], []
+                plan = read_flight_plan(path, self.flight_plans)
+                self._check(plan)
+            except FlightPlanError as e:
+                return self._refuse(ac, "flight plan", str(e))
+            except KeyError as e:
+                return self._refuse(ac, "flight plan", f"{path}: {e.args[0]}")
+            ac.flight_plan, ac.refused_at = plan, None
             log.info("aircraft %s: flight plan %s", ac.id, path)
             return [], [self._state(ac)]
         return [], []
@@ -247,3 +371,15 @@ class PaparazziLink:
         for wp in (n.home, n.standby_wp, n.climb, n.eight_center, n.eight_turn, n.drop_start, n.drop_target,
                    n.drop_end, n.survey_sw, n.survey_ne, n.approach, n.touchdown):
             fp.waypoint_id(wp)
+
+
+def _distance(frame: LocalFrame, lat: float, lon: float) -> float:
+    """m from the frame's reference to (lat, lon); infinite for a point the frame cannot place."""
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return math.inf
+    try:
+        x, y = frame.to_xy(lat, lon)
+    except (ValueError, ArithmeticError):
+        return math.inf
+    d = math.hypot(x, y)
+    return d if math.isfinite(d) else math.inf
