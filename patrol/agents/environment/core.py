@@ -192,7 +192,8 @@ class Environment(AgentCore):
             elif d.carried_out:
                 target = self._target_of(o, order)
                 ac.phase = PHASE_OF_ORDER.get(order, Phase.TASK)
-                ac.order, ac.target, ac.task_end, ac.last_order = order, target.id if target else None, d.task_end, o.seq
+                ac.order, ac.target = order, target.id if target else None
+                ac.task_end, ac.last_order = d.task_end, o.seq
                 ac.command = Command(ac_id, order, t.wind, target=target)
             else:
                 ac.phase, ac.last_order = Phase.FLYING if order is not Order.TOFF else Phase.READY, o.seq - 1

@@ -221,7 +221,7 @@ class PaparazziLink:
         if why is not None:
             return self._reject(ac, *why)
         self.t0 = t0
-        ac.time, ac.lat, ac.lon, ac.alt, ac.course, ac.speed = fix.time, fix.lat, fix.lon, fix.alt, fix.course, fix.speed
+        ac = self.aircraft[ac.id] = fix  # the fix is accepted: it is the aircraft now
         return ([] if ac.configured or ac.refused_at is not None else self._configure(ac)), [state]
 
     def _nav_status(self, line: str) -> tuple[list[str], list[News]]:

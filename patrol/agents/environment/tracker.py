@@ -243,7 +243,8 @@ class Tracker:
             return "speed", f"{state.speed:.1f} m/s, at most {fastest:.1f} for this drone"
         ground = self.mission.ground_alt
         if state.time is not None and not ground - BELOW_GROUND <= state.alt <= ground + CEILING:
-            return "altitude", f"{state.alt:.0f} m, the field allows {ground - BELOW_GROUND:.0f}..{ground + CEILING:.0f}"
+            low, high = ground - BELOW_GROUND, ground + CEILING
+            return "altitude", f"{state.alt:.0f} m, the field allows {low:.0f}..{high:.0f}"
         return None
 
     def observe(self, state: AircraftState) -> list[Output]:
