@@ -110,7 +110,7 @@ def cmd_run(args) -> int:
     import time as _time
 
     from .agents.bus import free_bus
-    from .launch import LaunchError, launch
+    from .launch import ABORTED, BUS_TAKEN, BusInUse, Interrupted, LaunchError, exit_code, launch, stopped_by_signals
     from .report import make_report
     from .sim.scenario import load_scenario
 
@@ -122,15 +122,25 @@ def cmd_run(args) -> int:
     bus = args.bus or free_bus()
     stamp = _time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{args.mode}"
-    try:
-        result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir)
-    except (LaunchError, OSError) as e:
-        raise UsageError(str(e)) from None
-    report = make_report(run_dir)
+    with stopped_by_signals():  # to the end: a signal during the report is an interruption too
+        try:
+            result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir)
+            report = make_report(run_dir)
+        except Interrupted as e:
+            print(f"patrol: interrupted ({e}); every process stopped, the journal is in {run_dir}", file=sys.stderr)
+            return e.exit_code
+        except BusInUse as e:
+            print(f"patrol: error: {e}", file=sys.stderr)
+            return BUS_TAKEN
+        except LaunchError as e:
+            print(f"patrol: error: {e}; every process stopped, the journal is in {run_dir}", file=sys.stderr)
+            return ABORTED
+        except (ValueError, OSError) as e:
+            raise UsageError(str(e)) from None
     print()
     print(report.outcome.table())
     print(f"\nrun folder {run_dir}: journal.sqlite, map.png, gantt.png, agent logs")
-    return 0 if result.finished else 1
+    return exit_code(result)
 
 
 def cmd_report(args) -> int:
@@ -182,7 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Fly a mission in the simulator: the simulator and the environment, reactive and "
                                    "deliberative agents, each a process on one Ivy bus, with a scenario's "
                                    "failures, crashes, link losses and wind changes; then report the run (per-drone "
-                                   "times, map and Gantt chart in the run folder).")
+                                   "times, map and Gantt chart in the run folder). An agent or the simulator that "
+                                   "dies is started again (at most 3 times each).",
+                       epilog="exit codes: 0 every target done (drones lost or not); 3 targets left; 4 targets "
+                              "left and every drone lost; 5 aborted (a process kept dying, or the patrol never "
+                              "came down); 6 the bus already carries a patrol (nothing started); 2 a usage "
+                              "error; 128 + the signal when interrupted: 130 SIGINT (Ctrl-C), 143 SIGTERM, "
+                              "129 SIGHUP (every process stopped, the journal readable by patrol report).")
     p.add_argument("--mission", help="mission file (default: the embedded default mission)")
     p.add_argument("--scenario", default="scenario0", help="scenario file or name, scenario0..scenario5 (default 0)")
     p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)

@@ -1,8 +1,17 @@
 """``patrol run``: the simulator and the three agents as separate processes on an Ivy bus.
 
-The launcher writes the run folder (the mission, the flight plan the simulator serves, the agents'
-logs, the reactive agent's journal), starts the processes, watches the bus to show the patrol's
-progress, and stops every process it started when the patrol is down -- also on Ctrl-C.
+The launcher first listens on the bus (``BUS_CHECK`` s) and refuses one where a patrol already flies;
+then it writes the run folder (the mission, the flight plan the simulator serves, the agents' logs,
+the reactive agent's journal, the simulator's state, its own log ``launcher.log``), starts the
+processes, watches the bus to show the patrol's progress, starts again any process that dies (at
+most ``MAX_RESTARTS`` times each: the reactive agent from its journal, the simulator from its state
+file), and stops every process it started when the patrol is down -- also on SIGINT (Ctrl-C),
+SIGTERM or SIGHUP, at any moment.
+
+Exit codes of ``patrol run`` (:func:`exit_code`): 0 every target done (lost drones or not), 3 targets
+left, 4 targets left and every drone lost, 5 aborted (an agent kept failing or the patrol never came
+down), 6 the bus already carries a patrol, 128 + the signal's number when interrupted (130 SIGINT,
+143 SIGTERM, 129 SIGHUP); 2 is a user mistake, as for every command.
 """
 
 from __future__ import annotations
@@ -14,16 +23,16 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TextIO
-from collections.abc import Callable, Iterator
 
 from .agents.bus import IvyBus
 from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission
 from .agents.missionfile import dumps_mission
-from .agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, REACTIVE
+from .agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, REACTIVE, BadMessage
 from .agents.reactive.journal import Journal, JournaledReactive
 from .agents.vocabulary import Event
 from .outcome import Outcome
@@ -33,6 +42,16 @@ AGENTS = ("deliberative", "reactive", "environment", "sim")
 """Started in this order: the listeners first, the simulator (which starts the clock) last."""
 PLANNER_NICENESS = 10
 IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
+MONITOR = "patrol_run"
+"""The launcher's own name on the bus: a second launcher sees the first one by it."""
+BUS_CHECK = 1.0
+"""Wall seconds the launcher listens on the bus before starting anything: peers join within it."""
+MAX_RESTARTS = 3
+"""Times each process is started again after it died; one more death aborts the run."""
+
+DONE, TARGETS_LEFT, DRONES_LOST, ABORTED, BUS_TAKEN = 0, 3, 4, 5, 6
+"""Exit codes of ``patrol run`` (the module's docstring says when each is given)."""
+INTERRUPTING = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def _background() -> None:
@@ -44,7 +63,76 @@ def _background() -> None:
 
 
 class LaunchError(RuntimeError):
-    """A process of the patrol did not start or stopped on its own."""
+    """A process of the patrol did not start, or kept dying: the run is aborted."""
+
+
+class BusInUse(LaunchError):
+    """The bus already carries a patrol (or another launcher): nothing was started."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT, SIGTERM or SIGHUP: the launcher stops what it started, then exits 128 + the signal's number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+class _Signals:
+    """Turns the interrupting signals into :class:`Interrupted`, except inside :meth:`held` (starting a
+    process and recording it, stopping them all): there the signal waits until the block is over, so
+    no process is ever started without being known, nor left half-stopped. Once one is raised, the
+    next ones are ignored: the launcher is stopping already, and must not be cut short on the way."""
+
+    def __init__(self) -> None:
+        self.holding = 0
+        self.caught: int | None = None
+        self.raised = False
+
+    def handler(self, signum: int, frame: object) -> None:
+        if self.raised:
+            return
+        if self.holding:
+            self.caught = self.caught or signum
+            return
+        self.raised = True
+        raise Interrupted(signum)
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        self.holding += 1
+        try:
+            yield
+        finally:
+            self.holding -= 1
+        if not self.holding and self.caught is not None:
+            signum, self.caught, self.raised = self.caught, None, True
+            raise Interrupted(signum)
+
+
+_SIGNALS = _Signals()
+
+
+@contextmanager
+def stopped_by_signals() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted`, so that the launcher stops the processes
+    it started: they run in sessions of their own, and a launcher killed outright would leave them
+    flying. (Signal handlers belong to the main thread: elsewhere, nothing changes.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, _SIGNALS.handler) for sig in INTERRUPTING}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if previous[signal.SIGINT] != _SIGNALS.handler:  # the outermost: forget what was caught
+            _SIGNALS.caught, _SIGNALS.raised = None, False
 
 
 class Patrol:
@@ -53,13 +141,11 @@ class Patrol:
     def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path):
         self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
         self.bus, self.run_dir = bus, run_dir
-        if (run_dir / "journal.sqlite").exists():
-            raise LaunchError(f"{run_dir} already holds a run (its journal would be resumed): choose another folder")
-        run_dir.mkdir(parents=True, exist_ok=True)
-        mission_file = run_dir / "mission.toml"
-        mission_file.write_text(dumps_mission(mission))
-        plan_file = write_flight_plan(mission, run_dir / "flight_plan.xml")
         self.journal = run_dir / "journal.sqlite"
+        if self.journal.exists():
+            raise ValueError(f"{run_dir} already holds a run (its journal would be resumed): choose another folder")
+        self.sim_state = run_dir / "sim-state.pickle"
+        mission_file, plan_file = run_dir / "mission.toml", run_dir / "flight_plan.xml"
         common = ("--mission", str(mission_file), "-b", bus)
         self.commands = {
             "deliberative": _command("deliberative", *common, "--speed", str(speed)),
@@ -67,49 +153,100 @@ class Patrol:
                                  "--speed", str(speed)),
             "environment": _command("environment", *common, "--speed", str(speed)),
             "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--flight-plan",
-                            str(plan_file), "--status", "0"),
+                            str(plan_file), "--status", "0", "--state", str(self.sim_state)),
         }
+        self.resume = {"sim": ("--resume", str(self.sim_state))}
+        """What a restarted process adds to its first command line (when its state file exists). The
+        reactive agent resumes from its journal with the same command line."""
         self.procs: dict[str, subprocess.Popen] = {}
-        self.watching = False
-        self.monitor = IvyBus("patrol_run", bus)
+        self.restarts = dict.fromkeys(AGENTS, 0)
+        self.malformed = 0
+        """Lines heard on the bus that do not fit their message: logged, counted, skipped."""
+        self.watching = self.opened = False
+        self.monitor = IvyBus(MONITOR, bus)
         self.monitor.subscribe(EVENT.pattern())
         self.monitor.subscribe(ORDER.pattern())
+
+    def _open(self) -> None:
+        """Join the bus, refuse it if a patrol flies there, then write the run folder."""
+        self.monitor.start()
+        self.watching = True
+        time.sleep(BUS_CHECK)  # not synchronisation: the documented time peers have to show up
+        others = sorted(self.monitor.peers & {MONITOR, *IVY_NAMES.values()})
+        heard = self.monitor.waiting()
+        if others or heard:
+            what = ", ".join(others) if others else f"{heard} patrol line(s)"
+            raise BusInUse(f"the bus {self.bus} already carries a patrol ({what}): choose another with -b, "
+                           "or leave it out for a bus of its own")
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "mission.toml").write_text(dumps_mission(self.mission))
+        write_flight_plan(self.mission, self.run_dir / "flight_plan.xml")
+        self.opened = True
+        self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}")
+
+    def note(self, text: str) -> None:
+        """A line of the launcher's own log in the run folder (restarts, malformed lines, the end)."""
+        with open(self.run_dir / "launcher.log", "a") as f:
+            f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}\n")
 
     def start(self, agents: tuple[str, ...] | list[str] = AGENTS, timeout: float = 60.0) -> None:
         """Start the agents and wait until each is on the bus."""
         if not self.watching:
-            self.monitor.start()
-            self.watching = True
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+            self._open()
         for name in agents:
-            # Deliberation is background work that would take every cycle it is given: below the agents
-            # that must answer at once, as it would be on a ground station's laptop.
-            nice = _background if name == "deliberative" else None
-            with open(self.run_dir / f"{name}.log", "a") as log:  # the process keeps its own copy
-                self.procs[name] = subprocess.Popen(self.commands[name], stdout=log, stderr=subprocess.STDOUT,
-                                                    env=env, start_new_session=True, preexec_fn=nice)
+            self._spawn(name)
         names = [IVY_NAMES[a] for a in agents]
         if not self.monitor.wait_for(*names, timeout=timeout):
             missing = set(names) - self.monitor.peers
             raise LaunchError(f"agents did not join the bus: {', '.join(sorted(missing))} "
                               f"(see the logs in {self.run_dir})")
 
+    def _spawn(self, name: str, resume: tuple[str, ...] = ()) -> None:
+        # Deliberation is background work that would take every cycle it is given: below the agents
+        # that must answer at once, as it would be on a ground station's laptop.
+        nice = _background if name == "deliberative" else None
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with _SIGNALS.held(), open(self.run_dir / f"{name}.log", "a") as log_file:  # the process keeps its copy
+            self.procs[name] = subprocess.Popen([*self.commands[name], *resume], stdout=log_file,
+                                                stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                                                preexec_fn=nice)
+
     def kill(self, agent: str) -> None:
-        """Kill one agent at once (SIGKILL: no chance to tidy up), as a crash would."""
+        """Kill one agent at once (SIGKILL: no chance to tidy up), as a crash would; not started again."""
         p = self.procs.pop(agent)
         os.killpg(p.pid, signal.SIGKILL)
         p.wait()
 
-    def check(self) -> None:
-        for name, p in self.procs.items():
-            if p.poll() is not None:
-                raise LaunchError(f"the {name} process stopped (exit code {p.returncode}); "
-                                  f"see {self.run_dir / (name + '.log')}")
+    def revive(self) -> list[str]:
+        """Start again each process that died; what was done, in words. LaunchError once a process
+        has died more than ``MAX_RESTARTS`` times."""
+        said = []
+        for name, p in list(self.procs.items()):
+            if p.poll() is None:
+                continue
+            if self.restarts[name] >= MAX_RESTARTS:
+                text = (f"the {name} process stopped (exit code {p.returncode}) after {MAX_RESTARTS} restarts: "
+                        f"aborted; see {self.run_dir / (name + '.log')}")
+                self.note(text)
+                raise LaunchError(text)
+            self.restarts[name] += 1
+            resume = self.resume.get(name, ()) if self.sim_state.exists() or name != "sim" else ()
+            self._spawn(name, resume)
+            said.append(f"the {name} process stopped (exit code {p.returncode}): started again "
+                        f"({self.restarts[name]}/{MAX_RESTARTS})")
+            self.note(said[-1])
+        return said
 
     def stop(self) -> None:
-        self.monitor.stop()
-        stop_all(self.procs)
-        self.procs = {}
+        """Stop every process started (a signal meanwhile waits until they are all gone)."""
+        with _SIGNALS.held():
+            self.monitor.stop()
+            stop_all(self.procs)
+            self.procs = {}
+            if self.opened:
+                self.note(f"stopped; {self.malformed} malformed line(s) heard, restarts "
+                          + ", ".join(f"{k} {v}" for k, v in self.restarts.items()))
+            self.watching = self.opened = False
 
     def outcome(self, wall: float = 0.0) -> Outcome:
         """What the journal says happened (the reactive agent's state, replayed)."""
@@ -125,17 +262,30 @@ def _command(*args: str) -> list[str]:
     return [sys.executable, "-m", "patrol", *args]
 
 
+def exit_code(outcome: Outcome) -> int:
+    """``patrol run``'s exit code for a patrol that came down: DONE when every target is done (even if
+    drones were lost on the way), DRONES_LOST when targets are left and no drone landed, TARGETS_LEFT
+    when some are left otherwise; ABORTED when the patrol did not come down."""
+    if not outcome.finished:
+        return ABORTED
+    if not outcome.left:
+        return DONE
+    return DRONES_LOST if all(t is None for t in outcome.drone_times.values()) else TARGETS_LEFT
+
+
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
            out: TextIO = sys.stdout, timeout: float | None = None,
            observer: Callable[[str, float], None] | None = None) -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, received)`` sees every event and order with the ``time.monotonic()`` at which the
-    launcher received it (benchmarks).
+    launcher received it (benchmarks). Raises :class:`BusInUse` before starting anything on a bus
+    with a patrol, :class:`LaunchError` when the run is aborted, :class:`Interrupted` on a signal;
+    every process started is stopped in each case.
     """
     patrol = Patrol(mission, scenario, mode, speed, bus, run_dir)
     started = time.monotonic()
-    with _interrupted_by_sigterm():
+    with stopped_by_signals():
         try:
             patrol.start()
             print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
@@ -144,27 +294,6 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
         finally:
             patrol.stop()
     return patrol.outcome(time.monotonic() - started)
-
-
-@contextmanager
-def _interrupted_by_sigterm() -> Iterator[None]:
-    """SIGTERM stops the launcher as Ctrl-C does, so that it stops the processes it started: they run in
-    sessions of their own, and a launcher killed outright would leave them flying. (Signal handlers
-    belong to the main thread: elsewhere, nothing changes.)"""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 class Progress:
     """The lines ``patrol run`` shows: each event and order once, in mission-time order.
 
@@ -225,14 +354,16 @@ class Progress:
 def watch(patrol: Patrol, out: TextIO, timeout: float, observer: Callable[[str, float], None] | None = None,
           until: Callable[[str], bool] | None = None) -> bool:
     """Show events and orders until every drone has landed or is lost (True), or ``until(line)`` holds,
-    or ``timeout`` wall seconds pass (False)."""
+    or ``timeout`` wall seconds pass (False). A process that died is started again (said and logged);
+    a malformed line is logged, counted and skipped."""
     down = {Event.LANDED, Event.LOST_AC}
     drones = {d.id: False for d in patrol.mission.drones}
     progress = Progress(len(patrol.mission.targets))
     deadline = time.monotonic() + timeout
     try:
         while time.monotonic() < deadline:
-            patrol.check()
+            for text in patrol.revive():
+                print(f"  {text}", file=out, flush=True)
             for text in progress.due(time.monotonic()):
                 print(text, file=out, flush=True)
             due = progress.next_due()
@@ -241,14 +372,18 @@ def watch(patrol: Patrol, out: TextIO, timeout: float, observer: Callable[[str, 
             if stamped is None:
                 continue
             received, line = stamped
+            kind = line.split()[1]
+            try:
+                message = (EVENT if kind == EVENT.name else ORDER).parse(line)
+            except BadMessage as e:
+                patrol.malformed += 1
+                patrol.note(f"malformed line skipped ({patrol.malformed} so far): {line[:120]!r}: {e}")
+                continue
             if observer is not None:
                 observer(line, received)
-            kind = line.split()[1]
-            if kind in (EVENT.name, ORDER.name):
-                progress.take(line, received)
+            progress.take(line, received)
             if kind == EVENT.name:
-                e = EVENT.parse(line)
-                drones[e.ac_id] = e.event in down
+                drones[message.ac_id] = message.event in down
                 if all(drones.values()):
                     return True
             if until is not None and until(line):
@@ -257,7 +392,6 @@ def watch(patrol: Patrol, out: TextIO, timeout: float, observer: Callable[[str, 
     finally:
         for text in progress.due():
             print(text, file=out, flush=True)
-
 
 def stop_all(procs: dict[str, subprocess.Popen], grace: float = 5.0) -> None:
     """SIGTERM every process (its whole session), then SIGKILL what is left after ``grace`` s."""

@@ -30,6 +30,10 @@ def add_parsers(sub) -> None:
     p.add_argument("--duration", type=seconds, help="stop after this many simulated seconds")
     p.add_argument("--status", type=seconds, default=10.0, metavar="S",
                    help="wall seconds between status lines (0: none; default 10)")
+    p.add_argument("--state", metavar="FILE", help="keep the simulator's state in FILE (rewritten several times a "
+                                                   "second), for --resume after a crash")
+    p.add_argument("--resume", metavar="FILE", help="start where the state in FILE (written by --state with the same "
+                                                    "mission, scenario and flight plan) left off")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
@@ -76,7 +80,7 @@ def cmd_sim(args) -> int:
     import logging
 
     from ..agents.flightplan import FlightPlanError, write_flight_plan
-    from .shell import run, status_line
+    from .shell import load_state, run, status_line
     from .simulator import Simulator
 
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(levelname)s: %(message)s", stream=sys.stderr)
@@ -89,11 +93,18 @@ def cmd_sim(args) -> int:
             sim = Simulator(mission, scenario, path)
         except FlightPlanError as e:
             raise UsageError(f"bad flight plan: {e}") from None
+        if args.resume:
+            try:
+                load_state(sim, Path(args.resume))
+            except ValueError as e:
+                raise UsageError(str(e)) from None
+            print(f"patrol sim: resumed from {args.resume} at t={sim.now:.1f} s", flush=True)
         print(f"patrol sim: {len(mission.drones)} aircraft ({', '.join(str(d.id) for d in mission.drones)}) on {bus}, "
               f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}", flush=True)
         try:
             lag = run(sim, bus, args.speed, duration=args.duration, status_every=args.status or None,
-                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set)
+                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set,
+                      state=Path(args.state) if args.state else None)
         except KeyboardInterrupt:
             print("patrol sim: stopped", flush=True)
             return 0
