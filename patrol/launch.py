@@ -181,6 +181,11 @@ class Patrol:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "mission.toml").write_text(dumps_mission(self.mission))
         write_flight_plan(self.mission, self.run_dir / "flight_plan.xml")
+        journal = Journal(self.journal)  # there from the start: ``patrol report`` reads any run folder
+        try:
+            journal.set_meta(mode=self.mode, mission=self.mission.name)
+        finally:
+            journal.close()
         self.opened = True
         self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}")
 
