@@ -111,7 +111,7 @@ def cmd_run(args) -> int:
 
     from .agents.bus import free_bus
     from .launch import ABORTED, BUS_TAKEN, BusInUse, Interrupted, LaunchError, exit_code, launch, stopped_by_signals
-    from .report import make_report
+    from .report import ReportError, make_report
     from .sim.scenario import load_scenario
 
     mission = load(args.mission)
@@ -125,7 +125,11 @@ def cmd_run(args) -> int:
     with stopped_by_signals():  # to the end: a signal during the report is an interruption too
         try:
             result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir)
-            report = make_report(run_dir)
+            try:
+                table = make_report(run_dir).outcome.table()
+            except (ReportError, ValueError) as e:  # the mission's outcome stands without its pictures
+                print(f"patrol: no map or Gantt chart: {e}", file=sys.stderr)
+                table = result.table()
         except Interrupted as e:
             print(f"patrol: interrupted ({e}); every process stopped, the journal is in {run_dir}", file=sys.stderr)
             return e.exit_code
@@ -138,7 +142,7 @@ def cmd_run(args) -> int:
         except (ValueError, OSError) as e:
             raise UsageError(str(e)) from None
     print()
-    print(report.outcome.table())
+    print(table)
     print(f"\nrun folder {run_dir}: journal.sqlite, map.png, gantt.png, agent logs")
     return exit_code(result)
 

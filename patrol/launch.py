@@ -48,6 +48,8 @@ BUS_CHECK = 1.0
 """Wall seconds the launcher listens on the bus before starting anything: peers join within it."""
 MAX_RESTARTS = 3
 """Times each process is started again after it died; one more death aborts the run."""
+REVIVE_EVERY = 0.1
+"""Wall seconds at most before a dead process is noticed: the patrol flies on without it meanwhile."""
 
 DONE, TARGETS_LEFT, DRONES_LOST, ABORTED, BUS_TAKEN = 0, 3, 4, 5, 6
 """Exit codes of ``patrol run`` (the module's docstring says when each is given)."""
@@ -372,7 +374,7 @@ def watch(patrol: Patrol, out: TextIO, timeout: float, observer: Callable[[str, 
             for text in progress.due(time.monotonic()):
                 print(text, file=out, flush=True)
             due = progress.next_due()
-            wait = 0.5 if due is None else min(0.5, max(0.0, due - time.monotonic()))
+            wait = REVIVE_EVERY if due is None else min(REVIVE_EVERY, max(0.0, due - time.monotonic()))
             stamped = patrol.monitor.get_stamped(timeout=wait)
             if stamped is None:
                 continue

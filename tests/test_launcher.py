@@ -16,7 +16,9 @@ import pytest
 
 from patrol.agents.bus import IvyBus, free_bus
 from patrol.agents.missionfile import default_mission
+from patrol.agents.protocol import EVENT, BadMessage
 from patrol.agents.reactive.journal import Journal
+from patrol.agents.vocabulary import Event
 from patrol.cli import build_parser
 from patrol.launch import (ABORTED, BUS_TAKEN, DONE, DRONES_LOST, MAX_RESTARTS, TARGETS_LEFT, LaunchError, Patrol,
                            exit_code)
@@ -184,13 +186,20 @@ def _successes(run_dir: Path) -> dict[str, int]:
     """How many times the journal says each target was done (each event once: repeats share their seq)."""
     journal = Journal(run_dir / "journal.sqlite")
     try:
-        events = {row["line"].split()[2]: row["line"].split() for row in journal.rows(direction="in", name="PATROL_EVENT")}
+        lines = [row["line"] for row in journal.rows(direction="in", name=EVENT.name)]
     finally:
         journal.close()
+    events = {}
+    for line in lines:
+        try:
+            e = EVENT.parse(line)
+        except BadMessage:
+            continue  # the malformed line the test sent, if the reactive agent journaled it
+        events[e.seq] = e
     done: dict[str, int] = {}
-    for words in events.values():
-        if words[4] == "SUCCESS":
-            done[words[5]] = done.get(words[5], 0) + 1
+    for e in events.values():
+        if e.event == Event.SUCCESS:
+            done[e.target] = done.get(e.target, 0) + 1
     return done
 
 
@@ -203,7 +212,9 @@ def _report(run_dir: Path) -> str:
 
 @pytest.mark.bus
 def test_crashed_processes_come_back_and_the_mission_is_done_once_a_stranger_refused_a_bad_line_skipped(launcher):
-    run = launcher("crashes", "--speed", "25")
+    # Speed 15: the environment counts every aircraft lost after 30 mission s without any telemetry, and a
+    # simulator takes a second or two of wall time to start again on a loaded machine.
+    run = launcher("crashes", "--speed", "15")
     run.wait_for("FLYING")
     second = launcher("second", "--speed", "25", bus=run.bus)  # the same bus: refused before starting anything
     assert second.finish(timeout=30) == BUS_TAKEN, second.output
