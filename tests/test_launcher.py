@@ -64,7 +64,8 @@ def test_a_process_that_keeps_dying_is_started_again_then_the_run_is_aborted(tmp
         patrol._spawn("reactive")  # noqa: SLF001  # the way start() starts one, without waiting for the bus
         for n in range(1, MAX_RESTARTS + 1):
             patrol.procs["reactive"].wait(timeout=30)
-            assert patrol.revive() == [f"the reactive process stopped (exit code 7): started again ({n}/{MAX_RESTARTS})"]
+            said = patrol.revive()
+            assert said == [f"the reactive process stopped (exit code 7): started again ({n}/{MAX_RESTARTS})"]
         patrol.procs["reactive"].wait(timeout=30)
         with pytest.raises(LaunchError, match="after 3 restarts"):
             patrol.revive()
@@ -204,10 +205,10 @@ def _successes(run_dir: Path) -> dict[str, int]:
 
 
 def _report(run_dir: Path) -> str:
-    done = subprocess.run([sys.executable, "-m", "patrol", "report", str(run_dir)], capture_output=True, text=True,
-                          timeout=60)
-    assert done.returncode == 0, done.stdout + done.stderr
-    return done.stdout
+    """What ``patrol report`` says of the run folder (in-process: the same command, without a second start-up)."""
+    from patrol.report import make_report
+
+    return make_report(run_dir).outcome.table()
 
 
 @pytest.mark.bus
@@ -259,7 +260,7 @@ def test_a_signal_at_any_moment_stops_every_process_and_leaves_a_readable_journa
 
 @pytest.mark.bus
 def test_every_target_done_with_a_drone_lost_is_a_success(launcher):
-    run = launcher("scenario3", "--speed", "30", "--scenario", "scenario3", "--mode", "offline")
+    run = launcher("scenario3", "--speed", "40", "--scenario", "scenario3", "--mode", "offline")
     assert run.finish() == DONE, run.output
     assert "lost at" in run.output and "left 0" in run.output
 
@@ -267,7 +268,8 @@ def test_every_target_done_with_a_drone_lost_is_a_success(launcher):
 @pytest.mark.bus
 def test_every_drone_lost_with_targets_left(launcher, tmp_path):
     scenario = tmp_path / "all-crash.toml"
-    scenario.write_text('name = "all-crash"\n' + "".join(f"[[crash]]\ndrone = {d.id}\nat = 60.0\n" for d in MISSION.drones))
-    run = launcher("all-crash", "--speed", "30", "--scenario", str(scenario))
+    crashes = "".join(f"[[crash]]\ndrone = {d.id}\nat = 60.0\n" for d in MISSION.drones)
+    scenario.write_text(f'name = "all-crash"\n{crashes}')
+    run = launcher("all-crash", "--speed", "40", "--scenario", str(scenario))
     assert run.finish() == DRONES_LOST, run.output
     assert "no drone landed" in run.output

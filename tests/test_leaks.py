@@ -76,6 +76,6 @@ def test_patrol_run_stopped_by_sigterm_stops_every_process_it_started(tmpdir_env
         if launcher.poll() is None:
             launcher.kill()
             launcher.wait()
-    assert launcher.returncode == 130  # "patrol: interrupted", as after Ctrl-C
+    assert launcher.returncode == 128 + signal.SIGTERM  # "patrol: interrupted (SIGTERM)"; Ctrl-C gives 130
     assert _processes_of(run_dir) == []
     assert list(tmpdir_env.iterdir()) == []

@@ -43,7 +43,7 @@ def test_nominal_mission_online_over_the_bus(tmp_path):
     report = make_report(tmp_path)
     assert report.outcome.drone_times == outcome.drone_times
     logs = {p.name for p in tmp_path.glob("*.log")}
-    assert logs == {"sim.log", "environment.log", "reactive.log", "deliberative.log"}
+    assert logs == {"sim.log", "environment.log", "reactive.log", "deliberative.log", "launcher.log"}
 
 
 def test_a_crashed_drone_is_lost_and_its_work_done_by_the_others(patrol_of):
