@@ -59,8 +59,8 @@ def ours(line: str) -> bool:
     return len(parts) >= 2 and parts[1].startswith("PATROL_")
 
 
-def new_key(path: Path, force: bool = False) -> Path:
-    """Write a random key to ``path``, readable by its owner only (mode 0600)."""
+def new_key(path: Path, force: bool = False, key: bytes | None = None) -> Path:
+    """Write a random key (or ``key``) to ``path``, readable by its owner only (mode 0600)."""
     path = Path(path)
     if not path.parent.is_dir():
         raise KeyFileError(f"cannot write the key {path}: folder {path.parent} does not exist")
@@ -69,7 +69,7 @@ def new_key(path: Path, force: bool = False) -> Path:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".patrol-key-")  # mkstemp makes it 0600
     try:
         with os.fdopen(fd, "w") as f:
-            f.write(secrets.token_hex(KEY_BYTES) + "\n")
+            f.write((key.hex() if key is not None else secrets.token_hex(KEY_BYTES)) + "\n")
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
