@@ -3,6 +3,14 @@
 Every type validates itself on construction and raises :class:`MissionError`, which carries *all*
 the problems found (field, reason), so that a hand-written mission file is fixed in one pass (the
 file format, which relies on these checks, is :mod:`patrol.agents.missionfile`).
+
+Every number has bounds, wide enough for any patrol of mini-drones (and the benchmarks' mTSP
+missions) and tight enough that nothing downstream overflows: positions within ``MAX_COORD`` of the
+reference point, airspeeds up to ``MAX_AIRSPEED``, endurance up to ``MAX_ENDURANCE``, at most
+``MAX_BALLS`` balls, take-off and landing within ``MAX_PHASE``, climb and descent rates up to
+``MAX_RATE``, eight radii and survey grids up to ``MAX_SIZE``, explicit task durations up to
+``MAX_DURATION``, cruise height up to ``MAX_HEIGHT``, ground altitude in ``GROUND_ALT``, and a wind of
+at most ``MAX_WIND_RATIO`` of every drone's airspeed (:func:`wind_problems`).
 """
 
 from __future__ import annotations
@@ -20,6 +28,29 @@ EIGHT_RADIUS = 40.0
 """Default radius of a figure-eight's loops, m."""
 SURVEY_GRID = 60.0
 """Default distance between a survey's sweep lines, m (the turns between lines have half of it as radius)."""
+
+MAX_COORD = 200_000.0
+"""m east or north of the reference point (a mini-drone's whole range is a few tens of km)."""
+MAX_AIRSPEED = 100.0
+"""m/s."""
+MAX_ENDURANCE = 1e9
+"""s: the benchmarks' "no limit" (about 30 years); a real drone flies well under an hour."""
+MAX_BALLS = 1000
+MAX_PHASE = 3600.0
+"""s of an explicit take-off or landing."""
+MAX_RATE = 50.0
+"""m/s of climb or descent."""
+MAX_SIZE = 10_000.0
+"""m of an eight radius or a survey grid."""
+MAX_DURATION = 86_400.0
+"""s of an explicit task duration (a day)."""
+MAX_HEIGHT = 10_000.0
+"""m of cruise height above the ground."""
+GROUND_ALT = (-500.0, 9000.0)
+"""m above mean sea level (the Dead Sea to Everest)."""
+MAX_WIND_RATIO = 0.8
+"""The strongest wind a drone flies in, as a fraction of its airspeed: above, it makes less than a
+fifth of its airspeed upwind and its turns (at airspeed + wind) widen more than threefold."""
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 """Target ids travel in bus messages, separated by spaces: letters, digits, ``_ . -`` only."""
@@ -42,7 +73,7 @@ def _raise_if(problems: list[tuple[str, str]]) -> None:
         raise MissionError(problems)
 
 
-def _finite(problems, name, value, *, positive=False, nonnegative=False) -> None:
+def _finite(problems, name, value, *, positive=False, nonnegative=False, maximum=None, minimum=None) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         problems.append((name, f"must be a number, got {value!r}"))
     elif not math.isfinite(value):
@@ -51,6 +82,15 @@ def _finite(problems, name, value, *, positive=False, nonnegative=False) -> None
         problems.append((name, f"must be positive, got {value!r}"))
     elif nonnegative and value < 0:
         problems.append((name, f"must not be negative, got {value!r}"))
+    elif minimum is not None and value < minimum:
+        problems.append((name, f"must be at least {minimum:g}, got {value!r}"))
+    elif maximum is not None and abs(value) > maximum:
+        problems.append((name, f"must be at most {maximum:g}{' in size' if value < 0 else ''}, got {value!r}"))
+
+
+def _balls(problems, name, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_BALLS:
+        problems.append((name, f"must be an integer in 0..{MAX_BALLS}, got {value!r}"))
 
 
 def _string(problems, name, value) -> None:
@@ -67,8 +107,8 @@ class Point:
 
     def __post_init__(self) -> None:
         problems: list[tuple[str, str]] = []
-        _finite(problems, "x", self.x)
-        _finite(problems, "y", self.y)
+        _finite(problems, "x", self.x, maximum=MAX_COORD)
+        _finite(problems, "y", self.y, maximum=MAX_COORD)
         _raise_if(problems)
 
 
@@ -137,17 +177,16 @@ class Drone:
         problems: list[tuple[str, str]] = []
         if isinstance(self.id, bool) or not isinstance(self.id, int) or not 1 <= self.id <= 255:
             problems.append(("id", f"must be a Paparazzi ac_id, an integer in 1..255, got {self.id!r}"))
-        _finite(problems, "airspeed", self.airspeed, positive=True)
-        _finite(problems, "endurance", self.endurance, positive=True)
+        _finite(problems, "airspeed", self.airspeed, positive=True, maximum=MAX_AIRSPEED)
+        _finite(problems, "endurance", self.endurance, positive=True, maximum=MAX_ENDURANCE)
         if not isinstance(self.camera, bool):
             problems.append(("camera", f"must be true or false, got {self.camera!r}"))
-        if isinstance(self.balls, bool) or not isinstance(self.balls, int) or self.balls < 0:
-            problems.append(("balls", f"must be a non-negative integer, got {self.balls!r}"))
+        _balls(problems, "balls", self.balls)
         for name in ("takeoff", "landing"):
             if getattr(self, name) is not None:
-                _finite(problems, name, getattr(self, name), nonnegative=True)
-        _finite(problems, "climb_rate", self.climb_rate, positive=True)
-        _finite(problems, "descent_rate", self.descent_rate, positive=True)
+                _finite(problems, name, getattr(self, name), nonnegative=True, maximum=MAX_PHASE)
+        _finite(problems, "climb_rate", self.climb_rate, positive=True, maximum=MAX_RATE)
+        _finite(problems, "descent_rate", self.descent_rate, positive=True, maximum=MAX_RATE)
         _finite(problems, "max_bank", self.max_bank, positive=True)
         if isinstance(self.max_bank, (int, float)) and not 5 <= self.max_bank <= 80:
             problems.append(("max_bank", f"must be between 5 and 80 degrees, got {self.max_bank!r}"))
@@ -209,13 +248,13 @@ class Target:
         if self.radius is not None:
             if self.kind is not Kind.IDENTIFY:
                 problems.append(("radius", "only an identify target has an eight radius"))
-            _finite(problems, "radius", self.radius, positive=True)
+            _finite(problems, "radius", self.radius, positive=True, maximum=MAX_SIZE)
         if self.grid is not None:
             if self.kind is not Kind.SCAN:
                 problems.append(("grid", "only a scan target has a survey grid"))
-            _finite(problems, "grid", self.grid, positive=True)
+            _finite(problems, "grid", self.grid, positive=True, maximum=MAX_SIZE)
         if self.duration is not None:
-            _finite(problems, "duration", self.duration, nonnegative=True)
+            _finite(problems, "duration", self.duration, nonnegative=True, maximum=MAX_DURATION)
         _raise_if(problems)
 
     @property
@@ -228,6 +267,14 @@ class Target:
         return self.position
 
 
+def wind_problems(drones: Iterable[Drone], wind: Wind) -> list[tuple[str, str]]:
+    """(field, reason) for each drone that cannot fly in ``wind`` (above ``MAX_WIND_RATIO`` of its airspeed)."""
+    return [(f"drones[id={d.id}].airspeed",
+             f"{d.airspeed:g} m/s is too slow for the wind speed {wind.speed:.3g} m/s (a drone flies in winds "
+             f"up to {MAX_WIND_RATIO:g} of its airspeed)")
+            for d in drones if not wind.speed <= MAX_WIND_RATIO * d.airspeed]
+
+
 def _cross_check(drones: tuple[Drone, ...], targets: tuple[Target, ...], wind: Wind) -> list[tuple[str, str]]:
     problems: list[tuple[str, str]] = []
     if not drones:
@@ -237,9 +284,7 @@ def _cross_check(drones: tuple[Drone, ...], targets: tuple[Target, ...], wind: W
         if d.id in seen:
             problems.append((f"drones[id={d.id}].id", f"duplicate drone id {d.id}"))
         seen.add(d.id)
-        if wind.speed >= d.airspeed:
-            problems.append((f"drones[id={d.id}].airspeed",
-                             f"{d.airspeed:g} m/s is not above the wind speed {wind.speed:.3g} m/s"))
+    problems += wind_problems(drones, wind)
     seen = set()
     for t in targets:
         if t.id in seen:
@@ -289,8 +334,8 @@ class Mission:
             LocalFrame(self.lat0, self.lon0)
         except ValueError as e:
             problems.append(("lat0/lon0", str(e)))
-        _finite(problems, "ground_alt", self.ground_alt)
-        _finite(problems, "height", self.height, positive=True)
+        _finite(problems, "ground_alt", self.ground_alt, minimum=GROUND_ALT[0], maximum=GROUND_ALT[1])
+        _finite(problems, "height", self.height, positive=True, maximum=MAX_HEIGHT)
         _string(problems, "name", self.name)
         problems += _cross_check(self.drones, self.targets, self.wind)
         _raise_if(problems)

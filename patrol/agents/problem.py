@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .mission import Drone, Mission, MissionError, Point, Wind
+from .mission import MAX_BALLS, MAX_ENDURANCE, Drone, Mission, MissionError, Point, Wind, wind_problems
 
 
 @dataclass(frozen=True)
@@ -30,12 +30,12 @@ class DroneState:
 
     def __post_init__(self) -> None:
         problems = []
-        if isinstance(self.balls, bool) or not isinstance(self.balls, int) or self.balls < 0:
-            problems.append(("balls", f"must be a non-negative integer, got {self.balls!r}"))
+        if isinstance(self.balls, bool) or not isinstance(self.balls, int) or not 0 <= self.balls <= MAX_BALLS:
+            problems.append(("balls", f"must be an integer in 0..{MAX_BALLS}, got {self.balls!r}"))
         for name in ("endurance", "ready_in"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                problems.append((name, f"must be a finite number >= 0, got {v!r}"))
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= MAX_ENDURANCE:
+                problems.append((name, f"must be a number of seconds in 0..{MAX_ENDURANCE:g}, got {v!r}"))
         if problems:
             raise MissionError(problems).within(f"drone {self.id}")
 
@@ -66,9 +66,8 @@ class Problem:
             if d.id in seen:
                 problems.append(("drones", f"drone {d.id} appears twice"))
             seen.add(d.id)
-            airspeed = self.mission.drone(d.id).airspeed if d.id in known_drones else math.inf
-            if self.wind.speed >= airspeed:
-                problems.append(("wind", f"{self.wind.speed:.3g} m/s is not below drone {d.id}'s airspeed"))
+        flying = [self.mission.drone(d.id) for d in self.drones if d.id in known_drones]
+        problems += [("wind", reason) for _, reason in wind_problems(flying, self.wind)]
         known_targets = {t.id for t in self.mission.targets}
         seen = set()
         for t in self.pending:

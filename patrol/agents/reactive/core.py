@@ -23,15 +23,23 @@ Online, a drone the current plan has nothing more for, while pending targets it 
 holds: it keeps flying its last stage (Paparazzi's eight and survey loop until the next block) and
 is in every plan request, so that the next plan can use it (after a failure elsewhere); it lands
 when nothing it could do is pending. No drone is ever without an order it is flying.
+
+A line is taken in whole or not at all. One the agent cannot use (malformed, from a stranger, for a
+drone not in the mission, an event the rules ignore, a time before the mission or more than
+``MAX_AHEAD`` beyond the clock, a wind the drones cannot fly in, an implausible state) is
+*rejected*: it changes nothing, not even the clock, and is counted by reason in ``rejected``. A
+line the agent fails on (a bug) is rejected too: everything it had changed is put back as it was
+(:meth:`Reactive.take` snapshots the mutable state first, a few microseconds a line).
 """
 
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from dataclasses import dataclass
 
 from ..core import AgentCore
-from ..mission import Kind, Mission, Point, Wind
+from ..mission import MAX_ENDURANCE, Kind, Mission, Point, Wind, wind_problems
 from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage,
                         Message, decode_routes, encode_drones, encode_list)
@@ -43,6 +51,12 @@ from .rules import RULES, Action
 MODES = ("online", "offline", "reactive")
 HOLD_MARGIN = 20.0
 """Seconds a holding drone keeps between its landing and the plan's last one."""
+MAX_AHEAD = 600.0
+"""Mission seconds a line's time may be beyond the clock (the latest time taken in). The environment
+states every drone once a second: a line ten minutes ahead of the last one has a wrong time. (The
+first line taken in sets the clock: an agent started mid-mission has none before it.)"""
+STATE_SLACK = 60.0
+"""Seconds a state's endurance may exceed the drone's own (clock skew, a battery reading)."""
 log = logging.getLogger("patrol.reactive")
 
 
@@ -80,6 +94,22 @@ class HeldPlan:
     """When the plan has the last drone land (mission s)."""
 
 
+@dataclass(frozen=True)
+class Rejected:
+    """A line the agent did not take in: ``reason`` is its counter's key, ``detail`` says more."""
+
+    reason: str
+    detail: str = ""
+
+
+class _Reject(Exception):
+    """Raised while checking a line, before anything changed: the line is rejected."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        super().__init__(detail or reason)
+        self.rejected = Rejected(reason, detail)
+
+
 class Reactive(AgentCore):
     """Pendings, drones and the latest plan; ``handle`` applies the rule of each message."""
 
@@ -105,6 +135,10 @@ class Reactive(AgentCore):
         self.plan: HeldPlan | None = None
         self.seq = 0
         self.clock: float = 0.0
+        self._timed = False
+        """A line with a time has been taken in: the first sets the clock, whatever its time."""
+        self.rejected: Counter[str] = Counter()
+        """Lines not taken in, by reason."""
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
         """Where and on which course each drone's last ordered task ends."""
@@ -127,11 +161,19 @@ class Reactive(AgentCore):
         return self._ask(now) if self.mode != "reactive" else []
 
     def settle(self, now: float) -> list[str]:
-        """Called when no line is waiting: the deliberation restarts on the state the events made."""
+        """Called when no line is waiting: the deliberation restarts on the state the events made.
+        If asking fails, the state is put back and the request is dropped until the next change."""
         if not self._stale:
             return []
-        self._stale = False
-        return self._ask(max(now, self.clock))
+        saved = self._save()
+        try:
+            self._stale = False
+            return self._ask(max(now, self.clock))
+        except Exception:
+            self._restore(saved)
+            self._stale = False
+            log.exception("asking for a plan failed; the next change asks again")
+            return []
 
     def joined(self, agent: str, now: float) -> list[str]:
         """A deliberative agent that joins late (or again, after a restart) gets the open request: the
@@ -141,29 +183,76 @@ class Reactive(AgentCore):
         return []
 
     def handle(self, line: str, now: float) -> list[str]:
-        """Apply one bus line; returns the lines to send. Malformed lines are logged and ignored."""
+        """Apply one bus line; returns the lines to send (none for a rejected line, which is logged)."""
+        out = self.take(line, now)
+        return [] if isinstance(out, Rejected) else out
+
+    def take(self, line: str, now: float) -> list[str] | Rejected:
+        """Take one line in whole, or not at all: the lines to send, or why it was rejected (then the
+        state is exactly as before, the clock too)."""
+        saved = self._save()
+        try:
+            out = self._take(line)
+        except _Reject as e:
+            self._restore(saved)
+            out = e.rejected
+            log.warning("rejected (%s): %s", out.reason, out.detail or line[:80])
+        except BadMessage as e:
+            self._restore(saved)
+            out = Rejected("malformed", str(e))
+            log.warning("rejected (malformed): %s", e)
+        except Exception as e:  # a bug must not leave half a line taken in
+            self._restore(saved)
+            out = Rejected("failed", f"{type(e).__name__}: {e}")
+            log.exception("failed on %r: the line is rejected, the state unchanged", line[:120])
+        if isinstance(out, Rejected):
+            self.rejected[out.reason] += 1
+        return out
+
+    def _take(self, line: str) -> list[str]:
         parts = line.split(maxsplit=2)
         name = parts[1] if len(parts) > 1 else ""
-        try:
-            if name == EVENT.name:
-                event = EVENT.parse(line)
-                if line in self._answers:
-                    return list(self._answers[line])
-                out = self._event(event)
-                self.clock = max(self.clock, event.time)
-                self._answers[line] = [o for o in out if o.split()[1] == ORDER.name]
-                return out
-            if name == STATE.name:
-                return self._state(STATE.parse(line))
-            elif name == PLAN.name:
-                return self._plan(PLAN.parse(line), now)
-            elif name == WIND_CHANGE.name:
-                return self._wind(WIND_CHANGE.parse(line))
-            else:
-                raise BadMessage(f"not for the reactive agent: {line[:60]!r}")
-        except BadMessage as e:
-            log.warning("ignored: %s", e)
-        return []
+        if name == EVENT.name:
+            if line in self._answers:
+                return list(self._answers[line])
+            event = EVENT.parse(line)
+            self._check_time(event.time)
+            out = self._event(event)
+            self._tick_clock(event.time)
+            self._answers[line] = [o for o in out if o.split()[1] == ORDER.name]
+            return out
+        if name == STATE.name:
+            return self._state(STATE.parse(line))
+        if name == PLAN.name:
+            return self._plan(PLAN.parse(line))
+        if name == WIND_CHANGE.name:
+            return self._wind(WIND_CHANGE.parse(line))
+        raise _Reject("not for the reactive agent", repr(line[:60]))
+
+    def _check_time(self, t: float) -> None:
+        """A line's time: not before the mission, not ``MAX_AHEAD`` beyond the clock."""
+        if t < 0:
+            raise _Reject("time before the mission", f"time {t:g} s is before the mission started")
+        if self._timed and t > self.clock + MAX_AHEAD:
+            raise _Reject("time too far ahead", f"time {t:g} s is more than {MAX_AHEAD:g} s beyond the clock "
+                                                f"({self.clock:g} s)")
+
+    def _tick_clock(self, t: float) -> None:
+        self.clock, self._timed = max(self.clock, t), True
+
+    def _save(self) -> tuple:
+        """The mutable state, copied just deep enough that :meth:`_restore` undoes any change to it
+        (``_answers`` is only written once a line has been taken in: it needs no copy)."""
+        return (dict(vars(self)), set(self.pending), list(self.done), dict(self.decisions), dict(self._last_exit),
+                dict(self._asked_at), {i: dict(vars(d)) for i, d in self.drones.items()})
+
+    def _restore(self, saved: tuple) -> None:
+        attrs, pending, done, decisions, last_exit, asked_at, drones = saved
+        vars(self).update(attrs)
+        self.pending, self.done, self.decisions, self._last_exit, self._asked_at = (
+            pending, done, decisions, last_exit, asked_at)
+        for i, d in drones.items():
+            vars(self.drones[i]).update(d)
 
     @property
     def finished(self) -> bool:
@@ -184,16 +273,13 @@ class Reactive(AgentCore):
         """The rule of the drone's status and the event (:data:`.rules.RULES`): its new status, its actions."""
         drone = self.drones.get(e.ac_id)
         if drone is None:
-            log.warning("event %s for drone %s, not in the mission: ignored", e.event, e.ac_id)
-            return []
+            raise _Reject("unknown drone", f"event {e.event} for drone {e.ac_id}, not in the mission")
         rule = RULES.get((drone.status, e.event))
         if rule is None:
-            log.warning("%s for drone %s, which is %s: ignored", e.event, drone.id, drone.status)
-            return []
+            raise _Reject("event the rules ignore", f"{e.event} for drone {drone.id}, which is {drone.status}")
         if rule.of_task and (drone.target is None or e.target != drone.target):
-            log.warning("%s of %s from drone %s, which is doing %s: ignored", e.event, e.target, drone.id,
-                        drone.target)
-            return []
+            raise _Reject("not the drone's task", f"{e.event} of {e.target} from drone {drone.id}, which is doing "
+                                                  f"{drone.target}")
         # A repeated event carries the time it first happened: decisions take the time it is now.
         now = max(e.time, self.clock)
         self.version += 1
@@ -228,26 +314,45 @@ class Reactive(AgentCore):
         return []
 
     def _state(self, s: Message) -> list[str]:
-        self.clock = max(self.clock, s.time)
         drone = self.drones.get(s.ac_id)
         if drone is None:
-            return []
+            raise _Reject("unknown drone", f"state of drone {s.ac_id}, not in the mission")
+        self._check_time(s.time)
+        d = self.mission.drone(drone.id)
+        if not 0 <= s.endurance <= d.endurance + STATE_SLACK:
+            raise _Reject("implausible state", f"drone {drone.id}: endurance {s.endurance:g} s, it flies "
+                                               f"{d.endurance:g} s at most")
+        if not 0 <= s.balls <= d.balls:
+            raise _Reject("implausible state", f"drone {drone.id}: {s.balls} balls, it carries {d.balls}")
+        if not 0 <= s.task_end <= s.time + d.endurance + STATE_SLACK:  # overdue tasks end in the past
+            raise _Reject("implausible state", f"drone {drone.id}: task end {s.task_end:g} s at time {s.time:g} s")
+        self._tick_clock(s.time)
         drone.endurance, drone.seen = s.endurance, s.time
         if s.target == drone.target and drone.target is not None and s.task_end > 0:
             drone.task_end = s.task_end
         return self._release(self.clock) if drone.status is DroneStatus.HOLDING else []
 
-    def _plan(self, p: Message, now: float) -> list[str]:
+    def _plan(self, p: Message) -> list[str]:
         if self.mode == "reactive":
-            return []
+            raise _Reject("no plans in reactive mode")
         if self.plan is not None and p.version < self.plan.version:
-            return []  # an older deliberation than the one we hold
+            raise _Reject("older plan", f"plan {p.version}, older than the one held ({self.plan.version})")
+        if p.version not in self._asked_at:
+            raise _Reject("plan never asked for", f"plan {p.version}: no such request (the state is at "
+                                                  f"version {self.version})")
+        if not 0 <= p.makespan <= MAX_ENDURANCE:
+            raise _Reject("implausible plan", f"plan {p.version}: makespan {p.makespan:g} s")
         ends = self._asked_at.get(p.version, self.clock) + p.makespan
         self.plan = HeldPlan(p.version, decode_routes(p.routes), ends)
         return self._release(self.clock)
 
     def _wind(self, w: Message) -> list[str]:
-        self.wind = Wind(w.east, w.north)
+        self._check_time(w.time)
+        wind = Wind(w.east, w.north)
+        unfit = wind_problems(self.mission.drones, wind)
+        if unfit:
+            raise _Reject("wind the drones cannot fly in", f"wind {wind.speed:.3g} m/s: {unfit[0][1]}")
+        self.wind = wind
         self.version += 1
         self._stale = self._stale or self.mode == "online"
         return []

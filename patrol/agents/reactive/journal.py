@@ -7,6 +7,11 @@ The agent's logic is deterministic, so a reactive agent restarted mid-mission re
 in and is exactly where it was: the same pendings, the same targets under way, no target lost and
 none done twice. Lines it had decided but not yet sent when it stopped are sent on resume. The moments the agent settled (took in a burst of lines and asked for a plan) are
 inputs too: each is written as a ``SETTLE`` line.
+
+Only the lines taken in are journaled: a rejected line (junk, a stranger's, one the rules ignore,
+one the agent failed on) changed nothing, so replaying needs it not. It is counted instead, one row
+per reason in the ``rejected`` table (how many, the first such line and the latest one's time): a
+flood of junk costs a counter, never an unbounded journal, and replay never meets a line that fails.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import time
 from pathlib import Path
 
 from ..mission import Mission
-from .core import Reactive
+from .core import Reactive, Rejected
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -29,6 +34,12 @@ CREATE TABLE IF NOT EXISTS journal (
     line TEXT NOT NULL
 );
 CREATE INDEX IF NOT EXISTS journal_name ON journal (name);
+CREATE TABLE IF NOT EXISTS rejected (
+    reason TEXT PRIMARY KEY,
+    count INTEGER NOT NULL,
+    first_line TEXT NOT NULL,   -- the first line rejected for this reason
+    last_time REAL NOT NULL     -- mission time of the latest one
+);
 """
 
 
@@ -45,11 +56,20 @@ class Journal:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.db = sqlite3.connect(str(self.path), isolation_level=None, check_same_thread=False)
-        self.db.row_factory = sqlite3.Row  # rows are read by column name
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=NORMAL")
-        self.db.executescript(SCHEMA)
+        if str(path) != ":memory:" and not self.path.parent.is_dir():
+            raise JournalError(f"cannot open the journal {self.path}: no folder {self.path.parent}")
+        try:
+            self.db = sqlite3.connect(str(self.path), isolation_level=None, check_same_thread=False)
+        except sqlite3.Error as e:
+            raise JournalError(f"cannot open the journal {self.path}: {e}") from None
+        try:
+            self.db.row_factory = sqlite3.Row  # rows are read by column name
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=NORMAL")
+            self.db.executescript(SCHEMA)
+        except sqlite3.Error as e:
+            self.db.close()
+            raise JournalError(f"{self.path} is not a mission journal ({e})") from None
 
     def meta(self, key: str) -> str | None:
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
@@ -70,6 +90,15 @@ class Journal:
         self.db.execute("BEGIN")
         self.db.executemany("INSERT INTO journal (wall, time, direction, name, line) VALUES (?, ?, ?, ?, ?)", rows)
         self.db.execute("COMMIT")
+
+    def reject(self, now: float, line: str, rejected: Rejected) -> None:
+        """Count a line not taken in under its reason (the first one kept as an example)."""
+        self.db.execute("INSERT INTO rejected VALUES (?, 1, ?, ?) ON CONFLICT (reason) DO UPDATE SET "
+                        "count = count + 1, last_time = excluded.last_time", (rejected.reason, line, now))
+
+    def rejections(self) -> dict[str, int]:
+        """How many lines were rejected, by reason."""
+        return {r["reason"]: r["count"] for r in self.db.execute("SELECT reason, count FROM rejected")}
 
     def rows(self, direction: str | None = None, name: str | None = None) -> list[sqlite3.Row]:
         """The journal's rows (id, wall, time, direction, name, line), in the order written."""
@@ -101,16 +130,22 @@ class JournaledReactive(Reactive):
             raise JournalError(f"{journal.path} is a journal of a mission run in {known} mode, not {mode}")
         super().__init__(mission, mode)
         self.journal = journal
-        self.resumed = bool(journal.rows())
-        self.unsent: list[str] = []
-        if self.resumed:
-            self.unsent = self._replay()
-        else:
-            journal.set_meta(mode=mode, mission=mission.name, started=time.time())
+        try:
+            self.resumed = bool(journal.rows())
+            self.unsent: list[str] = []
+            if self.resumed:
+                self.unsent = self._replay()
+                self.rejected.update(journal.rejections())
+            else:
+                journal.set_meta(mode=mode, mission=mission.name, started=time.time())
+        except sqlite3.Error as e:
+            raise JournalError(f"{journal.path} cannot be read as a mission journal ({e})") from None
 
     def _replay(self) -> list[str]:
         """Rebuild the state from the journal; returns what had been decided but not sent."""
         rows = self.journal.rows()
+        if not all(isinstance(r["time"], float | int) and isinstance(r["line"], str) for r in rows):
+            raise JournalError(f"{self.journal.path}: a row has no mission time or no line; the journal is damaged")
         sent = [r["line"] for r in rows if r["direction"] == "out"]
         decided = super().start(rows[0]["time"])
         for r in rows:
@@ -140,6 +175,9 @@ class JournaledReactive(Reactive):
         # Nothing leaves the agent before the line and its answers are written, together: an agent
         # stopped in between has sent nothing, and the environment says the line again. (``joined``
         # is the core's: the line it says again is in the journal already.)
-        out = super().handle(line, now)
+        out = self.take(line, now)
+        if isinstance(out, Rejected):
+            self.journal.reject(now, line, out)
+            return []
         self.journal.write("in", now, [line], then=out)
         return out
