@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 from .agents.mission import Mission
 from .agents.missionfile import default_mission, load_mission
@@ -36,15 +37,35 @@ def seconds(text: str) -> float:
     return value
 
 
+MAX_SPEED = 100.0
+"""The fastest simulation speed: at 20x, 20 aircraft make about 6300 lines/s on the bus and the
+simulator's sender lags 4.5 ms (p50), 27 ms at worst (``patrol bench sim-lag``, docs/simulator.md);
+at 100x the lines come five times as fast and a lag of 27 ms is 2.7 s of mission time, the most the
+agents' timings can take (the environment's lost-aircraft timeout is 10 s)."""
+
+
 def speed(text: str) -> float:
-    """A simulation speed factor > 0."""
+    """A simulation speed factor in (0, ``MAX_SPEED``]."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a speed factor, got {text!r}") from None
     if not math.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f"the speed factor must be > 0, got {text!r}")
+    if value > MAX_SPEED:
+        raise argparse.ArgumentTypeError(f"the speed factor must be at most {MAX_SPEED:g} (the simulator cannot "
+                                         f"keep up beyond), got {text!r}")
     return value
+
+
+def output_file(text: str) -> Path:
+    """A file to write, in a folder that exists (a mistyped folder is not created somewhere else)."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
+    if not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"no folder {path.parent} for {text} (create it first)")
+    return path
 
 
 def bus(text: str) -> str:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from .agents.mission import MissionError
-from .args import UsageError, bus, load, seconds, speed
+from .args import UsageError, bus, load, output_file, seconds, speed
 
 
 MODE_HELP = ("how the reactive agent decides: online re-plans after every change (default), offline plans once "
@@ -30,7 +30,10 @@ def cmd_generate(args) -> int:
         raise UsageError(str(e)) from None
     text = dumps_mission(mission)
     if args.output:
-        Path(args.output).write_text(text)
+        try:
+            args.output.write_text(text)
+        except OSError as e:
+            raise UsageError(f"cannot write {args.output}: {e.strerror or e}") from None
         print(f"wrote {args.output}: {len(mission.drones)} drones, {len(mission.targets)} targets", file=sys.stderr)
     else:
         _out(text)
@@ -39,8 +42,10 @@ def cmd_generate(args) -> int:
 
 def cmd_solve(args) -> int:
     from .agents.deliberative import solve
+    from .agents.deliberative.agent import no_plan_reason
     from .agents.plan import validate
     from .agents.problem import Problem
+    from .agents.timing import time_table
     from .tables import describe_mission, plan_table
 
     mission = load(args.mission)
@@ -64,6 +69,8 @@ def cmd_solve(args) -> int:
         _out(json.dumps(result.to_json(), indent=2))
     else:
         _out(plan_table(result))
+    if result.plan is None:
+        print(f"patrol: no plan: {no_plan_reason(time_table(problem), result)}", file=sys.stderr)
     return 0 if result.plan is not None else 1
 
 
@@ -148,7 +155,7 @@ def cmd_report(args) -> int:
 def cmd_experiment(args) -> int:
     from .experiment import table2
 
-    figures = table2(bus=args.bus, speed=args.speed, out_png=Path(args.output),
+    figures = table2(bus=args.bus, speed=args.speed, out_png=args.output or Path("bench-out/table2.png"),
                      out=sys.stderr if args.json else sys.stdout)
     if args.json:
         _out(json.dumps(figures, indent=2))
@@ -164,7 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("generate", help="write a random mission MAV{M}-{N} of the paper's kind")
     p.add_argument("name", help="MAV{drones}-{targets}, e.g. MAV3-14")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-o", "--output", help="mission file to write (default: standard output)")
+    p.add_argument("-o", "--output", type=output_file, help="mission file to write (default: standard output)")
     p.set_defaults(func=cmd_generate)
 
     p = sub.add_parser("solve", help="plan a mission before take-off and print the plan")
@@ -186,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", help="mission file (default: the embedded default mission)")
     p.add_argument("--scenario", default="scenario0", help="scenario file or name, scenario0..scenario5 (default 0)")
     p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
-    p.add_argument("--speed", type=speed, default=20.0, help="simulation speed factor (default 20)")
+    p.add_argument("--speed", type=speed, default=20.0, help="simulation speed factor (default 20, at most 100)")
     p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
     p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
     p.set_defaults(func=cmd_run)
@@ -197,7 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=f"run {what} alone on a bus (e.g. a real ground station's)")
         p.add_argument("--mission", help="mission file (default: the embedded default mission)")
         p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: IVY_BUS or 127.255.255.255:2010)")
-        p.add_argument("--speed", type=speed, default=1.0, help="how much faster than real time the patrol flies (1)")
+        p.add_argument("--speed", type=speed, default=1.0,
+                       help="how much faster than real time the patrol flies (1; at most 100)")
         p.set_defaults(func=func)
         if name == "environment":
             p.add_argument("--lost-after", type=seconds, default=10.0, metavar="S",
@@ -220,8 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     e = esub.add_parser("table2", help="six scenarios x three modes on the default mission")
     e.add_argument("--json", action="store_true", help="print {scenario: {mode: [times or null]}}")
     e.add_argument("--bus", action="store_true", help="over the real Ivy bus (processes) instead of in-process")
-    e.add_argument("--speed", type=speed, default=10.0, help="with --bus: simulation speed (default 10)")
-    e.add_argument("-o", "--output", default="bench-out/table2.png", help="bar chart PNG")
+    e.add_argument("--speed", type=speed, default=10.0, help="with --bus: simulation speed (default 10, at most 100)")
+    e.add_argument("-o", "--output", type=output_file, help="bar chart PNG (default bench-out/table2.png)")
     e.set_defaults(func=cmd_experiment)
 
     from .bench.cli import add_bench_parser

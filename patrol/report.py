@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
 
 from .agents.mission import Mission
 from .agents.missionfile import load_mission
 from .agents.problem import DroneState
-from .agents.protocol import EVENT, ORDER, STATE
+from .agents.protocol import EVENT, ORDER, STATE, BadMessage
 from .agents.reactive.journal import Journal, JournalError, JournaledReactive
 from .agents.timing import schedule
 from .agents.vocabulary import Event
@@ -55,24 +56,35 @@ def planned_tracks(mission: Mission, routes: dict[int, tuple[str, ...]]) -> dict
 
 def make_report(run_dir: Path) -> Report:
     """Read ``run_dir`` (mission.toml, journal.sqlite) and write map.png and gantt.png into it."""
-    from .plots import gantt, mission_map
-
     run_dir = Path(run_dir)
     if not (run_dir / "journal.sqlite").is_file() or not (run_dir / "mission.toml").is_file():
         raise ReportError(f"{run_dir} is not a run folder (it needs mission.toml and journal.sqlite)")
     mission = load_mission(run_dir / "mission.toml")
-    journal = Journal(run_dir / "journal.sqlite")
+    try:
+        journal = Journal(run_dir / "journal.sqlite")
+    except JournalError as e:
+        raise ReportError(str(e)) from None
     try:
         mode = journal.meta("mode")
         if mode is None:
             raise ReportError(f"{run_dir / 'journal.sqlite'} is empty")
-        try:
-            core = JournaledReactive(mission, mode, journal)
-        except JournalError as e:
-            raise ReportError(str(e)) from None
+        core = JournaledReactive(mission, mode, journal)
         rows = journal.rows()
+    except JournalError as e:
+        raise ReportError(str(e)) from None
+    except (sqlite3.Error, ValueError) as e:  # a damaged file, or a mode no agent has
+        raise ReportError(f"{run_dir / 'journal.sqlite'} cannot be read as a mission journal ({e})") from None
     finally:
         journal.close()
+    try:
+        return _draw(run_dir, mission, mode, core, rows)
+    except (BadMessage, KeyError) as e:
+        raise ReportError(f"{run_dir / 'journal.sqlite'} holds a line that does not fit the mission ({e})") from None
+
+
+def _draw(run_dir: Path, mission: Mission, mode: str, core: JournaledReactive, rows: list) -> Report:
+    from .plots import gantt, mission_map
+
     frame = mission.frame
     flown: dict[int, tuple[list, list]] = {}
     ordered: dict[int, list[str]] = {}

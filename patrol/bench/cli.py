@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..args import UsageError, seconds
+from ..args import UsageError, output_file, seconds
 
 CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if there, else run and written"
 
@@ -29,7 +29,7 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--time-limit", type=seconds, default=10.0, metavar="S", help="LNS budget (default 10)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instances", nargs="+", default=["MAV3-14", "MAV4-16"])
-    p.add_argument("-o", "--output", default="bench-out/fig9.png")
+    p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/fig9.png)")
     p.add_argument("--jobs", type=int, default=2)
     p.set_defaults(func=cmd_fig9)
 
@@ -122,15 +122,28 @@ def cmd_fig9(args) -> int:
             parse_name(n)
         except ValueError as e:
             raise UsageError(str(e)) from None
-    fig9(args.instances, args.seed, args.time_limit, Path(args.output), _jobs(args))
+    fig9(args.instances, args.seed, args.time_limit, args.output or Path("bench-out/fig9.png"), _jobs(args))
     return 0
+
+
+def _cache(path: Path | None) -> Path | None:
+    """The ``--ortools-cache`` file, checked before any solver runs."""
+    from .scale import CacheError, load_cache
+
+    if path is not None:
+        try:
+            load_cache(path)
+        except CacheError as e:
+            raise UsageError(str(e)) from None
+    return path
 
 
 def cmd_scale(args) -> int:
     from .scale import scale_instances, versus
 
     out = sys.stderr if args.json else sys.stdout
-    figures = versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out, cache=args.ortools_cache)
+    cache = _cache(args.ortools_cache)
+    figures = versus(scale_instances(args.seeds), args.time_limit, _jobs(args), out=out, cache=cache)
     return _report(figures, args.json)
 
 
@@ -148,7 +161,7 @@ def cmd_mtsplib(args) -> int:
     if not instances:
         raise UsageError(f"no instance matches {' '.join(args.only)}")
     out = sys.stderr if args.json else sys.stdout
-    figures = versus(instances, args.time_limit, _jobs(args), out=out, cache=args.ortools_cache)
+    figures = versus(instances, args.time_limit, _jobs(args), out=out, cache=_cache(args.ortools_cache))
     if args.json:
         figures = {k: {"patrol": v["patrol"], "ortools": v["ortools"]} for k, v in figures.items()}
     return _report(figures, args.json)

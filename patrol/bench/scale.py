@@ -13,6 +13,28 @@ from .runs import Run, pool, run_ortools, run_patrol
 SALESMEN = (2, 3, 5, 7)
 
 
+class CacheError(ValueError):
+    """An ``--ortools-cache`` file that cannot be used: say which and why, rather than guess."""
+
+
+def load_cache(cache: Path) -> dict[str, float]:
+    """OR-Tools' makespans by ``instance@budget`` from ``cache``, empty if the file is not there yet."""
+    if not cache.parent.is_dir():
+        raise CacheError(f"--ortools-cache {cache}: no folder {cache.parent}")
+    if not cache.exists():
+        return {}
+    try:
+        known = json.loads(cache.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CacheError(f"--ortools-cache {cache} is not a JSON cache of makespans ({e}); "
+                         "remove it to run OR-Tools again") from None
+    if not isinstance(known, dict) or not all(
+            isinstance(v, float | int) and not isinstance(v, bool) and v > 0 for v in known.values()):
+        raise CacheError(f"--ortools-cache {cache} must map instance@budget to makespans (positive numbers); "
+                         "remove it to run OR-Tools again")
+    return {str(k): float(v) for k, v in known.items()}
+
+
 def versus(instances, budget: float, jobs: int = 2, out=sys.stdout, cache: Path | None = None) -> dict:
     """Ours (LNS) and OR-Tools routing on each (name, mission), side by side; one core each.
 
@@ -22,7 +44,7 @@ def versus(instances, budget: float, jobs: int = 2, out=sys.stdout, cache: Path 
     from ..tables import table
 
     rows, figures = [], {}
-    known = json.loads(cache.read_text()) if cache is not None and cache.exists() else {}
+    known = load_cache(cache) if cache is not None else {}
     print(f"patrol LNS vs OR-Tools routing (global span cost, guided local search), {budget:g} s each, "
           f"{jobs} process(es)", file=out, flush=True)
     with pool(jobs) as workers:

@@ -4,6 +4,10 @@ The core (:class:`Deliberative`) turns a request into a planning problem and a p
 solving in-process is one synchronous call. On the bus, :class:`AnytimeWorker` runs the solver in a
 thread: every better plan is sent as it is found, and the work stops at the request's deadline, on
 ``PATROL_PLAN_STOP`` or when a newer request arrives.
+
+A request it cannot plan (values out of bounds, a wind the drones cannot fly in, a solver that
+fails) is rejected with a logged reason, never a dead thread; the reactive agent, which never waits
+for a plan, goes on by its rules.
 """
 
 from __future__ import annotations
@@ -12,14 +16,39 @@ import logging
 import threading
 from collections.abc import Callable
 
+import numpy as np
+
 from ..core import AgentCore
 from ..mission import Mission, MissionError, Point, Wind
 from ..plan import Plan
 from ..problem import DroneState, Problem
 from ..protocol import PLAN, PLAN_REQUEST, PLAN_STOP, BadMessage, decode_drones, decode_list, encode_routes
+from ..timing import TimeTable, time_table
+from .result import Result
 from .solve import solve
 
 log = logging.getLogger("patrol.deliberative")
+
+
+def unreachable(table: TimeTable) -> dict[str, str]:
+    """The pending targets no drone can do, each with why: no payload for it, or too far to get
+    there and back within the endurance of those whose payload allows it."""
+    in_time = table.start + table.land <= table.endurance[:, None] + 1e-9
+    out = {}
+    for j, target in enumerate(table.target_ids):
+        if not table.allowed[:, j].any():
+            out[target] = "no drone's payload allows it"
+        elif not (table.allowed[:, j] & in_time[:, j]).any():
+            out[target] = "too far: no drone that can do it gets there and back within its endurance"
+    return out
+
+
+def no_plan_reason(table: TimeTable, result: Result) -> str:
+    """Why ``result`` has no plan, naming the targets no drone can reach when there are some."""
+    out = result.message or "none found in time"
+    if table.n_drones:
+        out += "".join(f"; {target}: {why}" for target, why in unreachable(table).items())
+    return out
 
 
 class Deliberative(AgentCore):
@@ -55,13 +84,18 @@ class Deliberative(AgentCore):
         try:
             version, _, _, problem = self.problem(line)
         except BadMessage as e:
-            log.warning("ignored: %s", e)
+            log.warning("rejected: %s", e)
             return []
-        result = solve(problem, self.method, time_limit=self.max_time)
-        if result.plan is None:
-            log.warning("request %s: no plan (%s)", version, result.message)
+        try:
+            table = time_table(problem)
+            result = solve(table, self.method, time_limit=self.max_time)
+            if result.plan is None:
+                log.warning("request %s: no plan (%s)", version, no_plan_reason(table, result))
+                return []
+            return [self.plan_line(version, result.plan, result.lower_bound, result.optimal)]
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as e:
+            log.warning("request %s rejected: it cannot be planned (%s: %s)", version, type(e).__name__, e)
             return []
-        return [self.plan_line(version, result.plan, result.lower_bound, result.optimal)]
 
 
 class AnytimeWorker:
@@ -99,13 +133,17 @@ class AnytimeWorker:
                 self.send(self.core.plan_line(version, plan, bound, False))
 
         def work() -> None:
-            result = solve(problem, self.core.method, time_limit=budget, stop=stop, on_improvement=improved)
-            if stop.is_set():
-                return
-            if result.plan is None:
-                log.warning("request %s: no plan (%s)", version, result.message)
-            elif result.optimal:
-                self.send(self.core.plan_line(version, result.plan, result.lower_bound, True))
+            try:
+                table = time_table(problem)
+                result = solve(table, self.core.method, time_limit=budget, stop=stop, on_improvement=improved)
+                if stop.is_set():
+                    return
+                if result.plan is None:
+                    log.warning("request %s: no plan (%s)", version, no_plan_reason(table, result))
+                elif result.optimal:
+                    self.send(self.core.plan_line(version, result.plan, result.lower_bound, True))
+            except Exception:  # the thread ends with a logged rejection, the agent serves the next request
+                log.exception("request %s rejected: planning it failed", version)
 
         self._thread = threading.Thread(target=work, name=f"deliberation-{version}", daemon=True)
         self._thread.start()
