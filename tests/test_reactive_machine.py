@@ -120,8 +120,13 @@ class ReactiveMachine(RuleBasedStateMachine):
         self.t += dt
         self.seq += 1
         line = ev(kind, ac, target, self.t, self.seq)
-        out = self._take(self.r.handle(line, self.t))
-        self.answers[line] = [o for o in out if o.split()[1] == ORDER.name]
+        before, clock, rejected = _snapshot(self.r), self.r.clock, self.r.rejected.total()
+        out = self.r.handle(line, self.t)
+        if self.r.rejected.total() > rejected:  # rejected: nothing moved, the journal counts it
+            assert out == [] and _snapshot(self.r) == before and self.r.clock == clock
+            assert self.journal.rejections() == self.r.rejected
+        else:  # taken in: a repeat gets the same orders (a rejected line is judged afresh each time)
+            self.answers[line] = [o for o in self._take(out) if o.split()[1] == ORDER.name]
 
     @rule(ac=st.sampled_from(DRONES), verdict=st.sampled_from([Event.SUCCESS, Event.SUCCESS, Event.FAIL]),
           dt=st.floats(0, 90))

@@ -135,8 +135,8 @@ class JournaledReactive(Reactive):
             self.unsent: list[str] = []
             if self.resumed:
                 self.unsent = self._replay()
-                self.rejected.update(journal.rejections())
-            else:
+            self.rejected.update(journal.rejections())
+            if not self.resumed:
                 journal.set_meta(mode=mode, mission=mission.name, started=time.time())
         except sqlite3.Error as e:
             raise JournalError(f"{journal.path} cannot be read as a mission journal ({e})") from None
