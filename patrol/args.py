@@ -38,10 +38,10 @@ def seconds(text: str) -> float:
 
 
 MAX_SPEED = 100.0
-"""The fastest simulation speed: at 20x, 20 aircraft make about 6300 lines/s on the bus and the
-simulator's sender lags 4.5 ms (p50), 27 ms at worst (``patrol bench sim-lag``, docs/simulator.md);
-at 100x the lines come five times as fast and a lag of 27 ms is 2.7 s of mission time, the most the
-agents' timings can take (the environment's lost-aircraft timeout is 10 s)."""
+"""The fastest simulation speed. Measured at 20x (``patrol bench sim-lag``, docs/simulator.md): 20
+aircraft make about 6300 lines/s and the simulator's sender lags 4.5 ms (p50), 27 ms at worst. At
+100x a lag of 27 ms is already 2.7 s of mission time, a quarter of the environment's 10 s
+lost-aircraft timeout: beyond, a lag would be taken for a lost drone."""
 
 
 def speed(text: str) -> float:
