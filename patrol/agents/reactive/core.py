@@ -29,7 +29,9 @@ drone not in the mission, an event the rules ignore, a time before the mission o
 ``MAX_AHEAD`` beyond the clock, a wind the drones cannot fly in, an implausible state) is
 *rejected*: it changes nothing, not even the clock, and is counted by reason in ``rejected``. A
 line the agent fails on (a bug) is rejected too: everything it had changed is put back as it was
-(:meth:`Reactive.take` snapshots the mutable state first, a few microseconds a line).
+(:meth:`Reactive.take` snapshots the mutable state first: about 30 us a line with 20 drones). The
+first ``LOGGED`` rejections of each reason are logged, then one in ``LOGGED``: a flood of junk
+fills a counter, not the log.
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ MAX_AHEAD = 600.0
 """Mission seconds a line's time may be beyond the clock (the latest time taken in). The environment
 states every drone once a second: a line ten minutes ahead of the last one has a wrong time. (The
 first line taken in sets the clock: an agent started mid-mission has none before it.)"""
+LOGGED = 100
+"""Rejections of one reason logged each, before only one in this many is."""
 STATE_SLACK = 60.0
 """Seconds a state's endurance may exceed the drone's own (clock skew, a battery reading)."""
 log = logging.getLogger("patrol.reactive")
@@ -193,14 +197,12 @@ class Reactive(AgentCore):
         saved = self._save()
         try:
             out = self._take(line)
-        except _Reject as e:
+        except (_Reject, BadMessage) as e:
             self._restore(saved)
-            out = e.rejected
-            log.warning("rejected (%s): %s", out.reason, out.detail or line[:80])
-        except BadMessage as e:
-            self._restore(saved)
-            out = Rejected("malformed", str(e))
-            log.warning("rejected (malformed): %s", e)
+            out = e.rejected if isinstance(e, _Reject) else Rejected("malformed", str(e))
+            n = self.rejected[out.reason] + 1
+            if n <= LOGGED or n % LOGGED == 0:
+                log.warning("rejected (%s, %d so far): %s", out.reason, n, out.detail or line[:80])
         except Exception as e:  # a bug must not leave half a line taken in
             self._restore(saved)
             out = Rejected("failed", f"{type(e).__name__}: {e}")
