@@ -16,7 +16,7 @@ from patrol.agents.auth import (KeyFileError, Reason, Rejected, Signer, Verifier
                                 ours)
 from patrol.agents.bus import IvyBus, free_bus
 from patrol.agents.missionfile import default_mission
-from patrol.agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, PLAN, REACTIVE
+from patrol.agents.protocol import DELIBERATIVE, ENVIRONMENT, EVENT, ORDER, PLAN, PLAN_REQUEST, REACTIVE
 from patrol.agents.reactive.core import Reactive
 from patrol.agents.vocabulary import Event, Order
 from patrol.launch import Patrol, watch
@@ -220,13 +220,15 @@ def test_a_forged_high_version_plan_stops_at_the_shell_and_later_plans_are_taken
     """Before authentication, a stranger's ``PATROL_PLAN 1000000000`` locked out every genuine plan
     (older versions than the one held are ignored)."""
     bus, reactive = gate[REACTIVE], Reactive(MISSION, "online")
+    (request,) = [line for line in reactive.start(0.0) if line.split()[1] == PLAN_REQUEST.name]
+    asked = PLAN_REQUEST.parse(request).version  # a plan is taken only for a version asked for
     forged = PLAN.format(1_000_000_000, 1.0, 1.0, 1, "1:;2:;3:")
     for line in (forged, Signer(OTHER_KEY).sign(forged)):
         assert through(bus, reactive, line) == []
     assert reactive.plan is None
     assert bus.rejected == {Reason.UNSIGNED: 1, Reason.BAD_MAC: 1}
-    through(bus, reactive, Signer(KEY).sign(PLAN.format(1, 500.0, 400.0, 0, "1:;2:;3:")))
-    assert reactive.plan is not None and reactive.plan.version == 1
+    through(bus, reactive, Signer(KEY).sign(PLAN.format(asked, 500.0, 400.0, 0, "1:;2:;3:")))
+    assert reactive.plan is not None and reactive.plan.version == asked
 
 
 # -- a stranger on a real patrol's bus --------------------------------------------------------------
