@@ -257,8 +257,9 @@ class Patrol:
             stop_all(self.procs)
             self.procs = {}
             if self.opened:
-                self.note(f"stopped; {self.malformed} malformed line(s) heard, restarts "
-                          + ", ".join(f"{k} {v}" for k, v in self.restarts.items()))
+                rejected = ", ".join(f"{n} {reason}" for reason, n in sorted(self.monitor.rejected.items()))
+                self.note(f"stopped; {self.malformed} malformed line(s) heard, lines of ours rejected: "
+                          f"{rejected or 'none'}; restarts " + ", ".join(f"{k} {v}" for k, v in self.restarts.items()))
             self.watching = self.opened = False
 
     def outcome(self, wall: float = 0.0) -> Outcome:

@@ -222,16 +222,16 @@ def test_crashed_processes_come_back_and_the_mission_is_done_once_a_stranger_ref
     assert "already carries a patrol" in second.output and not second.run_dir.exists()
     with IvyBus("a_stranger", run.bus) as stranger:
         assert stranger.wait_for("patrol_run")
-        assert stranger.send("patrol_env PATROL_EVENT 1 2") >= 1  # malformed: too few fields
-    for n, agent in enumerate(("deliberative", "reactive", "sim"), 1):
+        assert stranger.send("patrol_env PATROL_EVENT 1 2") >= 1  # malformed, and not signed with the run's key
+    for n, agent in enumerate(("deliberative", "reactive", "environment", "sim"), 1):
         run.wait_for(" SUCCESS ", count=2 * n)
         os.kill(_agent_pid(run.run_dir, agent), signal.SIGKILL)
         run.wait_for(f"the {agent} process stopped (exit code -9): started again (1/{MAX_RESTARTS})")
     assert run.finish() == DONE, run.output
     assert _successes(run.run_dir) == dict.fromkeys(ALL, 1)  # every target done, and once
     log = (run.run_dir / "launcher.log").read_text()
-    assert "malformed line skipped (1 so far): 'patrol_env PATROL_EVENT 1 2'" in log
-    assert all(f"the {agent} process stopped" in log for agent in ("deliberative", "reactive", "sim"))
+    assert "lines of ours rejected: 1 unsigned;" in log  # the stranger's line never reached the watcher
+    assert all(f"the {agent} process stopped" in log for agent in ("deliberative", "reactive", "environment", "sim"))
     assert "resumed from" in (run.run_dir / "sim.log").read_text()
     assert _processes_of(run.run_dir) == {}
 
