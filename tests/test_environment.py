@@ -105,3 +105,13 @@ def test_bad_lines_are_logged_and_ignored(env):
     telemetry(env, 1, 2.0, 0)
     state = STATE.parse([l for l in env.tick(2.0) if l.split()[1] == STATE.name][-1])
     assert state.ac_id == 1 and state.status == Phase.READY
+
+
+def test_a_ground_station_that_joins_again_is_sent_the_orders_under_way(env):
+    """A server or simulator restarted mid-mission has lost our waypoints and blocks."""
+    assert env.joined("Paparazzi server", 0.0) == []  # nothing ordered yet
+    telemetry(env, 1, 0.0, 0)
+    first = [c for c in env.handle(ORDER.format(1, 1, Order.TOFF, "-", 0, 0, 0, 0, 0, 0.0), 0.0)
+             if " JUMP_TO_BLOCK " in c or " MOVE_WAYPOINT " in c]
+    assert env.joined("patrol_deliberative", 1.0) == []  # only the ground station lost them
+    assert env.joined("Paparazzi server", 1.0) == first

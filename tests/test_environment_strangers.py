@@ -8,7 +8,7 @@ import pytest
 from patrol.agents.environment.core import Environment, read_journal
 from patrol.agents.environment.paparazzi import PaparazziLink
 from patrol.agents.environment.tracker import (CEILING, TAMPER_GRACE, TIME_AHEAD, AircraftState, Command, Dropped,
-                                               Stage, Tracker)
+                                               EventReport, Stage, Tracker)
 from patrol.agents.flightplan import FlightPlanError, read_flight_plan, write_flight_plan
 from patrol.agents.mission import Wind
 from patrol.agents.missionfile import default_mission
@@ -77,15 +77,18 @@ def test_a_dropped_aircraft_still_talking_is_kept():
     assert tracker.aircraft[1].phase is Phase.FLYING
 
 
-def test_a_lost_aircraft_heard_again_is_reported_and_stays_lost():
+def test_a_lost_aircraft_heard_again_is_found_again_and_can_be_landed():
     tracker = Tracker(MISSION, lost_after=10.0)
     seen(tracker, state(0.0, Stage.HOLDING))
     tracker.order(1, 1, Order.TOFF)
     tracker.tick(40.0)  # 40 s of silence: the clock follows the shell and the aircraft is lost
     assert tracker.aircraft[1].phase is Phase.LOST
     out = seen(tracker, state(41.0))
-    assert [o.phase for o in out] == [Phase.LOST] and tracker.alarms["found again"] == 1
+    assert [o.event for o in out if isinstance(o, EventReport)] == [Event.FOUND_AC]
+    assert tracker.aircraft[1].phase is Phase.FLYING and tracker.alarms["found again"] == 1
     assert seen(tracker, state(41.5)) == []  # said once
+    assert tracker.order(2, 1, Order.LAND)  # the reactive agent's answer is carried out
+    assert tracker.aircraft[1].phase is Phase.LANDING
 
 
 def test_out_of_the_ordered_stage_beyond_the_grace_sends_the_order_again():

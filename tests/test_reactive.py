@@ -7,6 +7,7 @@ from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, decode_routes, encode_routes
 from patrol.agents.reactive import Reactive
 from patrol.agents.reactive.journal import Journal, JournaledReactive
+from patrol.agents.vocabulary import DroneStatus
 
 
 def ev(kind, ac, target="-", t=0.0, seq=1):
@@ -143,3 +144,17 @@ def test_journal_resume_rebuilds_the_same_state(tmp_path):
     out = orders(b.handle(ev("FLYING", 3, t=27.0), 27.0))
     others = {x.target for d, x in b.drones.items() if d != 3}
     assert out[0].target in before[0] and out[0].target not in others and None not in others | {out[0].target}
+
+
+def test_a_drone_found_again_after_it_was_lost_is_brought_home():
+    r = Reactive(default_mission(), "reactive")
+    r.handle(ev("READY", 1, seq=1), 0.0)
+    r.handle(ev("FLYING", 1, seq=2, t=25.0), 25.0)
+    target = r.drones[1].target
+    r.handle(ev("LOST_AC", 1, seq=3, t=60.0), 60.0)
+    assert r.drones[1].status == DroneStatus.LOST and target in r.pending
+    out = r.handle(ev("FOUND_AC", 1, seq=4, t=80.0), 80.0)
+    assert [o.order for o in orders(out)] == ["LAND"]
+    assert r.drones[1].status == DroneStatus.LANDING and target in r.pending  # it takes no more
+    r.handle(ev("LANDED", 1, seq=5, t=200.0), 200.0)
+    assert r.mission_times()[1] == 200.0

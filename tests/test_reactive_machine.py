@@ -69,7 +69,9 @@ def test_each_row_gives_its_status_and_does_its_actions(status, event):
         assert target in r.pending or drone.target == target  # back, or at once taken again by the rule
     if Action.LEAVE in rule.actions:
         assert drone.finished == 30.0 and not drone.in_patrol
-    if not ({Action.TAKE_OFF} | moves_on) & set(rule.actions):
+    if Action.COME_HOME in rule.actions:
+        assert [(o.ac_id, o.order) for o in orders(out)] == [(1, Order.LAND)] and drone.finished is None
+    if not ({Action.TAKE_OFF, Action.COME_HOME} | moves_on) & set(rule.actions):
         assert orders(out) == []
     asked = [line.split()[1] for line in r.settle(30.0)]
     assert (PLAN_REQUEST.name in asked) == (Action.REPLAN in rule.actions)

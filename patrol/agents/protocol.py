@@ -196,6 +196,8 @@ class Definition:
 # Paparazzi ground messages (server -> agents, sender "ground"), in msgs.xml field order.
 
 GROUND = "ground"
+GROUND_STATION = "Paparazzi server"
+"""The Ivy name of Paparazzi's server (and of the simulator standing in for it)."""
 NEW_AIRCRAFT = Definition("NEW_AIRCRAFT", (Word("ac_id"),), GROUND)
 AIRCRAFT_DIE = Definition("AIRCRAFT_DIE", (Word("ac_id"),))
 FLIGHT_PARAM = Definition("FLIGHT_PARAM", (

@@ -28,6 +28,8 @@ class Event(StrEnum):
     """No telemetry any more, killed, or dropped by the ground station."""
     LANDED = "LANDED"
     """The landing is over: it is on the ground."""
+    FOUND_AC = "FOUND_AC"
+    """A lost aircraft's telemetry came back (plausible again): it is told to come home."""
 
 
 class Order(StrEnum):

@@ -25,7 +25,7 @@ from ..agents.bus import IvyBus
 from ..stats import quantiles
 from .simulator import Simulator
 
-AGENT_NAME = "Paparazzi server"
+AGENT_NAME = P.GROUND_STATION
 TICK = 0.02
 """Wall seconds at most between two advances of the core (it wakes sooner when output falls due)."""
 

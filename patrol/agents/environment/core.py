@@ -26,7 +26,7 @@ from pathlib import Path
 
 from ..core import AgentCore
 from ..mission import Kind, Mission, MissionError, Point, Target, Wind
-from ..protocol import EVENT, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
+from ..protocol import EVENT, GROUND_STATION, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
 from ..vocabulary import KIND_OF_ORDER, Event, Order, Phase, Verdict
 from .orders import PATROL_NAMES, OrderNames
 from .paparazzi import News, PaparazziLink, aircraft_id
@@ -37,7 +37,8 @@ ANSWERS = {Order.TOFF: {Event.FLYING}, Order.EIGHT: {Event.SUCCESS, Event.FAIL},
            Order.DROP: {Event.SUCCESS, Event.FAIL}, Order.SCAN: {Event.SUCCESS, Event.FAIL}, Order.LAND: {Event.LANDED}}
 """The events that end each order (LOST_AC ends any)."""
 AFTER_EVENT = {Event.READY: Phase.READY, Event.FLYING: Phase.FLYING, Event.SUCCESS: Phase.FLYING,
-               Event.FAIL: Phase.FLYING, Event.LANDED: Phase.LANDED, Event.LOST_AC: Phase.LOST}
+               Event.FAIL: Phase.FLYING, Event.LANDED: Phase.LANDED, Event.LOST_AC: Phase.LOST,
+               Event.FOUND_AC: Phase.FLYING}
 PHASE_OF_ORDER = {Order.TOFF: Phase.TAKING_OFF, Order.LAND: Phase.LANDING}
 """The phase an order puts a drone in (a task's: TASK)."""
 
@@ -169,6 +170,16 @@ class Environment(AgentCore):
 
     def tick(self, now: float) -> list[str]:
         return self.link.tick(now) + self._lines(self.tracker.tick(now))
+
+    def joined(self, agent: str, now: float) -> list[str]:
+        """The ground station (re)joined the bus: a server or simulator restarted mid-mission has lost
+        the waypoints and blocks we set, so the command of every order under way is sent again."""
+        if agent != GROUND_STATION:
+            return []
+        again = [ac.command for ac in self.tracker.aircraft.values() if ac.command is not None and ac.order is not None]
+        if again:
+            log.warning("%s joined the bus: the commands of %d order(s) under way sent again", agent, len(again))
+        return self._lines(list(again))
 
     # -- a restarted agent ------------------------------------------------------------------------
 

@@ -409,15 +409,16 @@ class Tracker:
         return [ac.command]
 
     def _found(self, ac: TrackedAircraft) -> list[Output]:
-        """A lost aircraft talks again. It stays lost to the patrol (the reactive agent's rules have no
-        way back from LOST_AC: its target went back to pendings); it is reported, once, so that an
-        operator can bring it home."""
+        """A lost aircraft talks again (plausibly): FOUND_AC, once. Its target went back to pendings when
+        it was lost, so it takes no more: the reactive agent's answer is LAND (reactive/rules.py), which
+        it carries out as any airborne drone's."""
         if ac.heard_again:
             return []
         ac.heard_again = True
         self.alarms[FOUND] += 1
-        log.error("ALARM aircraft %s: lost, but its telemetry came back; it stays out of the patrol", ac.id)
-        return [self._report(ac)]
+        log.error("ALARM aircraft %s: lost, but its telemetry came back: found again, to be brought home", ac.id)
+        ac.phase = Phase.FLYING
+        return self._event(ac, Event.FOUND_AC)
 
     def _task_over(self, ac: TrackedAircraft, event: Event) -> list[Output]:
         target = ac.target

@@ -309,6 +309,9 @@ class Reactive(AgentCore):
             return self._next(drone, now, use_plan=True)
         elif action is Action.NEXT_FROM_RULE:
             return self._next(drone, now, use_plan=False)
+        elif action is Action.COME_HOME:
+            drone.finished = None
+            return self._land(drone, now)
         elif action is Action.LEAVE:
             drone.finished = now
         elif action is Action.REPLAN:

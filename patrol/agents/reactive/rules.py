@@ -31,6 +31,9 @@ class Action(Enum):
     """The deliberation's next target for it if a plan fits, else the decision rule's; or hold, or land."""
     NEXT_FROM_RULE = "next from the rule"
     """The decision rule's target at once (a failure makes the plan stale); or land."""
+    COME_HOME = "come home"
+    """Order LAND for a drone found again after it was lost: its target went back to pendings when it
+    was lost, and what it flew since is unknown, so it takes no more; its mission time runs again."""
     LEAVE = "leave"
     """It has left the patrol (landed or lost): its mission time ends."""
     REPLAN = "replan"
@@ -57,5 +60,6 @@ RULES: dict[tuple[DroneStatus, Event], Rule] = {
     **{(status, Event.LOST_AC): Rule(DroneStatus.LOST, (Action.GIVE_BACK, Action.LEAVE, Action.REPLAN))
        for status in (WAITING, TAKING_OFF, FLYING, HOLDING, LANDING)},
     (LANDING, Event.LANDED): Rule(DroneStatus.LANDED, (Action.LEAVE,)),
+    (DroneStatus.LOST, Event.FOUND_AC): Rule(LANDING, (Action.COME_HOME,)),
 }
 """(status, event) -> rule. A holding drone's only event is LOST_AC: a plan or a state releases it."""
