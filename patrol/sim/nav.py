@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from ..agents.mission import Drone, Point
 from ..agents.timing import Arc, Line, Segment
@@ -446,26 +447,35 @@ class Survey(Navigator):
 
 def read_airframe(path) -> dict[str, float]:
     """The numeric ``<define name= value=>`` of a Paparazzi airframe file (also found inside a
-    ``.log``, whose configuration embeds the airframe), by name; the last definition wins."""
+    ``.log``, whose configuration embeds the airframe: the first one there), by name; the last
+    definition wins. Attribute names are read case-blind (``NAME``/``VALUE`` in the 2014 logs) and
+    raw ``&&``, ``<``, ``>`` in values are tolerated, as the logs hold them."""
+    import re
     import xml.etree.ElementTree as ET
 
+    from ..agents.flightplan import escape_raw
+
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    found = re.search(r"<airframe\b.*?</airframe\s*>", text, re.S | re.I)
+    if found is None:
+        raise ValueError(f"{path}: no <airframe> in it")
     try:
-        root = ET.parse(path).getroot()
+        airframe = ET.fromstring(escape_raw(found.group(0)))
     except ET.ParseError as e:
         raise ValueError(f"{path}: not an airframe file: {e}") from None
-    airframe = root if root.tag == "airframe" else root.find(".//airframe")
-    if airframe is None:
-        raise ValueError(f"{path}: no <airframe> in it")
     out: dict[str, float] = {}
-    for d in airframe.iter("define"):
-        name, value = d.get("name"), d.get("value")
+    for d in airframe.iter():
+        if d.tag.lower() != "define":
+            continue
+        attrs = {k.lower(): v for k, v in d.attrib.items()}
+        name, value = attrs.get("name"), attrs.get("value")
         if not name or value is None:
             continue
         try:
             number = float(value)
         except ValueError:
             continue
-        if d.get("unit") in ("deg", "degree") and name.endswith(("SETPOINT", "BANK")):
+        if attrs.get("unit") in ("deg", "degree") and name.endswith(("SETPOINT", "BANK")):
             number = math.radians(number)
         out[name] = number
     return out
