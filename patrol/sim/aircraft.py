@@ -46,7 +46,8 @@ from .nav import Survey as SurveyNav
 log = logging.getLogger("patrol.sim")
 
 DEFAULT_CIRCLE_RADIUS = 60.0
-"""m: Paparazzi's ``DEFAULT_CIRCLE_RADIUS`` / ``nav_radius`` for plans that use them."""
+"""m: Paparazzi's ``DEFAULT_CIRCLE_RADIUS`` / ``nav_radius`` for plans that use them, unless the
+airframe defines its own."""
 BATTERY_AH = 2.2
 """Capacity of the simulated battery (a 3S LiPo), spent evenly over the drone's endurance."""
 FULL_VOLTS, EMPTY_VOLTS = 12.6, 10.2
@@ -192,6 +193,8 @@ class Aircraft:
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt
         self.nav = nav
         self.nav_params = NavParams.of(drone, airframe)
+        self.circle_radius = (airframe or {}).get("DEFAULT_CIRCLE_RADIUS", DEFAULT_CIRCLE_RADIUS)
+        """m: ``nav_radius``'s start value and the default radius (the airframe's, as the firmware's)."""
         self.last_wp: Point | None = None
         """The waypoint the last ``go`` reached (Paparazzi's ``last_wp``, a route's default start)."""
         self.waypoints = {k: list(v) for k, v in waypoints.items()}
@@ -201,7 +204,7 @@ class Aircraft:
         self.on_ground = True
         self.flight_time = 0.0
         self.balls = drone.balls
-        self.variables: dict[str, float] = {"kill_throttle": 0.0, "nav_radius": DEFAULT_CIRCLE_RADIUS}
+        self.variables: dict[str, float] = {"kill_throttle": 0.0, "nav_radius": self.circle_radius}
         for v in plan.plan.variables:
             try:
                 self.variables[v.name] = float(v.init)
@@ -247,7 +250,7 @@ class Aircraft:
             "ground_alt": self.ground_alt, "stage_time": self.now - self.stage_start,
             "block_time": self.now - self.block_start, "TRUE": 1.0, "FALSE": 0.0,
             "datalink_time": self.now - self.link_lost_at if self.link_lost_at is not None else 0.0,
-            "DEFAULT_CIRCLE_RADIUS": DEFAULT_CIRCLE_RADIUS, "CARROT": self.nav_params.carrot,
+            "DEFAULT_CIRCLE_RADIUS": self.circle_radius, "CARROT": self.nav_params.carrot,
         }[name]
 
     def _wp(self, wp_id) -> list[float]:
@@ -520,7 +523,7 @@ class Aircraft:
         radius_min = self.drone.turn_radius(self.wind)
         name = s.attrs.get("wp", HOME)
         center = self._point(name)
-        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        r = self._number(cs, "radius", self.circle_radius)
         if abs(r) < radius_min:
             self._warn(("radius", self.block), f"circle radius {abs(r):.1f} m is tighter than its turn "
                                                f"radius {radius_min:.1f} m: flown at the turn radius")
@@ -539,7 +542,7 @@ class Aircraft:
         s, drone, wind = cs.stage, self.drone, self.wind
         radius_min = drone.turn_radius(wind)
         center, turn = self._point(s.attrs["center"]), self._point(s.attrs["turn_around"])
-        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        r = self._number(cs, "radius", self.circle_radius)
         if r < radius_min:
             self._warn(("radius", self.block), f"eight radius {r:.1f} m is tighter than its turn radius "
                                                f"{radius_min:.1f} m")
@@ -597,7 +600,7 @@ class Aircraft:
         then line, half circle round ``p2``, line, half circle round ``p1``."""
         s = cs.stage
         p1, p2 = self._point(s.attrs["p1"]), self._point(s.attrs["p2"])
-        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        r = self._number(cs, "radius", self.circle_radius)
         radius = max(abs(r), self.drone.turn_radius(self.wind))
         d = math.atan2(p2.y - p1.y, p2.x - p1.x) if (p1.x, p1.y) != (p2.x, p2.y) else 0.0
         side = -1.0 if r > 0 else 1.0  # clockwise: the lines are on the left of p1 -> p2
