@@ -210,6 +210,11 @@ class Aircraft:
                 self.variables[v.name] = float(v.init)
             except ValueError:
                 self.variables[v.name] = 0.0
+        for stages in plan.blocks:  # a C variable only a `set` names (declared in the header) starts at 0
+            for cs in stages:
+                var = cs.stage.attrs.get("var", "") if cs.stage.kind == "set" else ""
+                if var and var not in BUILTIN_NAMES and var not in _OLD_NAMES:
+                    self.variables.setdefault(var, 0.0)
         self.link_lost_at: float | None = None
         self.block = self.stage = 0
         self.block_start = self.stage_start = 0.0
