@@ -67,6 +67,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (
 
     _add_latency(bsub)
     _add_log_read(bsub)
+    _add_flown_again(bsub)
 
 
 def _add_latency(bsub) -> None:
@@ -88,6 +89,31 @@ def _add_log_read(bsub) -> None:
                    help="the shared data folder (default ../shared/data beside the repository)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_log_read)
+
+
+def _add_flown_again(bsub) -> None:
+    p = bsub.add_parser("flown-again", help="a real Paparazzi flight (.log + .data) flown again in the simulator: "
+                                            "laps, segments and track against the real ones")
+    p.add_argument("log", nargs="?", help="the flight's .log or .data (default: the shared 2014 OpenUAS flight)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_flown_again)
+
+
+def cmd_flown_again(args) -> int:
+    from .flownagain import SHARED_LOG, bench_flown_again
+    from .runs import find_shared
+
+    path = args.log
+    if path is None:
+        shared = find_shared(*Path(SHARED_LOG).parent.parts)
+        if shared is None:
+            raise UsageError(f"no shared log found: give the .log (expected shared/{SHARED_LOG} beside the checkout)")
+        path = Path(shared) / Path(SHARED_LOG).name
+    try:
+        figures = bench_flown_again(path, out=sys.stderr if args.json else sys.stdout)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    return _report({"flown_again": figures}, args.json)
 
 
 def cmd_log_read(args) -> int:
