@@ -34,7 +34,7 @@ from ..agents.flightplan import FlightPlan, read_flight_plan
 from ..agents.mission import Drone, Point, Wind
 from ..agents.missionfile import default_mission
 from ..logs.reader import Log
-from ..sim.nav import read_airframe
+from ..sim.nav import Circle, read_airframe
 from ..sim.scenario import Scenario, WindChange
 from ..sim.simulator import Simulator
 
@@ -322,7 +322,7 @@ def fly_again(flight: Flight, airspeed: float | None = None, *, sample: float = 
     a.air.hold_course(fix.course, first)
     a.on_ground = False
     sim.handle(f"replay JUMP_TO_BLOCK {ac_id} {flight.block_at(start)}")
-    events = [(t, "block", (b,)) for t, b in flight.block_changes() if start < t < end]
+    events: list[tuple[float, str, tuple]] = [(t, "block", (b,)) for t, b in flight.block_changes() if start < t < end]
     events += [(t, "move", (wp, x, y, alt)) for t, wp, x, y, alt in flight.moves if start < t < end]
     if airspeed is None:
         events += [(t, "airspeed", (v,)) for t, v in _airspeeds(flight, replay.pitot_factor)]
@@ -346,12 +346,11 @@ def fly_again(flight: Flight, airspeed: float | None = None, *, sample: float = 
                 sim.handle(f"replay MOVE_WAYPOINT {ac_id} {wp} {lat:.9f} {lon:.9f} {alt}")
             replay.applied.append((t, what, detail))
         f = a.motion.follower if a.motion is not None else None
-        circle = (f.center.x, f.center.y, f.radius, f.clockwise) if f is not None and hasattr(f, "circles") else None
+        circle = (f.center.x, f.center.y, f.radius, f.clockwise) if isinstance(f, Circle) else None
         replay.samples.append(Sample(t, a.air.x, a.air.y, a.block, a.stage, circle))
-        for jt, k, what, detail in sim.journal[seen:]:
-            if k == a.drone.id and what in ("block", "stage"):
-                no = 0 if what == "block" else detail[1]
-                replay.stages.append((jt + start, detail[0], no))
+        for jt, k, kind, info in sim.journal[seen:]:
+            if k == a.drone.id and kind in ("block", "stage"):
+                replay.stages.append((jt + start, info[0], 0 if kind == "block" else info[1]))
         seen = len(sim.journal)
     replay.applied += [(w.at + start, "wind", (w.wind.east, w.wind.north)) for w in changes]
     return replay
