@@ -132,6 +132,12 @@ class Drone:
     max_bank: float = 60.0
     """Bank limit (deg): with airspeed and wind, it sets the drone's turn radius."""
     name: str = ""
+    circle_factor: float = 1.0
+    """How much longer than its geometry a circle takes the real aircraft (it circles wider than the
+    radius asked): the time of every arc of a task is multiplied by it. 1: as the geometry says."""
+    carrot: float = 0.0
+    """s: Paparazzi ends a route stage about a carrot before its waypoint (corners are cut), so each
+    leg takes this much less. 0: legs flown to their end."""
 
     def __post_init__(self) -> None:
         problems: list[tuple[str, str]] = []
@@ -152,6 +158,12 @@ class Drone:
         if isinstance(self.max_bank, (int, float)) and not 5 <= self.max_bank <= 80:
             problems.append(("max_bank", f"must be between 5 and 80 degrees, got {self.max_bank!r}"))
         _string(problems, "name", self.name)
+        _finite(problems, "circle_factor", self.circle_factor, positive=True)
+        if isinstance(self.circle_factor, (int, float)) and not 0.5 <= self.circle_factor <= 2.0:
+            problems.append(("circle_factor", f"must be between 0.5 and 2, got {self.circle_factor!r}"))
+        _finite(problems, "carrot", self.carrot, nonnegative=True)
+        if isinstance(self.carrot, (int, float)) and self.carrot > 60:
+            problems.append(("carrot", f"must be at most 60 s, got {self.carrot!r}"))
         _raise_if(problems)
 
     def turn_radius(self, wind: Wind) -> float:

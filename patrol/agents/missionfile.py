@@ -111,7 +111,7 @@ class Reader:
 
 _TOP_KEYS = {"name", "lat0", "lon0", "ground_alt", "height", "home", "wind", "drones", "targets"}
 _DRONE_KEYS = {"id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-               "climb_rate", "descent_rate", "max_bank"}
+               "climb_rate", "descent_rate", "max_bank", "circle_factor", "carrot"}
 _TARGET_KEYS = {"id", "kind", "x", "y", "lat", "lon", "sw", "ne", "radius", "grid", "duration"}
 _POSITION_KEYS = {"x", "y", "lat", "lon"}
 
@@ -146,6 +146,7 @@ def _drone(r: Reader) -> Drone | None:
         takeoff=r.real("takeoff", None), landing=r.real("landing", None),
         climb_rate=r.real("climb_rate", 2.0), descent_rate=r.real("descent_rate", 1.5),
         max_bank=r.real("max_bank", 60.0), name=r.string("name", ""),
+        circle_factor=r.real("circle_factor", 1.0), carrot=r.real("carrot", 0.0),
     )
     return r.build(lambda: Drone(**values))
 
@@ -275,6 +276,10 @@ def _toml_value(v: object) -> str:
     return str(v)
 
 
+_QUIET_DEFAULTS = {("circle_factor", 1.0), ("carrot", 0.0)}
+"""Calibration fields left out at their defaults (a file of an uncalibrated drone stays as it was)."""
+
+
 def dumps_mission(mission: Mission) -> str:
     """The mission as a TOML mission file (positions as x/y); :func:`loads_mission` reads it back."""
     lines = []
@@ -287,9 +292,9 @@ def dumps_mission(mission: Mission) -> str:
     for d in mission.drones:
         lines += ["", "[[drones]]"]
         for key in ("id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-                    "climb_rate", "descent_rate", "max_bank"):
+                    "climb_rate", "descent_rate", "max_bank", "circle_factor", "carrot"):
             v = getattr(d, key)
-            if v is not None and v != "":
+            if v is not None and v != "" and (key, v) not in _QUIET_DEFAULTS:
                 lines.append(f"{key} = {_toml_value(v)}")
     for t in mission.targets:
         lines += ["", "[[targets]]", f"id = {_toml_value(t.id)}", f"kind = {_toml_value(t.kind.value)}"]

@@ -223,7 +223,19 @@ def turn_radius(drone: Drone, wind: Wind) -> float:
 def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
                  course1: float | None) -> float:
     """Flight time of the leg from p (leaving on course0) to q (arriving on course1): the time
-    :func:`dubins_one` gives the path :func:`~patrol.agents.timing.paths.leg_path` builds."""
+    :func:`dubins_one` gives the path :func:`~patrol.agents.timing.paths.leg_path` builds, less the
+    drone's corner cut (:func:`cut_corner`)."""
     time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course0), q.x, q.y,
                          dubins_course(course1))
-    return time
+    return cut_corner(drone, time)
+
+
+def cut_corner(drone: Drone, time: float) -> float:
+    """A leg's time as the drone flies it: Paparazzi ends a stage about a carrot before its waypoint,
+    so a leg lasts ``drone.carrot`` seconds less (never below 0). The default carrot, 0, changes nothing."""
+    return max(0.0, time - drone.carrot) if drone.carrot else time
+
+
+def cut_corners(drone: Drone, times: np.ndarray) -> np.ndarray:
+    """:func:`cut_corner` for an array of leg times (the same array when the carrot is 0)."""
+    return np.maximum(times - drone.carrot, 0.0) if drone.carrot else times

@@ -91,6 +91,21 @@ class TaskPath:
         return _path_duration(self.segments, airspeed, wind)
 
 
+def flown_duration(drone: Drone, wind: Wind, path: TaskPath) -> float:
+    """A task's duration as the drone flies it: its arcs (loops, turns) take ``drone.circle_factor``
+    times their geometric time (a real aircraft circles wider than the radius asked). The default
+    factor, 1, gives :meth:`TaskPath.duration` itself."""
+    if drone.circle_factor == 1.0 or path.fixed is not None:
+        return path.duration(drone.airspeed, wind)
+    return sum(circle_time(drone, wind, s) if isinstance(s, Arc) else s.duration(drone.airspeed, wind)
+               for s in path.segments)
+
+
+def circle_time(drone: Drone, wind: Wind, arc: Arc) -> float:
+    """The time the drone takes round ``arc`` (its geometric time times ``drone.circle_factor``)."""
+    return arc.duration(drone.airspeed, wind) * drone.circle_factor
+
+
 @lru_cache(maxsize=8192)
 def _path_duration(segments: tuple, airspeed: float, wind: Wind) -> float:
     """Agents ask for the same task's duration at every decision: computed once."""

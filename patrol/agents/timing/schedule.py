@@ -14,13 +14,13 @@ from collections.abc import Sequence
 
 from ..mission import Drone, Mission, Point, Target, Wind
 from .legs import leg_duration
-from .paths import Segment, TaskPath, landing_path, leg_path, takeoff_path, task_path
+from .paths import Segment, TaskPath, flown_duration, landing_path, leg_path, takeoff_path, task_path
 
 
 def finish_time(drone: Drone, wind: Wind, here: Point, course: float | None, path: TaskPath) -> float:
     """Time to finish a task (or the landing) from here: the leg to its entry, then the task itself
     (the sum of a schedule's leg and task phases)."""
-    return leg_duration(drone, wind, here, course, path.entry, path.entry_course) + path.duration(drone.airspeed, wind)
+    return leg_duration(drone, wind, here, course, path.entry, path.entry_course) + flown_duration(drone, wind, path)
 
 
 class PhaseKind(StrEnum):
@@ -95,6 +95,6 @@ def schedule(mission: Mission, wind: Wind, drone: Drone, start: Start, route: Se
     for kind, target, path in stops:
         leg = leg_path(drone, wind, here, course, path.entry, path.entry_course) if segments else None
         add(PhaseKind.LEG, target, leg_duration(drone, wind, here, course, path.entry, path.entry_course), leg)
-        add(kind, target, path.duration(va, wind), path.segments)
+        add(kind, target, flown_duration(drone, wind, path), path.segments)
         here, course = path.exit, path.exit_course
     return tuple(phases)

@@ -14,8 +14,8 @@ import numpy as np
 
 from ..mission import Kind
 from ..problem import Problem
-from .legs import dubins, dubins_course, dubins_one, turn_radius
-from .paths import landing_path, takeoff_path, task_path
+from .legs import cut_corner, cut_corners, dubins, dubins_course, dubins_one, turn_radius
+from .paths import flown_duration, landing_path, takeoff_path, task_path
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,12 +90,12 @@ def time_table(problem: Problem) -> TimeTable:
     shared: dict[tuple[float, float], np.ndarray] = {}
     for k, state in enumerate(problem.drones):
         drone = mission.drone(state.id)
-        key = (drone.airspeed, drone.max_bank)
+        key = (drone.airspeed, drone.max_bank, drone.carrot, drone.circle_factor)
         if key not in shared:
             legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ends.exit_x[:, None],
                              ends.exit_y[:, None], ends.exit_course[:, None], ends.entry_x[None, :],
                              ends.entry_y[None, :], ends.entry_course[None, :])
-            between = legs + ends.durations[k][None, :]
+            between = cut_corners(drone, legs) + ends.durations[k][None, :]
             np.fill_diagonal(between, np.inf)
             shared[key] = between
         arc[k] = shared[key]
@@ -149,20 +149,20 @@ def task_ends(problem: Problem) -> TaskEnds:
         drone = mission.drone(state.id)
         va = drone.airspeed
         radius = turn_radius(drone, wind)
-        durations[k] = [p.duration(va, wind) for p in paths]
+        durations[k] = [flown_duration(drone, wind, p) for p in paths]
         lp = landing_path(mission, drone, wind)
         landing = lp.duration(va, wind)
         lh = dubins_course(lp.entry_course)
-        land[k] = dubins(va, wind, radius, xx, xy, xh, lp.entry.x, lp.entry.y, lh)[0] + landing
+        land[k] = cut_corners(drone, dubins(va, wind, radius, xx, xy, xh, lp.entry.x, lp.entry.y, lh)[0]) + landing
         if state.airborne:
             origin, course, head = state.position, dubins_course(state.course), state.ready_in
-            empty[k] = head + dubins_one(va, wind, radius, origin.x, origin.y, course, lp.entry.x, lp.entry.y,
-                                         lh)[0] + landing
+            empty[k] = head + cut_corner(drone, dubins_one(va, wind, radius, origin.x, origin.y, course, lp.entry.x,
+                                                           lp.entry.y, lh)[0]) + landing
         else:
             tp = takeoff_path(mission, drone, wind)
             origin, course = tp.exit, dubins_course(tp.exit_course)
             head = state.ready_in + tp.duration(va, wind)
             empty[k] = 0.0
-        start[k] = head + dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0] + durations[k]
+        start[k] = head + cut_corners(drone, dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0]) + durations[k]
         allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
     return TaskEnds(ex, ey, eh, xx, xy, xh, durations, start, land, empty, allowed, is_drop)
