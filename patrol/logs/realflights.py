@@ -1,0 +1,339 @@
+"""Real flights against the timing model: the laps and route stages of a recorded flight, how long each
+took, how long the timing model says it takes, and the drone parameters that make the two agree.
+
+A *lap* is one whole turn round the centre of a circle the aircraft held in AUTO2 (consecutive CIRCLE
+messages with the same centre and radius); a *segment* is a route stage (SEGMENT messages of one
+stage, NAVIGATION giving when it started and ended) that began where the previous stage ended and
+ended when Paparazzi went on to the next stage (so the aircraft flew it from its start waypoint).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..agents.mission import Drone, Mission, Point, Wind
+from ..agents.timing import Arc, Line
+from ..agents.timing.legs import cut_corner
+from ..agents.timing.paths import circle_time
+from .flight import Flight
+
+LAP, SEGMENT = "lap", "segment"
+CIRCLE_GAP = 5.0
+"""s without a CIRCLE message: the circle was left (Paparazzi sends CIRCLE only while circling)."""
+NAV_LAG = 1.5
+"""s: NAVIGATION (about 1 Hz) may report a stage change after the first SEGMENT of the new stage."""
+ON_CIRCLE = 0.25
+"""Laps are counted from the first fix within this fraction of the radius from the circle."""
+
+
+@dataclass(frozen=True)
+class Stretch:
+    """A lap or a segment of a real flight, with what was logged over it."""
+
+    kind: str
+    start: float
+    end: float
+    airspeed: float
+    """Mean pitot airspeed over it (m/s; NaN when the aircraft logs none)."""
+    wind: Wind
+    """The wind the ground station published at its start."""
+    p: Point
+    """A lap's centre; a segment's start waypoint."""
+    q: Point | None = None
+    """A segment's end waypoint."""
+    radius: float = 0.0
+    sweep: float = 2 * math.pi
+    """A lap's turn (rad, > 0 counter-clockwise)."""
+    ground: tuple[tuple[float, float], ...] = ()
+    """GPS ground velocities (m/s east, north) over it."""
+    true_airspeed: float = math.nan
+    true_wind: Wind | None = None
+    """The true airspeed and wind of the GPS wind triangle: a lap's own, a segment's nearest lap's."""
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+
+def laps(flight: Flight) -> list[Stretch]:
+    """Every whole turn round a circle's centre held in AUTO2, in time order."""
+    out: list[Stretch] = []
+    runs: list[list[tuple[float, float, float, float]]] = []
+    for c in flight.circles:
+        if runs and runs[-1][-1][1:] == c[1:] and c[0] - runs[-1][-1][0] <= CIRCLE_GAP:
+            runs[-1].append(c)
+        else:
+            runs.append([c])
+    for run in runs:
+        (t0, cx, cy, radius), t1 = run[0], run[-1][0]
+        if radius <= 0 or t1 <= t0:
+            continue
+        g = flight.gps.between(t0, t1)
+        dx, dy = g["x"] - cx, g["y"] - cy
+        on = np.nonzero(np.abs(np.hypot(dx, dy) - radius) <= ON_CIRCLE * radius)[0]
+        if len(on) == 0:
+            continue
+        first = on[0]
+        angle = np.unwrap(np.arctan2(dy[first:], dx[first:]))
+        t = g.t[first:]
+        turned = angle - angle[0]
+        if len(turned) < 2:
+            continue
+        side = 1.0 if turned[-1] >= 0 else -1.0
+        turned = side * turned
+        n = int(turned[-1] // (2 * math.pi))
+        ends = [float(t[0])]
+        for k in range(1, n + 1):
+            i = int(np.argmax(turned >= 2 * math.pi * k))
+            a0, a1 = turned[i - 1], turned[i]
+            ends.append(float(t[i - 1] + (t[i] - t[i - 1]) * (2 * math.pi * k - a0) / (a1 - a0)))
+        for start, end in zip(ends, ends[1:]):
+            if flight.mode_at(start)[0] != "AUTO2" or flight.mode_at(end)[0] != "AUTO2":
+                continue
+            out.append(Stretch(LAP, start, end, _mean_airspeed(flight, start, end), flight.wind_at(start),
+                               Point(cx, cy), None, radius, side * 2 * math.pi, _ground(flight, start, end)))
+    return out
+
+
+def segments(flight: Flight) -> list[Stretch]:
+    """Every route stage flown from its start waypoint to the next stage, in AUTO2, in time order."""
+    out: list[Stretch] = []
+    spans = [(t, block, stage, flight.blocks[i + 1][0] if i + 1 < len(flight.blocks) else None)
+             for i, (t, block, stage) in enumerate(flight.blocks)]
+    previous_end: tuple[float, float] | None = None
+    for t, block, _stage, end in spans:
+        if end is None:
+            break
+        ends_by_stage = any(b == block for tt, b, _, _ in spans if tt == end)
+        seen = Counter(s[1:] for s in flight.segments if t - NAV_LAG < s[0] <= end)
+        if not seen:
+            previous_end = None
+            continue
+        (x1, y1, x2, y2), _n = seen.most_common(1)[0]
+        if previous_end == (x1, y1) and ends_by_stage and flight.mode_at(t)[0] == flight.mode_at(end)[0] == "AUTO2":
+            out.append(Stretch(SEGMENT, t, end, _mean_airspeed(flight, t, end), flight.wind_at(t), Point(x1, y1),
+                               Point(x2, y2), ground=_ground(flight, t, end)))
+        previous_end = (x2, y2) if ends_by_stage else None
+    return out
+
+
+def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -> list[Stretch]:
+    """The laps and segments of ``flight`` lying within [start, end], in time order, each with its wind
+    triangle (a segment, flown on one course, takes the nearest lap's within [start, end]; none when
+    there is no lap)."""
+    inside = [s for s in laps(flight) + segments(flight) if s.start >= start and s.end <= end]
+    triangles = {}
+    for s in inside:
+        if s.kind == LAP and len(s.ground) >= 3:
+            wind, tas = wind_triangle(s.ground)
+            triangles[s.start] = (s.start + s.end) / 2, wind, tas
+    out = []
+    for s in inside:
+        if s.kind == LAP and s.start in triangles:
+            _, wind, tas = triangles[s.start]
+        elif triangles:
+            mid = (s.start + s.end) / 2
+            _, wind, tas = min(triangles.values(), key=lambda tr: abs(tr[0] - mid))
+        else:
+            out.append(s)
+            continue
+        out.append(replace(s, true_airspeed=tas, true_wind=wind))
+    return sorted(out, key=lambda s: s.start)
+
+
+def _mean_airspeed(flight: Flight, start: float, end: float) -> float:
+    a = flight.airspeed.between(start, end)
+    return float(np.mean(a["airspeed"])) if len(a) else math.nan
+
+
+def _ground(flight: Flight, start: float, end: float) -> tuple[tuple[float, float], ...]:
+    g = flight.gps.between(start, end)
+    return tuple(zip((g["speed"] * np.sin(g["course"])).tolist(), (g["speed"] * np.cos(g["course"])).tolist()))
+
+
+# ------------------------------------------------------------------------------------------------
+# The timing model's figure for each stretch.
+
+
+def predict(stretch: Stretch, drone: Drone, wind: Wind) -> float:
+    """The timing model's duration of ``stretch`` for ``drone`` (at its airspeed) in ``wind``: a lap, the
+    whole circle of its radius (:func:`~patrol.agents.timing.paths.circle_time`); a segment, the leg from
+    its start waypoint to its end (a line, less the drone's corner cut)."""
+    if stretch.kind == LAP:
+        return circle_time(drone, wind, Arc(stretch.p, stretch.radius, 0.0, stretch.sweep))
+    assert stretch.q is not None
+    return cut_corner(drone, Line(stretch.p, stretch.q).duration(drone.airspeed, wind))
+
+
+def as_logged(stretch: Stretch, drone: Drone | None = None) -> tuple[Drone, Wind]:
+    """The drone and wind a stretch is predicted with. Uncalibrated (``drone`` None): the model's
+    defaults at the pitot airspeed logged over it, in the wind the ground station published.
+    Calibrated: ``drone``'s circle factor and carrot at the stretch's true airspeed in its true wind
+    (the GPS wind triangle's, see :func:`stretches`; the pitot's and the ground's without a lap)."""
+    if drone is None or stretch.true_wind is None:
+        base = Drone(1, stretch.airspeed, 3600.0) if drone is None else replace(drone, airspeed=stretch.airspeed)
+        return base, stretch.wind
+    return replace(drone, airspeed=stretch.true_airspeed), stretch.true_wind
+
+
+@dataclass(frozen=True)
+class Row:
+    stretch: Stretch
+    predicted: float
+
+    @property
+    def error(self) -> float:
+        """(predicted - real) / real, in %: negative when the model says it is quicker than it was."""
+        return 100.0 * (self.predicted - self.stretch.duration) / self.stretch.duration
+
+
+def compare(found: Sequence[Stretch], drone: Drone | None = None) -> list[Row]:
+    """Each stretch against the model: for ``drone`` (its airspeed, circle factor and carrot) if given,
+    else at each stretch's logged airspeed with the model's defaults."""
+    return [Row(s, predict(s, *as_logged(s, drone))) for s in found]
+
+
+def summary(rows: Sequence[Row]) -> dict[str, float]:
+    """Mean and max absolute error (%) over all rows, and the mean signed error of laps and of segments."""
+    errors = [abs(r.error) for r in rows]
+    out = {"n": len(rows), "mean_abs_error": float(np.mean(errors)) if errors else math.nan,
+           "max_abs_error": max(errors) if errors else math.nan}
+    for kind in (LAP, SEGMENT):
+        e = [r.error for r in rows if r.stretch.kind == kind]
+        out[f"{kind}s"] = len(e)
+        out[f"{kind}_mean_error"] = float(np.mean(e)) if e else math.nan
+    return out
+
+
+def table(rows: Sequence[Row]) -> str:
+    """The bench's table: each lap and segment, its start, real and predicted durations and the error."""
+    lines = [f"{'kind':8} {'start s':>8} {'real s':>7} {'model s':>7} {'error %':>8}  what"]
+    for r in rows:
+        s = r.stretch
+        what = (f"radius {s.radius:.0f} m round ({s.p.x:.0f}, {s.p.y:.0f})" if s.kind == LAP else
+                f"({s.p.x:.0f}, {s.p.y:.0f}) -> ({s.q.x:.0f}, {s.q.y:.0f})" if s.q else "")
+        lines.append(f"{s.kind:8} {s.start:8.1f} {s.duration:7.1f} {r.predicted:7.1f} {r.error:+8.1f}  {what}, "
+                     f"pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s")
+    m = summary(rows)
+    lines.append(f"{m['n']} stretches ({m['laps']} laps, {m['segments']} segments): mean |error| "
+                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; laps {m['lap_mean_error']:+.1f} %, "
+                 f"segments {m['segment_mean_error']:+.1f} % on average")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------
+# Calibration.
+
+
+def wind_triangle(ground: Sequence[tuple[float, float]]) -> tuple[Wind, float]:
+    """The wind and true airspeed that fit ground velocities g_i over all courses by least squares:
+    |g_i - w| = va, i.e. |g_i|^2 = 2 g_i.w + (va^2 - |w|^2), linear in (w, va^2 - |w|^2)."""
+    g = np.asarray(ground, float)
+    if len(g) < 3:
+        raise ValueError("the wind triangle needs at least 3 ground velocities")
+    a = np.column_stack([2 * g[:, 0], 2 * g[:, 1], np.ones(len(g))])
+    (we, wn, c), *_ = np.linalg.lstsq(a, (g ** 2).sum(axis=1), rcond=None)
+    return Wind(float(we), float(wn)), float(math.sqrt(max(c + we * we + wn * wn, 0.0)))
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What ``patrol calibrate`` found, and the drone it makes."""
+
+    drone: Drone
+    true_airspeed: tuple[float, ...]
+    """Each lap's, from its wind triangle."""
+    pitot_ratio: float
+    """Mean pitot airspeed over the laps / true airspeed."""
+    laps: int
+    segments: int
+    cruise_height: float | None
+    notes: tuple[str, ...] = ()
+
+
+def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None) -> Calibration:
+    """Fit a drone to ``flight``'s stretches ``found``: its true airspeed (the laps' wind triangles),
+    circle factor (real laps / the model's at that airspeed), carrot (the model's segments - real
+    ones), climb and descent rates, take-off and landing durations when the log shows them.
+    ValueError when there is no lap (nothing gives the true airspeed)."""
+    lap_list = [s for s in found if s.kind == LAP and s.true_wind is not None]
+    if not lap_list:
+        raise ValueError("no whole circle lap in AUTO2 in the log: nothing to calibrate the airspeed on")
+    tas = tuple(s.true_airspeed for s in lap_list)
+    airspeed = float(np.mean(tas))
+    pitot = [s.airspeed for s in lap_list if math.isfinite(s.airspeed)]
+    ident = ac_id if ac_id is not None else (int(flight.ac_id) if flight.ac_id.isdigit() else 1)
+    base = Drone(ident, airspeed, 3600.0, name=flight.name)
+    factor = float(np.mean([s.duration / predict(s, *as_logged(s, base)) for s in lap_list]))
+    segs = [s for s in found if s.kind == SEGMENT and s.true_wind is not None]
+    carrot = float(np.mean([predict(s, *as_logged(s, base)) - s.duration for s in segs])) if segs else 0.0
+    notes = []
+    if not segs:
+        notes.append("no route segment: carrot left at 0")
+    climb, descent, takeoff, landing, height, endurance, more = _vertical(flight)
+    notes += more
+    drone = replace(base, circle_factor=min(max(factor, 0.5), 2.0), carrot=min(max(carrot, 0.0), 60.0),
+                    climb_rate=climb, descent_rate=descent, takeoff=takeoff, landing=landing,
+                    endurance=endurance)
+    return Calibration(drone, tas, float(np.mean(pitot)) / airspeed if pitot else math.nan, len(lap_list), len(segs),
+                       height, tuple(notes))
+
+
+def _vertical(flight: Flight) -> tuple[float, float, float | None, float | None, float | None, float, list[str]]:
+    """Climb and descent rates (m/s), take-off and landing durations (s), cruise height (m), and the
+    airborne time as endurance (s, a lower bound), from the estimator's altitude."""
+    e, notes = flight.estimator, []
+    default = Drone(1, 1.0, 1.0)
+    auto = [t for t, ap, _ in flight.modes if ap == "AUTO2"]
+    if len(e) < 10 or not auto:
+        notes.append("no altitude or no AUTO2 in the log: climb, descent, take-off and landing left at defaults")
+        return default.climb_rate, default.descent_rate, None, None, None, max(flight.end - flight.start, 1.0), notes
+    z, zdot, t = e["z"], e["z_dot"], e.t
+    in_auto = np.zeros(len(t), bool)
+    for (t0, ap, _), nxt in zip(flight.modes, [*flight.modes[1:], (math.inf, "", "")]):
+        if ap == "AUTO2":
+            in_auto |= (t >= t0) & (t < nxt[0])
+    cruise = float(np.median(z[in_auto]))
+    launch = flight.takeoff if flight.takeoff is not None else float(t[np.argmax(zdot > 1.0)])
+    ground = float(np.median(z[t < launch])) if np.any(t < launch) else float(np.min(z))
+    height = cruise - ground
+    up = np.nonzero((t >= launch) & (z >= cruise - 0.1 * height))[0]
+    top = float(t[up[0]]) if len(up) else None
+    climbing = (t >= launch) & (t <= (top or launch)) & (zdot > 0.5)
+    climb = float(np.mean(zdot[climbing])) if np.any(climbing) else default.climb_rate
+    takeoff = top - launch if top is not None else None
+    last_high = np.nonzero(z >= cruise - 0.1 * height)[0]
+    landing = None
+    descent = default.descent_rate
+    if len(last_high):
+        leave = float(t[last_high[-1]])
+        down = np.nonzero((t > leave) & (z <= ground + 0.1 * height))[0]
+        if len(down):
+            land = float(t[down[0]])
+            landing = land - leave
+            sinking = (t > leave) & (t <= land) & (zdot < -0.5)
+            if np.any(sinking):
+                descent = float(-np.mean(zdot[sinking]))
+        else:
+            notes.append("the log ends before the aircraft came down: landing and descent rate left at defaults")
+    end = flight.end if landing is None else leave + landing
+    return climb, descent, takeoff, landing, height, max(end - launch, 1.0), notes
+
+
+def drone_mission(flight: Flight, calibration: Calibration) -> Mission:
+    """A mission file's worth holding the calibrated drone: the flight's field (its navigation
+    reference as lat0/lon0, HOME of the plan), its mean logged wind and cruise height, no target."""
+    from .ground import latlon_of_utm
+
+    lat0, lon0 = latlon_of_utm(*flight.origin)
+    home = flight.waypoints.get("HOME", (0.0, 0.0))
+    winds = [w for _, w in flight.winds]
+    wind = Wind(float(np.mean([w.east for w in winds])), float(np.mean([w.north for w in winds]))) if winds else Wind()
+    height = calibration.cruise_height if calibration.cruise_height and calibration.cruise_height > 0 else 50.0
+    return Mission(lat0, lon0, Point(*home), (calibration.drone,), (), wind, flight.ground_alt or 0.0, height,
+                   name=f"calibrated on {flight.name or 'aircraft ' + flight.ac_id}")
