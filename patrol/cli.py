@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -159,12 +160,51 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from .report import ReportError, make_report
 
+    source = Path(args.run_dir)
+    if source.suffix in (".data", ".log") and not source.is_dir():
+        from .logs.report import make_log_report
+
+        try:
+            log_report = make_log_report(source, args.output, args.messages, args.aircraft)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        print("wrote " + ", ".join(str(p) for p in log_report.pngs))
+        return 0
+    if args.output or args.messages or args.aircraft:
+        raise UsageError("-o, --messages and --aircraft are for a Paparazzi log; a run folder's report goes into it")
     try:
-        report = make_report(Path(args.run_dir))
+        report = make_report(source)
     except ReportError as e:
         raise UsageError(str(e)) from None
     print(report.outcome.table())
     print(f"\nwrote {report.map_png} and {report.gantt_png}")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from .agents.missionfile import dumps_mission
+    from .logs.flight import open_flight
+    from .logs.realflights import calibrate, drone_mission, stretches
+
+    try:
+        flight = open_flight(args.log, args.messages, args.aircraft)
+        found = stretches(flight, args.since, args.until)
+        calibration = calibrate(flight, found)
+        mission = drone_mission(flight, calibration)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    d = calibration.drone
+    print(f"{flight.name or 'aircraft'} {flight.ac_id}: {calibration.laps} laps, {calibration.segments} segments")
+    print(f"  true airspeed {d.airspeed:.2f} m/s (laps {min(calibration.true_airspeed):.1f}.."
+          f"{max(calibration.true_airspeed):.1f}); the pitot reads {100 * (calibration.pitot_ratio - 1):+.1f} %")
+    print(f"  circle factor {d.circle_factor:.3f}, carrot {d.carrot:.2f} s, climb {d.climb_rate:.2f} m/s, "
+          f"descent {d.descent_rate:.2f} m/s, take-off {d.takeoff if d.takeoff is None else round(d.takeoff, 1)} s, "
+          f"landing {d.landing if d.landing is None else round(d.landing, 1)} s, endurance {d.endurance:.0f} s "
+          "(the flight's airborne time: a lower bound)")
+    for note in calibration.notes:
+        print(f"  note: {note}")
+    Path(args.output).write_text(dumps_mission(mission), encoding="utf-8")
+    print(f"wrote {args.output}")
     return 0
 
 
@@ -243,9 +283,23 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--force", action="store_true", help="replace the file if it exists")
     k.set_defaults(func=cmd_key)
 
-    p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder")
-    p.add_argument("run_dir")
+    p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder; or the PNGs of a real "
+                                      "flight from its Paparazzi log")
+    p.add_argument("run_dir", metavar="NAME", help="a run folder, or a Paparazzi log's .data (or .log)")
+    p.add_argument("-o", "--output", metavar="DIR", help="for a log: the folder for the PNGs (default <log>.report/)")
+    p.add_argument("--messages", metavar="XML", help="for a .data without its .log: pprzlink's messages.xml")
+    p.add_argument("--aircraft", metavar="AC_ID", help="for a log of several aircraft (default: the most GPS fixes)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("calibrate", help="fit a drone's parameters (true airspeed, circle factor, carrot, climb, "
+                                         "descent, take-off, landing) to a real flight; write them as a mission file")
+    p.add_argument("log", help="the Paparazzi log's .data (or .log)")
+    p.add_argument("--aircraft", metavar="AC_ID", help="the aircraft in the log (default: the most GPS fixes)")
+    p.add_argument("--messages", metavar="XML", help="for a .data without its .log: pprzlink's messages.xml")
+    p.add_argument("--since", type=float, default=-math.inf, metavar="S", help="only stretches from this log time")
+    p.add_argument("--until", type=float, default=math.inf, metavar="S", help="only stretches up to this log time")
+    p.add_argument("-o", "--output", required=True, help="the mission file (TOML) to write, its drone calibrated")
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("experiment", help="the paper's experiments: table2")
     esub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT")

@@ -67,6 +67,55 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (
 
     _add_latency(bsub)
     _add_log_read(bsub)
+    _add_real_flights(bsub)
+
+
+SHARED_FLIGHT = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "paparazzi" / "logs" / \
+    "14_07_20__18_46_01.data"
+
+
+def _add_real_flights(bsub) -> None:
+    p = bsub.add_parser("real-flights", help="laps and route segments of real Paparazzi flights against the timing "
+                                             "model: real and predicted durations, error")
+    p.add_argument("logs", nargs="*", metavar="LOG", default=[str(SHARED_FLIGHT)],
+                   help="Paparazzi logs (.data or .log; default: the shared 2014 flight)")
+    p.add_argument("--drone", metavar="TOML", help="a mission file whose drone (patrol calibrate) is the model's: its "
+                                                   "circle factor and carrot, at each stretch's true airspeed and wind")
+    p.add_argument("--since", type=float, default=float("-inf"), metavar="S", help="only stretches from this log time")
+    p.add_argument("--until", type=float, default=float("inf"), metavar="S", help="only stretches up to this log time")
+    p.add_argument("--messages", metavar="XML", help="for a .data without its .log: pprzlink's messages.xml")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_real_flights)
+
+
+def cmd_real_flights(args) -> int:
+    from ..agents.missionfile import load_mission
+    from ..logs.flight import open_flight
+    from ..logs.realflights import compare, stretches, summary, table
+
+    drone = None
+    if args.drone:
+        drones = load_mission(args.drone).drones
+        drone = drones[0]
+    out = sys.stderr if args.json else sys.stdout
+    figures = []
+    for log in args.logs:
+        try:
+            flight = open_flight(log, args.messages)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        rows = compare(stretches(flight, args.since, args.until), drone)
+        if not rows:
+            raise UsageError(f"{log}: no circle lap or route segment flown in AUTO2")
+        print(f"{log}: " + ("model defaults at the pitot airspeed, in the ground's wind" if drone is None else
+                            f"drone {drone.id} of {args.drone} at the true airspeed, in the wind triangle's wind"),
+              file=out)
+        print(table(rows), file=out)
+        figures.append({"log": str(log), **summary(rows),
+                        "rows": [{"kind": r.stretch.kind, "start": round(r.stretch.start, 3),
+                                  "real": round(r.stretch.duration, 3), "predicted": round(r.predicted, 3),
+                                  "error": round(r.error, 2)} for r in rows]})
+    return _report({"real_flights": figures}, args.json)
 
 
 def _add_latency(bsub) -> None:
