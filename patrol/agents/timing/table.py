@@ -163,6 +163,7 @@ def task_ends(problem: Problem) -> TaskEnds:
             origin, course = tp.exit, dubins_course(tp.exit_course)
             head = state.ready_in + tp.duration(va, wind)
             empty[k] = 0.0
-        start[k] = head + cut_corners(drone, dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0]) + durations[k]
+        legs = dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0]
+        start[k] = head + cut_corners(drone, legs) + durations[k]
         allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
     return TaskEnds(ex, ey, eh, xx, xy, xh, durations, start, land, empty, allowed, is_drop)
