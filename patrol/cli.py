@@ -100,8 +100,11 @@ def cmd_environment(args: argparse.Namespace) -> int:
     from .agents.environment.main import serve
 
     _logging(True)
-    serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
-          key=_key(args))
+    try:
+        serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
+              key=_key(args), endpoint=args.endpoint if args.link == "mavlink" else None)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     return 0
 
 
@@ -227,6 +230,12 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "environment":
             p.add_argument("--lost-after", type=seconds, default=10.0, metavar="S",
                            help="no telemetry for this long (mission s): the aircraft is lost (default 10)")
+            p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
+                           help="how the aircraft are reached: paparazzi (ground messages on the bus, default) or "
+                                "mavlink (--endpoint; docs/mavlink.md)")
+            p.add_argument("--endpoint", default="udpin:127.0.0.1:14550",
+                           help="with --link mavlink: udpin:HOST:PORT (listen, the vehicles send there; default "
+                                "udpin:127.0.0.1:14550) or udpout:HOST:PORT (we speak first)")
         elif name == "reactive":
             p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
             p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")

@@ -19,6 +19,7 @@ SIM_KERNEL = (
     "patrol.agents.mission", "patrol.agents.missionfile", "patrol.agents.geo",  # the mission and its files
     "patrol.agents.timing",  # the paths it flies (the planner's, design.md), a package's submodules too
     "patrol.agents.protocol", "patrol.agents.vocabulary",  # the messages it speaks
+    "patrol.agents.mavmission",  # the MAVLink mission protocol, both ends (patrol sim --link mavlink)
     "patrol.agents.flightplan",  # the flight plan it flies
     "patrol.agents.bus",  # the Ivy shell (patrol sim)
     "patrol.agents.core",  # the no-op hooks every shell calls, should the simulator's take them

@@ -18,6 +18,10 @@ from collections.abc import Iterator
 from ..args import UsageError, bus, key, load, seconds, speed
 
 
+SIM_ENDPOINT = "udpout:127.0.0.1:14550"
+"""Vehicles send to a ground station's usual port (it listens with udpin)."""
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
     from ..agents.bus import default_bus
 
@@ -33,6 +37,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argpa
     p.add_argument("--status", type=seconds, default=10.0, metavar="S",
                    help="wall seconds between status lines (0: none; default 10)")
     p.add_argument("--key", type=key, help="the patrol's key file (patrol key new): sign the task results")
+    p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
+                   help="paparazzi: Paparazzi's server on the Ivy bus (default); mavlink: ArduPlane-like vehicles "
+                        "on --endpoint (docs/mavlink.md)")
+    p.add_argument("--endpoint", default=SIM_ENDPOINT,
+                   help=f"with --link mavlink: udpout:HOST:PORT (send to a ground station listening there) or "
+                        f"udpin:HOST:PORT (listen; the ground station speaks first) (default {SIM_ENDPOINT})")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
@@ -84,6 +94,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from .simulator import Simulator
 
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(levelname)s: %(message)s", stream=sys.stderr)
+    if args.link == "mavlink":
+        return _sim_mavlink(args)
     bus = _bus(args.bus)
     mission = load(args.mission)
     scenario = _scenario(args.scenario, mission)
@@ -111,6 +123,45 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if summary["n"]:
             print(f"patrol sim: {lag.sent} lines sent, lag p50 {summary['p50']:.3f} s, max {summary['max']:.3f} s "
                   f"(sim seconds)", flush=True)
+    return 0
+
+
+def _sim_mavlink(args: argparse.Namespace) -> int:
+    """``patrol sim --link mavlink``: the aircraft as MAVLink vehicles on one UDP endpoint."""
+    from .mavlink import run
+    from .shell import status_line
+    from .simulator import Simulator
+
+    if args.flight_plan:
+        raise UsageError("--link mavlink flies the patrol's own flight plan (its blocks stand for the missions' "
+                         "shapes): leave --flight-plan out")
+    from ..agents.flightplan import write_flight_plan
+
+    mission = load(args.mission)
+    scenario = _scenario(args.scenario, mission)
+    with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
+        sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
+        print(f"patrol sim: {len(mission.drones)} MAVLink vehicle(s) (system ids "
+              f"{', '.join(str(d.id) for d in mission.drones)}) on {args.endpoint}, x{args.speed:g}, "
+              f"scenario {scenario.name}", flush=True)
+        every = args.status or None
+        shown = [0.0]
+
+        def status(now: float) -> None:
+            if every and time.monotonic() - shown[0] >= every:
+                shown[0] = time.monotonic()
+                print(status_line(sim), flush=True)
+
+        try:
+            vehicles = run(sim, args.endpoint, args.speed, duration=args.duration, should_stop=stopped.is_set,
+                           status=status)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        except KeyboardInterrupt:
+            print("patrol sim: stopped", flush=True)
+            return 0
+        rejected = ", ".join(f"{k} {n}" for k, n in sorted(vehicles.rejected.items())) or "none"
+        print(f"patrol sim: stopped; rejected: {rejected}", flush=True)
     return 0
 
 

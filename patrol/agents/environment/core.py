@@ -1,6 +1,7 @@
-"""The environment agent on the bus: the Paparazzi link and the link-neutral tracker, put together.
+"""The environment agent on the bus: a link (Paparazzi or MAVLink) and the link-neutral tracker, put together.
 
-Ground lines go to the link (:mod:`.paparazzi`), which answers with the requests it sends and the
+Ground lines go to the link (:mod:`.paparazzi`, or :mod:`.mavlink` whose datagrams travel as lines
+of their own), which answers with the requests it sends and the
 aircraft states it reads; those go to the tracker (:mod:`.tracker`), with the payload's verdicts
 (``PATROL_TASK_RESULT``) and the reactive agent's orders (``PATROL_ORDER``). What the tracker says
 comes out as our messages (``PATROL_EVENT``, ``PATROL_STATE``, ``PATROL_WIND``) and, through the
@@ -19,10 +20,12 @@ from ..mission import Kind, Mission, MissionError, Point, Target, Wind
 from ..protocol import EVENT, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
 from ..vocabulary import KIND_OF_ORDER, Order, Verdict
 from .orders import PATROL_NAMES, OrderNames
+from .mavlink import MavlinkLink, TaskVerdict
 from .paparazzi import News, PaparazziLink, aircraft_id
 from .tracker import AircraftState, EventReport, Output, PatrolState, Tracker, WindReport
 
 log = logging.getLogger("patrol.environment")
+LINKS = ("paparazzi", "mavlink")
 
 
 class Environment(AgentCore):
@@ -32,9 +35,13 @@ class Environment(AgentCore):
 
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
                  state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0,
-                 repeat_after: float = 5.0) -> None:
+                 repeat_after: float = 5.0, link: str = "paparazzi") -> None:
+        """``link``: ``paparazzi`` (ground messages on the Ivy bus) or ``mavlink`` (docs/mavlink.md)."""
         self.mission = mission
-        self.link = PaparazziLink(mission, names, request_prefix)
+        if link not in LINKS:
+            raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
+        self.link: PaparazziLink | MavlinkLink = (PaparazziLink(mission, names, request_prefix) if link == "paparazzi"
+                                                  else MavlinkLink(mission))
         self.tracker = Tracker(mission, lost_after=lost_after, state_period=state_period,
                                outcome_grace=outcome_grace, repeat_after=repeat_after)
         self.subscriptions = self.link.subscriptions + (TASK_RESULT.pattern(), ORDER.pattern())
@@ -66,11 +73,17 @@ class Environment(AgentCore):
             return []
 
     def tick(self, now: float) -> list[str]:
-        return self.link.tick(now) + self._lines(self.tracker.tick(now))
+        out = self.link.tick(now)
+        if isinstance(self.link, MavlinkLink):  # silence is news there: a heartbeat lost
+            for item in self.link.losses():
+                out += self._lines(self._told(item))
+        return out + self._lines(self.tracker.tick(now))
 
     # -- from the link ----------------------------------------------------------------------------
 
-    def _told(self, news: News) -> list[Output]:
+    def _told(self, news: News | TaskVerdict) -> list[Output]:
+        if isinstance(news, TaskVerdict):  # the MAVLink link's: the payload's verdict relayed by the vehicle
+            return self.tracker.verdict(news.ac_id, news.target, news.verdict)
         if isinstance(news, AircraftState):
             return self.tracker.observe(news)
         if isinstance(news, Wind):

@@ -10,16 +10,20 @@ from ..mission import Mission
 from ..protocol import ENVIRONMENT, REACTIVE
 from ..shell import MissionClock, run, stop_on_signals
 from .core import Environment
+from .mavlink import MavlinkBus
 
 log = logging.getLogger("patrol.environment")
 
 
 def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10.0,
-          stop: threading.Event | None = None, key: bytes | None = None) -> None:
-    """Run the environment agent until stopped; with ``key``, its lines of ours are signed and checked."""
+          stop: threading.Event | None = None, key: bytes | None = None, endpoint: str | None = None) -> None:
+    """Run the environment agent until stopped; with ``key``, its lines of ours are signed and checked;
+    with a MAVLink ``endpoint``, the aircraft are reached there (ValueError if it is not one)."""
     stop = stop or threading.Event()
     stop_on_signals(stop)
-    core = Environment(mission, lost_after=lost_after)
-    log.info("environment agent on %s, %d drone(s) expected", bus, len(mission.drones))
+    core = Environment(mission, lost_after=lost_after, link="paparazzi" if endpoint is None else "mavlink")
+    shell = IvyBus(ENVIRONMENT, bus, key=key) if endpoint is None else MavlinkBus(ENVIRONMENT, bus, endpoint, key=key)
+    log.info("environment agent on %s%s, %d drone(s) expected", bus, f", aircraft on MAVLink {endpoint}"
+             if endpoint else "", len(mission.drones))
     # Events sent before the reactive agent is on the bus are lost (they are said again, later).
-    run(core, IvyBus(ENVIRONMENT, bus, key=key), MissionClock(speed), stop, wait_for=(REACTIVE,))
+    run(core, shell, MissionClock(speed), stop, wait_for=(REACTIVE,))

@@ -248,19 +248,25 @@ class MavlinkLink:
         """Our first heartbeat: a udpout endpoint must speak first to be answered."""
         return self._heartbeat()
 
-    def tick(self, now: float) -> tuple[list[str], list[News]]:
-        """Our heartbeat every second, lost vehicles, transfers' time-outs."""
+    def tick(self, now: float) -> list[str]:
+        """Our heartbeat every second, transfers' time-outs."""
         wall = self.clock()
         out = self._heartbeat() if wall - self.beat_at >= 1.0 else []
+        for v in self.vehicles.values():
+            if v.upload is not None:
+                out += self._upload_tick(v, wall)
+        return out
+
+    def losses(self) -> list[News]:
+        """The vehicles whose heartbeat has not been heard for ``lost_after`` s (each said once)."""
+        wall = self.clock()
         news: list[News] = []
         for v in self.vehicles.values():
             if not v.lost and wall - v.heard_at > self.lost_after:
                 v.lost = True
                 log.warning("aircraft %s: no heartbeat for %.1f s", v.id, wall - v.heard_at)
                 news.append(Dropped(v.id))
-            if v.upload is not None:
-                out += self._upload_tick(v, wall)
-        return out, news
+        return news
 
     def handle(self, line: str) -> tuple[list[str], list[News]]:
         """One datagram's line: the lines to send and the news; BadMessage for a line that is none."""
@@ -575,4 +581,5 @@ class MavlinkBus(IvyBus):
             self._reader.join(timeout=1.0)
         self.connection.close()
         super().stop()
+
 
