@@ -29,6 +29,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum, StrEnum
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as MAVLinkMessage
@@ -243,7 +244,7 @@ class Sender(Transfer):
 
     role = Role.SENDER
 
-    def __init__(self, peer: Peer, items: list[Item], now: float, **timers: float) -> None:
+    def __init__(self, peer: Peer, items: list[Item], now: float, **timers: Any) -> None:
         super().__init__(peer, now, **timers)
         if [i.seq for i in items] != list(range(len(items))):
             raise ValueError(f"mission items must be numbered 0..{len(items) - 1}")
@@ -281,7 +282,7 @@ class Receiver(Transfer):
     role = Role.RECEIVER
 
     def __init__(self, peer: Peer, now: float, check: Callable[[Item], Result | None] | None = None,
-                 **timers: float) -> None:
+                 **timers: Any) -> None:
         super().__init__(peer, now, **timers)
         self.check = check
         self.count = 0
@@ -393,7 +394,7 @@ def datagram(codec: mavlink.MAVLink, data: bytes) -> tuple[list[MAVLinkMessage],
     return good, bad
 
 
-def connect(endpoint: str, me: Peer) -> object:
+def connect(endpoint: str, me: Peer) -> Any:
     """A pymavlink UDP connection (``udpin:HOST:PORT`` listens, ``udpout:HOST:PORT`` speaks first);
     ValueError for anything else."""
     kind, _, rest = endpoint.partition(":")
