@@ -114,7 +114,8 @@ def cmd_environment(args: argparse.Namespace) -> int:
         patrol_plan_path().parent, Path(args.mission).resolve().parent if args.mission else Path.cwd()]
     try:
         serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
-              flight_plans=folders, journal=Path(args.journal) if args.journal else None, key=_key(args))
+              flight_plans=folders, journal=Path(args.journal) if args.journal else None, key=_key(args),
+              endpoint=args.endpoint if args.link == "mavlink" else None)
     except ValueError as e:
         raise UsageError(str(e)) from None
     return 0
@@ -307,6 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 "plan folder and the run folder, the mission file's)")
             p.add_argument("--journal", metavar="FILE",
                            help="the reactive agent's journal, read-only: a restarted agent resumes the patrol")
+            p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
+                           help="how the aircraft are reached: paparazzi (ground messages on the bus, default) or "
+                                "mavlink (--endpoint; docs/mavlink.md)")
+            p.add_argument("--endpoint", default="udpin:127.0.0.1:14550",
+                           help="with --link mavlink: udpin:HOST:PORT (listen, the vehicles send there; default "
+                                "udpin:127.0.0.1:14550) or udpout:HOST:PORT (we speak first)")
         elif name == "reactive":
             p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
             p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")

@@ -1,6 +1,7 @@
-"""The environment agent on the bus: the Paparazzi link and the link-neutral tracker, put together.
+"""The environment agent on the bus: a link (Paparazzi or MAVLink) and the link-neutral tracker, put together.
 
-Ground lines go to the link (:mod:`.paparazzi`), which answers with the requests it sends and the
+Ground lines go to the link (:mod:`.paparazzi`, or :mod:`.mavlink` whose datagrams travel as lines
+of their own), which answers with the requests it sends and the
 aircraft states it reads; those go to the tracker (:mod:`.tracker`), with the payload's verdicts
 (``PATROL_TASK_RESULT``) and the reactive agent's orders (``PATROL_ORDER``). What the tracker says
 comes out as our messages (``PATROL_EVENT``, ``PATROL_STATE``, ``PATROL_WIND``) and, through the
@@ -29,10 +30,14 @@ from ..mission import Kind, Mission, MissionError, Point, Target, Wind
 from ..protocol import EVENT, GROUND_STATION, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
 from ..vocabulary import KIND_OF_ORDER, Event, Order, Phase, Verdict
 from .orders import PATROL_NAMES, OrderNames
+from .mavlink import MavlinkLink, TaskVerdict
 from .paparazzi import News, PaparazziLink, aircraft_id
 from .tracker import AircraftState, Command, EventReport, Output, PatrolState, Tracker, WindReport
 
 log = logging.getLogger("patrol.environment")
+LINKS = ("paparazzi", "mavlink")
+
+
 ANSWERS = {Order.TOFF: {Event.FLYING}, Order.EIGHT: {Event.SUCCESS, Event.FAIL},
            Order.DROP: {Event.SUCCESS, Event.FAIL}, Order.SCAN: {Event.SUCCESS, Event.FAIL}, Order.LAND: {Event.LANDED}}
 """The events that end each order (LOST_AC ends any)."""
@@ -115,13 +120,18 @@ class Environment(AgentCore):
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
                  state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0,
                  repeat_after: float = 5.0, flight_plans: Sequence[Path] | None = None,
-                 journal: JournalView | None = None, clock: float | None = None) -> None:
+                 journal: JournalView | None = None, clock: float | None = None, link: str = "paparazzi") -> None:
         """``journal``: resume the patrol it tells (a restarted agent), at mission time ``clock``
-        (default: the journal's latest)."""
+        (default: the journal's latest). ``link``: ``paparazzi`` (ground messages on the Ivy bus) or
+        ``mavlink`` (docs/mavlink.md)."""
         self.mission = mission
+        if link not in LINKS:
+            raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
         self.tracker = Tracker(mission, lost_after=lost_after, state_period=state_period,
                                outcome_grace=outcome_grace, repeat_after=repeat_after)
-        self.link = PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible)
+        self.link: PaparazziLink | MavlinkLink = (
+            PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible)
+            if link == "paparazzi" else MavlinkLink(mission))
         self.subscriptions = self.link.subscriptions + (TASK_RESULT.pattern(), ORDER.pattern())
         self.unfinished: dict[int, str] = {}
         """Orders the journal holds that the old agent had not carried out: carried out once the
@@ -169,7 +179,11 @@ class Environment(AgentCore):
             return []
 
     def tick(self, now: float) -> list[str]:
-        return self.link.tick(now) + self._lines(self.tracker.tick(now))
+        out = self.link.tick(now)
+        if isinstance(self.link, MavlinkLink):  # silence is news there: a heartbeat lost
+            for item in self.link.losses():
+                out += self._lines(self._told(item))
+        return out + self._lines(self.tracker.tick(now))
 
     def joined(self, agent: str, now: float) -> list[str]:
         """The ground station (re)joined the bus: a server or simulator restarted mid-mission has lost
@@ -222,7 +236,9 @@ class Environment(AgentCore):
 
     # -- from the link ----------------------------------------------------------------------------
 
-    def _told(self, news: News) -> list[Output]:
+    def _told(self, news: News | TaskVerdict) -> list[Output]:
+        if isinstance(news, TaskVerdict):  # the MAVLink link's: the payload's verdict relayed by the vehicle
+            return self.tracker.verdict(news.ac_id, news.target, news.verdict)
         if isinstance(news, AircraftState):
             return self.tracker.observe(news)
         if isinstance(news, Wind):
