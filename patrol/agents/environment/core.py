@@ -122,6 +122,8 @@ class Environment(AgentCore):
                                outcome_grace=outcome_grace, repeat_after=repeat_after)
         self.link = PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible)
         self.subscriptions = self.link.subscriptions + (TASK_RESULT.pattern(), ORDER.pattern())
+        self.malformed: Counter[str] = Counter()
+        """Lines that fit no message of theirs (``"malformed"``): logged and counted, nothing changed."""
         self.unfinished: dict[int, str] = {}
         """Orders the journal holds that the old agent had not carried out: carried out once the
         aircraft's flight plan and a fix are in."""
@@ -130,8 +132,8 @@ class Environment(AgentCore):
 
     @property
     def rejected(self) -> Counter[str]:
-        """Rejected lines, per reason (the link's and the tracker's)."""
-        return self.link.rejected + self.tracker.rejected
+        """Rejected lines, per reason (the link's, the tracker's, and malformed ones)."""
+        return self.link.rejected + self.tracker.rejected + self.malformed
 
     @property
     def alarms(self) -> Counter[str]:
@@ -164,6 +166,7 @@ class Environment(AgentCore):
                 out += self._lines(self._told(item))
             return out + self._carry_out_unfinished(now)
         except BadMessage as e:
+            self.malformed["malformed"] += 1
             log.warning("ignored: %s", e)
             return []
 
