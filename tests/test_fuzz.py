@@ -210,7 +210,7 @@ def _junk(rng: random.Random, definition: Definition, sender: str) -> str:
     """A line of ``definition`` with the wrong number of ASCII fields (ivy-python drops a peer whose
     non-ASCII character a read splits: the in-process fuzzers send those)."""
     fields = [rng.choice(["nan", "inf", "1e999", "-", "x", "1", "-5", "1e308", "T1", "READY"])
-              for _ in range(rng.choice([0, 1, 2, len(definition.fields) + 1]))]
+              for _ in range(rng.choice([c for c in (0, 1, 2, len(definition.fields) + 1) if c != len(definition.fields)]))]
     return " ".join([sender, definition.name, *fields])
 
 
