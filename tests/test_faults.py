@@ -346,7 +346,8 @@ def test_forged_config_answers_naming_a_fifo_and_dev_null_are_refused(strangers)
 
 def test_a_strangers_waypoint_move_is_detected_and_answered(strangers):
     ac, again = strangers.notes["waypoint"]
-    assert re.search(rf"ALARM aircraft {ac}: waypoint \d+ is \d+ m from where we moved it", strangers.log("environment"))
+    alarm = rf"ALARM aircraft {ac}: waypoint \d+ is \d+ m from where we moved it"
+    assert re.search(alarm, strangers.log("environment"))
     assert again.startswith(f"patrol_env MOVE_WAYPOINT {ac} ")
 
 

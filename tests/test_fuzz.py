@@ -209,8 +209,9 @@ BUS_LINES = 300
 def _junk(rng: random.Random, definition: Definition, sender: str) -> str:
     """A line of ``definition`` with the wrong number of ASCII fields (ivy-python drops a peer whose
     non-ASCII character a read splits: the in-process fuzzers send those)."""
+    n = len(definition.fields)
     fields = [rng.choice(["nan", "inf", "1e999", "-", "x", "1", "-5", "1e308", "T1", "READY"])
-              for _ in range(rng.choice([c for c in (0, 1, 2, len(definition.fields) + 1) if c != len(definition.fields)]))]
+              for _ in range(rng.choice([c for c in (0, 1, 2, n + 1) if c != n]))]
     return " ".join([sender, definition.name, *fields])
 
 
