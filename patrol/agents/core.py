@@ -7,6 +7,9 @@ No I/O and no clock of its own: ``now`` is mission time, given by the shell.
 
 from __future__ import annotations
 
+import logging
+from collections import Counter
+
 
 class AgentCore:
     """An agent's logic, as its shells see it."""
@@ -42,3 +45,16 @@ class AgentCore:
     def joined(self, agent: str, now: float) -> list[str]:
         """An agent joined the bus after this one started."""
         return []
+
+
+LOGGED = 100
+"""Rejections of one reason logged each, before only one in this many is (a flood costs a counter)."""
+
+
+def count_rejection(counts: Counter[str], reason: str, log: logging.Logger, message: str, *args: object) -> None:
+    """Count a rejected line under ``reason`` and log it: each of the first :data:`LOGGED` of that
+    reason, then one in :data:`LOGGED` (with the count), so junk on the bus cannot fill the log."""
+    counts[reason] += 1
+    n = counts[reason]
+    if n <= LOGGED or n % LOGGED == 0:
+        log.warning(f"rejected ({reason}, {n} so far): {message}", *args)

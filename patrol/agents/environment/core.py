@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core import AgentCore
+from ..core import AgentCore, count_rejection
 from ..mission import Kind, Mission, MissionError, Point, Target, Wind
 from ..protocol import EVENT, GROUND_STATION, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
 from ..vocabulary import KIND_OF_ORDER, Event, Order, Phase, Verdict
@@ -177,8 +177,7 @@ class Environment(AgentCore):
                 out += self._lines(self._told(item))
             return out + self._carry_out_unfinished(now)
         except BadMessage as e:
-            self.malformed["malformed"] += 1
-            log.warning("ignored: %s", e)
+            count_rejection(self.malformed, "malformed", log, "%s", e)
             return []
 
     def tick(self, now: float) -> list[str]:

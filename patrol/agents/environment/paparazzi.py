@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
+from ..core import count_rejection
 from ..flightplan import FlightPlan, FlightPlanError, patrol_plan_path, read_flight_plan
 from ..geo import LocalFrame
 from ..mission import Mission, Wind
@@ -201,8 +202,7 @@ class PaparazziLink:
                              flight_time=ac.flight_time)
 
     def _reject(self, ac: LinkedAircraft, reason: str, detail: str) -> tuple[list[str], list[News]]:
-        self.rejected[reason] += 1
-        log.warning("rejected %s of aircraft %s: %s", reason, ac.id, detail)
+        count_rejection(self.rejected, reason, log, "aircraft %s: %s", ac.id, detail)
         return [], []
 
     def _flight_param(self, line: str) -> tuple[list[str], list[News]]:

@@ -29,6 +29,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import Enum
 
+from ..core import count_rejection
 from ..mission import Kind, Mission, Point, Target, Wind
 from ..timing import finish_time, landing_path, leg_duration, takeoff_path, task_path
 from ..vocabulary import Event, Order, Phase, Verdict
@@ -272,8 +273,7 @@ class Tracker:
 
     def reject(self, ac_id: int | None, reason: str, detail: str) -> None:
         """Log and count a rejected state or wind (the link's own checks count here too)."""
-        self.rejected[reason] += 1
-        log.warning("rejected %s of aircraft %s: %s", reason, "-" if ac_id is None else ac_id, detail)
+        count_rejection(self.rejected, reason, log, "aircraft %s: %s", "-" if ac_id is None else ac_id, detail)
 
     def dropped(self, news: Dropped) -> list[Output]:
         """The link dropped the aircraft: lost if no newer telemetry comes within :data:`TAMPER_GRACE`

@@ -30,7 +30,7 @@ drone not in the mission, an event the rules ignore, a time before the mission o
 *rejected*: it changes nothing, not even the clock, and is counted by reason in ``rejected``. A
 line the agent fails on (a bug) is rejected too: everything it had changed is put back as it was
 (:meth:`Reactive.take` snapshots the mutable state first: about 30 us a line with 20 drones). The
-first ``LOGGED`` rejections of each reason are logged, then one in ``LOGGED``: a flood of junk
+first ``core.LOGGED`` rejections of each reason are logged, then one in that many: a flood of junk
 fills a counter, not the log.
 """
 
@@ -40,7 +40,7 @@ import logging
 from collections import Counter
 from dataclasses import dataclass
 
-from ..core import AgentCore
+from ..core import AgentCore, count_rejection
 from ..mission import MAX_ENDURANCE, Kind, Mission, Point, Wind, wind_problems
 from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage,
@@ -57,8 +57,6 @@ MAX_AHEAD = 600.0
 """Mission seconds a line's time may be beyond the clock (the latest time taken in). The environment
 states every drone once a second: a line ten minutes ahead of the last one has a wrong time. (The
 first line taken in sets the clock: an agent started mid-mission has none before it.)"""
-LOGGED = 100
-"""Rejections of one reason logged each, before only one in this many is."""
 STATE_SLACK = 60.0
 """Seconds a state's endurance may exceed the drone's own (clock skew, a battery reading)."""
 log = logging.getLogger("patrol.reactive")
@@ -200,15 +198,13 @@ class Reactive(AgentCore):
         except (_Reject, BadMessage) as e:
             self._restore(saved)
             rejected = e.rejected if isinstance(e, _Reject) else Rejected("malformed", str(e))
-            n = self.rejected[rejected.reason] + 1
-            if n <= LOGGED or n % LOGGED == 0:
-                log.warning("rejected (%s, %d so far): %s", rejected.reason, n, rejected.detail or line[:80])
+            count_rejection(self.rejected, rejected.reason, log, "%s", rejected.detail or line[:80])
+            return rejected
         except Exception as e:  # a bug must not leave half a line taken in
             self._restore(saved)
-            rejected = Rejected("failed", f"{type(e).__name__}: {e}")
             log.exception("failed on %r: the line is rejected, the state unchanged", line[:120])
-        self.rejected[rejected.reason] += 1
-        return rejected
+            self.rejected["failed"] += 1
+            return Rejected("failed", f"{type(e).__name__}: {e}")
 
     def _take(self, line: str) -> list[str]:
         parts = line.split(maxsplit=2)
