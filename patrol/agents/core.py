@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
+from collections.abc import Mapping
+from types import MappingProxyType
 
 
 class AgentCore:
@@ -19,6 +21,9 @@ class AgentCore:
     ticks = False
     """Whether ``tick`` does anything: a shell with nothing to tick waits for lines alone."""
 
+    rejected: Mapping[str, int] = MappingProxyType({})
+    """Lines rejected so far, per reason (each counted, logged at a bounded rate: :func:`count_rejection`);
+    the shells log the counts when the agent stops."""
     clock: float | None = None
     """The latest mission time read in a message (the shell's clock follows it); None for a core that
     reads no time from its messages."""

@@ -97,6 +97,10 @@ def run(core: AgentCore, bus: IvyBus, clock: MissionClock, stop: threading.Event
                 except Exception:
                     log.exception("%s: tick failed", bus.name)
     finally:
+        counts = core.rejected
+        if counts:
+            log.info("%s: lines rejected by the agent: %s", bus.name,
+                     ", ".join(f"{reason} {n}" for reason, n in sorted(counts.items())))
         bus.stop()
 
 

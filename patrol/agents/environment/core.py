@@ -142,7 +142,7 @@ class Environment(AgentCore):
             self._resume(journal, journal.time if clock is None else clock)
 
     @property
-    def rejected(self) -> Counter[str]:
+    def rejected(self) -> Counter[str]:  # type: ignore[override]  # read-only: the link's and the tracker's
         """Rejected lines, per reason (the link's, the tracker's, and malformed ones)."""
         return self.link.rejected + self.tracker.rejected + self.malformed
 
