@@ -176,7 +176,7 @@ class Motion:
 
 
 @dataclass
-class Event:
+class FlightEvent:
     time: float
     what: str
     detail: tuple = ()
@@ -221,7 +221,7 @@ class Aircraft:
         self.previous = (0, 0)
         self.motion: Motion | None = None
         self.drop_target: Point | None = None
-        self.events: list[Event] = []
+        self.events: list[FlightEvent] = []
         self.now = 0.0
         self._warned: set = set()
         self._functions = {
@@ -311,7 +311,7 @@ class Aircraft:
         self.block_start = self.stage_start = t
         self.motion = None
         self.drop_target = None
-        self.events.append(Event(t, "block", (block,)))
+        self.events.append(FlightEvent(t, "block", (block,)))
 
     def moved(self, changed: int | str, t: float) -> None:
         """A waypoint or variable changed: rebuild the current path if it was built from it."""
@@ -328,7 +328,7 @@ class Aircraft:
         self.motion = None
         stages = self.plan.blocks[self.block]
         if self.stage < len(stages):
-            self.events.append(Event(t, "stage", (self.block, stages[self.stage].stage.no)))
+            self.events.append(FlightEvent(t, "stage", (self.block, stages[self.stage].stage.no)))
 
     def navigate(self, t: float) -> None:
         self.now = t
@@ -650,9 +650,9 @@ class Aircraft:
         m = self.motion
         no = self.plan.blocks[self.block][self.stage].stage.no
         if what == "entry":
-            self.events.append(Event(t, "entry", (self.block, no)))
+            self.events.append(FlightEvent(t, "entry", (self.block, no)))
         elif what == "lap" and m is not None and m.task and m.follower is not None and m.follower.laps == 1:
-            self.events.append(Event(t, "task", (m.task, *m.geometry)))
+            self.events.append(FlightEvent(t, "task", (m.task, *m.geometry)))
 
     # -- flight -----------------------------------------------------------------------------------
 
@@ -673,7 +673,7 @@ class Aircraft:
             start = seg.start if isinstance(seg, Line) else seg.point(seg.start_angle)
             end = seg.end if isinstance(seg, Line) else seg.point(seg.start_angle + 0.01 * seg.sweep)
             air.hold_course(math.atan2(end.y - start.y, end.x - start.x), wind)
-            self.events.append(Event(t, "takeoff"))
+            self.events.append(FlightEvent(t, "takeoff"))
         if isinstance(m.follower, Navigator):
             course, speed = air.course_and_speed(wind)
             air.bank = m.follower.bank(air.x, air.y, course, speed, air.bank, dt)
@@ -702,7 +702,7 @@ class Aircraft:
                     if isinstance(m.follower, Goto):
                         self.last_wp = m.follower.wp
                     if self.drop_target is not None:  # the climb-out after the release: the drop is done
-                        self.events.append(Event(ended_at, "task", ("drop", self.drop_target)))
+                        self.events.append(FlightEvent(ended_at, "task", ("drop", self.drop_target)))
                         self.drop_target = None
         if m.vmode == "glide" and m.glide is not None:
             assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
@@ -718,9 +718,10 @@ class Aircraft:
             air.alt, air.airspeed, air.bank, air.climb = self.ground_alt, 0.0, 0.0, 0.0
             self.on_ground = True
             # A glide or an engine-off descent lands; flying into the ground under power does not.
-            self.events.append(Event(ended_at, "landed") if gentle else Event(t + dt, "crash", ("hit the ground",)))
+            self.events.append(FlightEvent(ended_at, "landed") if gentle
+                               else FlightEvent(t + dt, "crash", ("hit the ground",)))
         if self.flight_time >= drone.endurance:
-            self.events.append(Event(t + dt, "crash", ("battery empty",)))
+            self.events.append(FlightEvent(t + dt, "crash", ("battery empty",)))
         if m.follower is not None and m.follower.finished and self.motion is m:
             self._next_stage(ended_at)
 

@@ -35,7 +35,8 @@ from ..agents.flightplan import FlightPlan, patrol_plan_path, read_flight_plan
 from ..agents.mission import Kind, Mission, Point, Wind
 from ..agents.protocol import BadMessage
 from ..agents.timing import Arc
-from .aircraft import Aircraft, CompiledPlan, Event
+from ..agents.vocabulary import Verdict
+from .aircraft import Aircraft, CompiledPlan, FlightEvent
 from .scenario import Scenario, Trigger, WindChange
 
 log = logging.getLogger("patrol.sim")
@@ -57,7 +58,7 @@ NO_FILE = "file:///dev/null"
 
 
 @dataclass
-class _Ac:
+class ServedAircraft:
     """The server's view of one aircraft: the simulated aircraft and what befell it."""
 
     aircraft: Aircraft
@@ -94,8 +95,9 @@ class Simulator:
         self.now = 0.0
         self.journal: list[tuple[float, int, str, tuple]] = []
         waypoints = {w.id: [*self._plan_xy(w.x, w.y), w.alt] for w in self.plan.waypoints}
-        self.aircraft: dict[str, _Ac] = {
-            str(d.id): _Ac(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt, nav, airframe))
+        self.aircraft: dict[str, ServedAircraft] = {
+            str(d.id): ServedAircraft(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt, nav,
+                                               airframe))
             for d in mission.drones}
         self._failures = {f.target: f.times for f in self.scenario.failures}
         timed: list[tuple[float, str, Trigger | WindChange]] = [
@@ -261,7 +263,7 @@ class Simulator:
             ac.aircraft.wind = wind
         self.journal.append((t, 0, "wind", (wind.east, wind.north)))
 
-    def _befall(self, ac: _Ac, kind: str, what, t: float, out: list) -> None:
+    def _befall(self, ac: ServedAircraft, kind: str, what, t: float, out: list) -> None:
         if ac.crashed:
             return
         if kind == "crash":
@@ -272,12 +274,12 @@ class Simulator:
             ac.link_back_at = None if what.duration is None else t + what.duration
             self._note(t, ac, "link_lost")
 
-    def _note(self, t: float, ac: _Ac, what: str, detail: tuple = ()) -> None:
+    def _note(self, t: float, ac: ServedAircraft, what: str, detail: tuple = ()) -> None:
         self.journal.append((t, ac.aircraft.drone.id, what, detail))
 
     # -- what the aircraft did --------------------------------------------------------------------
 
-    def _drain(self, ac: _Ac, out: list) -> None:
+    def _drain(self, ac: ServedAircraft, out: list) -> None:
         events, ac.aircraft.events = ac.aircraft.events, []
         for e in events:
             if e.what == "task":
@@ -289,11 +291,11 @@ class Simulator:
             else:
                 self._note(e.time, ac, e.what, e.detail)
 
-    def _task(self, ac: _Ac, e: Event, out: list) -> None:
+    def _task(self, ac: ServedAircraft, e: FlightEvent, out: list) -> None:
         kind = e.detail[0]
         target = self._match(kind, e.detail[1:])
         left = self._failures.get(target, 0)
-        result = "FAIL" if left > 0 else "SUCCESS"
+        result = Verdict.FAIL if left > 0 else Verdict.SUCCESS
         if left > 0:
             self._failures[target] = left - 1
         ac.tasks += 1
@@ -333,12 +335,12 @@ class Simulator:
     def _latlon(self, x: float, y: float) -> tuple[float, float]:
         return self.frame.to_latlon(x, y)
 
-    def _waypoint_moved(self, ac: _Ac, wp_id: int) -> str:
+    def _waypoint_moved(self, ac: ServedAircraft, wp_id: int) -> str:
         x, y, alt = ac.aircraft.waypoints[wp_id]
         lat, lon = self._latlon(x, y)
         return P.WAYPOINT_MOVED.format(ac.aircraft.drone.id, wp_id, lat, lon, alt, self.plan.ground_alt)
 
-    def _telemetry(self, ac: _Ac, t: float) -> list[str]:
+    def _telemetry(self, ac: ServedAircraft, t: float) -> list[str]:
         a = ac.aircraft
         air, k = a.air, a.drone.id
         course, speed = air.course_and_speed(a.wind) if not a.on_ground else (air.heading, 0.0)
