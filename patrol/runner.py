@@ -42,9 +42,10 @@ class _Part:
 class InProcessBus:
     """Delivers lines among parts the way Ivy would, in order, until nothing is left to deliver."""
 
-    def __init__(self, parts: list[_Part]) -> None:
+    def __init__(self, parts: list[_Part], seen: list[tuple[float, str]] | None = None) -> None:
         self.parts = parts
-        self.seen: list[tuple[float, str]] = []
+        self.seen: list[tuple[float, str]] = [] if seen is None else seen
+        """Every line delivered, with its mission time (a caller's list, to keep a recording of the run)."""
 
     def publish(self, lines: Iterable[str], now: float, source: _Part | None) -> None:
         """Deliver ``lines`` and all they lead to; each time nothing is left to deliver, the parts are
@@ -75,8 +76,10 @@ class _SimPart(AgentCore):
 
 
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
-                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> Outcome:
-    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory)."""
+                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
+                seen: list[tuple[float, str]] | None = None) -> Outcome:
+    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory), and every line
+    of the run, with its mission time, to ``seen`` if given (``patrol record --run``)."""
     started = time.perf_counter()
     scenario = scenario or Scenario()
     if run_dir is not None:
@@ -96,7 +99,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     planner = Deliberative(mission, method="auto", max_time=planning_time)
     sim_part = _Part("sim", _SimPart(sim))
     parts = [sim_part, _Part("environment", env), _Part("reactive", reactive), _Part("deliberative", planner)]
-    bus = InProcessBus(parts)
+    bus = InProcessBus(parts, seen)
     for part in parts:
         bus.publish(part.core.start(0.0), 0.0, part)
     ticking = [part for part in parts if part.core.ticks]
