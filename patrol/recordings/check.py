@@ -180,8 +180,8 @@ def _replay(recording: Recording, flight_plan: Path) -> tuple[list[tuple[float, 
             answers[e.line.split()[0]].append(e.line)
         else:
             inputs.append((t, e.line))
-    prefix = next((line.split()[1].rpartition("_")[0] for _, line in recorded if line.split()[2:3] == ["AIRCRAFTS_REQ"]),
-                  REQUEST_PREFIX)
+    asked = (line.split()[1] for _, line in recorded if line.split()[2:3] == [P.AIRCRAFTS_REQ.name])
+    prefix = next(asked, REQUEST_PREFIX + "_").rpartition("_")[0]  # the environment asks as it did
     ground = _Part("ground", RecordedGround(answers, flight_plan))
     reactive = JournaledReactive(mission, mode, Journal(":memory:"))
     parts = [ground, _Part("environment", Environment(mission, request_prefix=prefix)), _Part("reactive", reactive),
