@@ -13,11 +13,14 @@ import math
 import re
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
-from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable, Mapping
 
 from .mission import Kind
 from .vocabulary import Event, Order, Phase, Verdict
+
+if TYPE_CHECKING:
+    from .problem import DroneState
 
 TOKEN = re.compile(r"^[^\s]+$")
 
@@ -184,7 +187,8 @@ class Definition:
 
     def pattern(self, sender: str | None = None) -> str:
         """The anchored Ivy subscription for this message (from ``sender``, else the defined one or any)."""
-        who = re.escape(sender or self.sender) if (sender or self.sender) else r"\S+"
+        who = sender or self.sender
+        who = re.escape(who) if who else r"\S+"
         return rf"^{who} +{self.name}( .*|$)"
 
 
@@ -218,6 +222,9 @@ WIND = Definition("WIND", (
     Word("ac_id"), Real("dir", unit="deg_wind"), Real("wspeed", unit="m/s"), Real("mean_aspeed", unit="m/s"),
     Real("stddev", unit="m/s")), GROUND)
 """``dir`` is where the wind comes from, clockwise from north (pprzlink's ``deg_wind``)."""
+DL_VALUES = Definition("DL_VALUES", (Word("ac_id"), Word("values", "csv")), GROUND)
+"""The aircraft's settings in index order, each ``%f`` and a comma (``?,`` when unconfirmed): server.ml
+``send_dl_values``, every 500 ms for an aircraft that has settings."""
 # Ground -> server commands, accepted from any sender.
 JUMP_TO_BLOCK = Definition("JUMP_TO_BLOCK", (Word("ac_id"), Integer("block_id")))
 MOVE_WAYPOINT = Definition("MOVE_WAYPOINT", (
@@ -319,7 +326,7 @@ def decode_list(text: str) -> list[str]:
     return [] if text == "-" else [t for t in text.split(",") if t]
 
 
-def encode_routes(routes: dict[int, Iterable[str]]) -> str:
+def encode_routes(routes: Mapping[int, Iterable[str]]) -> str:
     return ";".join(f"{d}:{','.join(r)}" for d, r in routes.items()) or "-"
 
 
@@ -340,7 +347,7 @@ def decode_routes(text: str) -> dict[int, tuple[str, ...]]:
     return out
 
 
-def encode_drones(drones) -> str:
+def encode_drones(drones: Iterable[DroneState]) -> str:
     """Planning states (``DroneState``) as ``id:x:y:course:ready_in:balls:endurance:airborne;...``."""
     parts = []
     for d in drones:
@@ -359,6 +366,7 @@ def decode_drones(text: str) -> list[dict]:
         fields = part.split(":")
         if len(fields) != 8:
             raise BadMessage(f"drone state {part!r} needs 8 fields id:x:y:course:ready_in:balls:endurance:airborne")
+        values: dict[str, Any]
         try:
             values = dict(id=int(fields[0]), x=float(fields[1]), y=float(fields[2]),
                           course=None if fields[3] == "-" else float(fields[3]), ready_in=float(fields[4]),

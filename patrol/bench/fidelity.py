@@ -1,5 +1,9 @@
 """``patrol bench fidelity``: does the simulator fly what the planner counted?
 
+With ``nav="paparazzi"`` (the default) the simulator navigates as Paparazzi does (carrots,
+approaching times, its eight and survey), so the timing model is measured against a flight that does
+not share its geometry; ``nav="model"`` flies the model's own paths (they should agree to 1 %).
+
 The default mission is planned (``deliberative.solve``) and flown in-process: each drone gets its
 orders through ``environment.orders.commands`` the moment its previous task ends (as the reactive
 agent would give them), and every take-off, leg, task and landing is timed from the simulator's
@@ -18,6 +22,7 @@ from collections.abc import Mapping, Sequence
 from ..agents.environment.orders import PATROL_NAMES, commands
 from ..agents.flightplan import write_flight_plan
 from ..agents.mission import Mission
+from ..agents.plan import Plan
 from ..agents.problem import DroneState
 from ..agents.timing import PhaseKind, PlannedPhase, schedule
 from ..agents.vocabulary import ORDER_OF_KIND, Order
@@ -80,10 +85,11 @@ def _label(phase: PlannedPhase) -> str:
 
 
 def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, scenario: Scenario | None = None,
-        limit: float = 3600.0) -> Flight:
-    """Fly ``routes`` in the simulator, ordering each drone's next task the moment the last one ends."""
+        limit: float = 3600.0, nav: str = "model") -> Flight:
+    """Fly ``routes`` in the simulator (navigating as ``nav`` says), ordering each drone's next task
+    the moment the last one ends."""
     write_flight_plan(mission, plan_path)
-    sim = Simulator(mission, scenario, plan_path)
+    sim = Simulator(mission, scenario, plan_path, nav=nav)
     fp = sim.plan
     blocks = {fp.block_id(n): n for n in (PATROL_NAMES.standby, PATROL_NAMES.drop, PATROL_NAMES.land)}
     drones: dict[int, _Drone] = {}
@@ -102,8 +108,8 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
             sim.handle(line)
 
     sim.advance(0.0)
-    for dr in drones.values():
-        order(dr)
+    for drone in drones.values():
+        order(drone)
     seen = 0
     while sim.now < limit and not all(dr.done for dr in drones.values()):
         sim.advance(sim.now + sim.dt)
@@ -134,7 +140,7 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
                   {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
 
 
-def plan_default(time_limit: float = 5.0):
+def plan_default(time_limit: float = 5.0) -> tuple[Mission, Plan]:
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem
@@ -170,12 +176,13 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
     return figures
 
 
-def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None) -> dict:
+def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: str = "paparazzi") -> dict:
     import tempfile
 
     mission, plan = plan_default()
-    print(f"default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; plan makespan "
-          f"{plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()), file=out)
+    print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; "
+          f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()),
+          file=out)
     with tempfile.TemporaryDirectory() as tmp:
-        flight = fly(mission, plan.routes, Path(workdir or tmp) / "flight_plan.xml")
+        flight = fly(mission, plan.routes, Path(workdir or tmp) / "flight_plan.xml", nav=nav)
     return report(flight, out)

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import statistics
 import sys
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TextIO
 
 from .instances import generate
 from .runs import pool, run_patrol
@@ -44,7 +46,8 @@ def _fmt(seconds: float) -> str:
     return f"{seconds * 1000:.0f}ms"
 
 
-def table1(names, seeds, lns_budget: float, jobs: int = 2, out=sys.stdout) -> dict:
+def table1(names: Iterable[str], seeds: Iterable[int], lns_budget: float, jobs: int = 2,
+           out: TextIO = sys.stdout) -> dict:
     """Run every instance and seed; print a row per instance as it completes; return the figures."""
     from ..tables import table
 
@@ -70,16 +73,18 @@ def table1(names, seeds, lns_budget: float, jobs: int = 2, out=sys.stdout) -> di
                              "first_max": first, "optimum": [r.makespan for r in ex],
                              "paper": dict(zip(("OT", "ER", "LT", "L/C"), paper)) if paper else None}
             row = [name, _fmt(ot), _fmt(statistics.mean(er)), _fmt(max(er)), _fmt(lt), f"{lc:.1f}%", _fmt(first)]
-            row += [_fmt(paper[0]), _fmt(paper[1]), _fmt(paper[2]), f"{paper[3]:g}%"] if paper else ["(beyond the paper)", "", "", ""]
+            row += ([_fmt(paper[0]), _fmt(paper[1]), _fmt(paper[2]), f"{paper[3]:g}%"] if paper
+                    else ["(beyond the paper)", "", "", ""])
             rows.append(row)
             print(f"  {name}: ER {_fmt(max(er))} max, L/C {lc:.1f}%", file=sys.stderr, flush=True)
-    headers = ("instance", "OT", "ER", "ER max", "LT", "L/C", "1st plan", "paper OT", "paper ER", "paper LT", "paper L/C")
+    headers = ("instance", "OT", "ER", "ER max", "LT", "L/C", "1st plan",
+               "paper OT", "paper ER", "paper LT", "paper L/C")
     print(table(headers, rows, "lrrrrrrrrrr"), file=out)
     print("\n" + LEGEND, file=out, flush=True)
     return figures
 
 
-def fig9(names, seed: int, budget: float, path: Path, jobs: int = 2, out=sys.stdout) -> Path:
+def fig9(names: Iterable[str], seed: int, budget: float, path: Path, jobs: int = 2, out: TextIO = sys.stdout) -> Path:
     """Makespan over time of the exact method and of the LNS on each instance, as a PNG."""
     from ..plots import convergence
 

@@ -188,9 +188,9 @@ class Server:
                 yield t, line
             if self.next_wind[ac_id] <= t:
                 self.next_wind[ac_id] = round(t + WIND_PERIOD, 3)
-                line = self.publish_wind(ac)
-                if line:
-                    yield t, line
+                wind = self.publish_wind(ac)
+                if wind:
+                    yield t, wind
 
     def handle(self, r: Record) -> list[str]:
         """Update from one record; the lines it publishes at once (NEW_AIRCRAFT)."""

@@ -15,8 +15,14 @@ out of stages goes on to the next. The motion stages are flown on the timing mod
   and again;
 - ``attitude``: wings at the given roll, throttle as given (on the ground with no throttle it stays).
 
-Anything else (``while``, ``oval``, ``nav_line_run()`` calls...) is listed when the plan is loaded
-and skipped in flight.
+- ``oval``: two half circles round ``p1`` and ``p2`` joined by two straight lines, again and again
+  (a minimal builder over the same follower, see :meth:`Aircraft.oval_motion`).
+
+The blocks run as gen_flight_plan.ml's code runs them (:func:`~patrol.agents.flightplan.flat_stages`):
+``while`` and ``for`` are tests and jumps, ``call`` calls its function again each cycle while it
+returns true, ``call_once`` once. A name or function the simulator does not know (a payload routine)
+is listed when the plan is loaded and stands for FALSE (0). Any other stage (``stay``, ``heading``,
+``xyz``...) is listed when the plan is loaded and skipped in flight.
 """
 
 from __future__ import annotations
@@ -28,11 +34,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..agents.flightplan import HOME, FlightPlan, Stage
+from ..agents.flightplan import HOME, FlightPlan, Stage, flat_stages
 from ..agents.mission import Drone, Point, Wind
-from ..agents.timing import Eight, Line, Survey, dubins, leg_path
-from .expr import ExprError, compile_expr
+from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
+from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
+from .nav import Circle, Goto, NavParams, Navigator
+from .nav import Eight as EightNav
+from .nav import Survey as SurveyNav
 
 log = logging.getLogger("patrol.sim")
 
@@ -41,16 +50,28 @@ DEFAULT_CIRCLE_RADIUS = 60.0
 BATTERY_AH = 2.2
 """Capacity of the simulated battery (a 3S LiPo), spent evenly over the drone's endurance."""
 FULL_VOLTS, EMPTY_VOLTS = 12.6, 10.2
+NAVS = ("model", "paparazzi")
+"""How motion stages are flown: the timing model's paths (``model``: planned and flown times agree)
+or Paparazzi's own navigation (``paparazzi``: carrots, approaching times, its eight and survey)."""
 ON_ROUTE = 5.0
 """m: closer than this to a route's start (and roughly on its course), the route is flown at once."""
 
 FUNCTIONS = ("GetPosAlt", "GetAltRef", "GetPosX", "GetPosY", "WaypointAlt", "WaypointX", "WaypointY",
              "NavBlockTime", "NavCircleCount", "fabs", "Min", "Max", "LessThan", "DegOfRad", "RadOfDeg",
-             "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere")
+             "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere", "And", "Or",
+             "NavSetGroundReferenceHere", "NavSetAltitudeReferenceHere", "NavKillThrottle", "PowerVoltage")
 BUILTIN_NAMES = ("ground_alt", "stage_time", "block_time", "datalink_time", "TRUE", "FALSE", "kill_throttle",
-                 "nav_radius", "DEFAULT_CIRCLE_RADIUS")
-INSTANT = ("set", "call", "call_once", "deroute", "return")
-_EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun")
+                 "nav_radius", "DEFAULT_CIRCLE_RADIUS", "CARROT", "autopilot.kill_throttle",
+                 "autopilot.flight_time", "autopilot_flight_time", "estimator_z", "estimator_x", "estimator_y",
+                 "estimator_flight_time", "estimator_hspeed_mod", "estimator_hspeed_dir", "nav_block", "nav_stage")
+"""Names plans read, the older ones (``estimator_z``...) as the 2000s firmware called them."""
+LOOPS = ("for_init", "while", "for", "goto")
+INSTANT = ("set", "call", "call_once", "deroute", "return", "exit_block") + LOOPS
+UNKNOWN_VALUE = 0.0
+"""What a name or function the simulator does not know stands for: FALSE (a call of it goes on to
+the next stage, a condition on it never holds)."""
+_EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun",
+                "approaching_time")
 
 
 @dataclass
@@ -68,28 +89,43 @@ class CompiledPlan:
     def __init__(self, plan: FlightPlan):
         self.plan = plan
         self.unsupported: list[str] = []
+        self.unknown: dict[tuple[str, str], int] = {}
+        """(kind, name) of each name or function the plan uses and the simulator does not know, with
+        the line it first appears on (each listed once in ``unsupported``)."""
+        flat = [flat_stages(b.stages) for b in plan.blocks]
         names = set(BUILTIN_NAMES) | {f"WP_{w.name}" for w in plan.waypoints} | {v.name for v in plan.variables}
-        names |= {s.attrs["var"] for b in plan.blocks for s in b.stages if s.kind == "set"}
+        names |= {s.attrs["var"] for stages in flat for s in stages if s.kind == "set"}
+        names |= {for_variable(s.attrs["var"]) for stages in flat for s in stages if s.kind == "for"}
         self.names = names
+        self.functions = set(FUNCTIONS) | {sector_function(s.name) for s in plan.sectors}
         self.block_ids = {b.name: b.id for b in plan.blocks}
+        self._line = 0
         self.exceptions = [self._exception(e) for e in plan.exceptions]
         self.blocks: list[list[CompiledStage]] = []
         self.block_exceptions: list[list] = []
-        for b in plan.blocks:
+        for b, stages in zip(plan.blocks, flat):
             self.block_exceptions.append([self._exception(e) for e in b.exceptions])
-            self.blocks.append([self._stage(s) for s in b.stages])
+            self.blocks.append([self._stage(s) for s in stages])
 
     def _note(self, line: int, element: str, reason: str) -> str:
         text = f"line {line}: <{element}>: {reason}"
         self.unsupported.append(text)
         return text
 
-    def _compile(self, text: str):
-        return compile_expr(text, FUNCTIONS, self.names)
+    def _unknown(self, kind: str, name: str) -> float:
+        if (kind, name) not in self.unknown:
+            self.unknown[kind, name] = self._line
+            what = f"{name}()" if kind == "function" else name
+            self._note(self._line, kind, f"{what} is not simulated: taken as FALSE ({UNKNOWN_VALUE:g})")
+        return UNKNOWN_VALUE
+
+    def _compile(self, text: str, line: int = 0):
+        self._line = line
+        return compile_expr(text, self.functions, self.names, self._unknown)
 
     def _exception(self, exc):
         try:
-            cond = self._compile(exc.cond)
+            cond = self._compile(exc.cond, exc.line)
         except ExprError as e:
             self._note(exc.line, "exception", f"{e}; never taken")
             cond = None
@@ -97,6 +133,13 @@ class CompiledPlan:
 
     def _stage(self, s: Stage) -> CompiledStage:
         exprs: dict[str, Callable] = {}
+        if s.kind == "for_init":  # the loop's bounds are the for stage's expressions
+            for key in ("from", "to"):
+                try:
+                    exprs[key] = self._compile(s.attrs[key], s.line)
+                except ExprError as e:
+                    return CompiledStage(s, exprs, self._note(s.line, "for", f"{e}; skipped"))
+            return CompiledStage(s, exprs)
         if s.kind not in MOTIONS and s.kind not in INSTANT:
             return CompiledStage(s, exprs, self._note(s.line, s.kind, "stage not simulated; skipped"))
         if s.kind == "survey_rectangle" and s.get("orientation", "NS") != "NS":
@@ -104,7 +147,7 @@ class CompiledPlan:
         for key in _EXPRESSIONS:
             if key in s.attrs:
                 try:
-                    exprs[key] = self._compile(s.attrs[key])
+                    exprs[key] = self._compile(s.attrs[key], s.line)
                 except ExprError as e:
                     return CompiledStage(s, exprs, self._note(s.line, s.kind, f"{e}; skipped"))
         return CompiledStage(s, exprs)
@@ -114,7 +157,7 @@ class CompiledPlan:
 class Motion:
     """What a motion stage asks of the aircraft: a path (or wings at ``roll``), and a vertical mode."""
 
-    follower: Follower | None
+    follower: Follower | Navigator | None
     vmode: str = "alt"
     alt: float = 0.0
     throttle: float = 1.0
@@ -143,8 +186,14 @@ class Aircraft:
     the simulator: ``block``, ``stage``, ``entry``, ``task``, ``takeoff``, ``landed``, ``crash``)."""
 
     def __init__(self, drone: Drone, plan: CompiledPlan, waypoints: dict[int, list[float]], wind: Wind,
-                 ground_alt: float):
+                 ground_alt: float, nav: str = "model", airframe: dict[str, float] | None = None):
+        if nav not in NAVS:
+            raise ValueError(f"nav must be one of {', '.join(NAVS)}, got {nav!r}")
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt
+        self.nav = nav
+        self.nav_params = NavParams.of(drone, airframe)
+        self.last_wp: Point | None = None
+        """The waypoint the last ``go`` reached (Paparazzi's ``last_wp``, a route's default start)."""
         self.waypoints = {k: list(v) for k, v in waypoints.items()}
         self.wp_ids = {w.name: w.id for w in plan.plan.waypoints}
         home = self.waypoints[self.wp_ids[HOME]]
@@ -173,11 +222,15 @@ class Aircraft:
             "WaypointAlt": lambda i: self._wp(i)[2], "WaypointX": lambda i: self._wp(i)[0],
             "WaypointY": lambda i: self._wp(i)[1],
             "NavBlockTime": lambda: self.now - self.block_start,
-            "NavCircleCount": lambda: self.motion.follower.laps if self.motion and self.motion.follower else 0.0,
+            "NavCircleCount": lambda: self.motion.follower.circles if self.motion and self.motion.follower else 0.0,
             "fabs": abs, "Min": min, "Max": max, "LessThan": lambda a, b: a < b,
             "DegOfRad": math.degrees, "RadOfDeg": math.radians, "GpsFixValid": lambda: True,
             "NavDropShoot": self._shoot, "NavDropCloseHatch": lambda: 0.0,
-            "NavSetWaypointHere": self._set_here,
+            "NavSetWaypointHere": self._set_here, "And": lambda a, b: bool(a and b),
+            "Or": lambda a, b: bool(a or b), "NavSetGroundReferenceHere": self._ground_here,
+            "NavSetAltitudeReferenceHere": self._ground_here, "NavKillThrottle": self._kill,
+            "PowerVoltage": lambda: self.volts,
+            **{sector_function(s.name): self._inside(s.corners) for s in plan.plan.sectors},
         }
         self._env = (self._functions, self._value)
 
@@ -188,11 +241,13 @@ class Aircraft:
             return self.wp_ids[name[3:]]
         if name in self.variables:
             return self.variables[name]
+        if name in _OLD_NAMES:
+            return _OLD_NAMES[name](self)
         return {
             "ground_alt": self.ground_alt, "stage_time": self.now - self.stage_start,
             "block_time": self.now - self.block_start, "TRUE": 1.0, "FALSE": 0.0,
             "datalink_time": self.now - self.link_lost_at if self.link_lost_at is not None else 0.0,
-            "DEFAULT_CIRCLE_RADIUS": DEFAULT_CIRCLE_RADIUS,
+            "DEFAULT_CIRCLE_RADIUS": DEFAULT_CIRCLE_RADIUS, "CARROT": self.nav_params.carrot,
         }[name]
 
     def _wp(self, wp_id) -> list[float]:
@@ -215,6 +270,25 @@ class Aircraft:
         self.waypoints[int(wp_id)][:2] = [self.air.x, self.air.y]
         return 0.0
 
+    def _ground_here(self) -> float:
+        """NavSetGroundReferenceHere(): the aircraft is on the field's ground: nothing moves."""
+        return 0.0
+
+    def _kill(self) -> float:
+        self.variables["kill_throttle"] = 1.0
+        return 0.0
+
+    def _inside(self, corners: tuple[str, ...]) -> Callable[[float, float], bool]:
+        """The generator's Inside<Sector>(x, y): even-odd test on the corners where they are now."""
+        def inside(x: float, y: float) -> bool:
+            pts = [self._point(c) for c in corners]
+            c = False
+            for a, b in zip(pts, pts[-1:] + pts[:-1]):
+                if (a.y > y) != (b.y > y) and x < (b.x - a.x) * (y - a.y) / (b.y - a.y) + a.x:
+                    c = not c
+            return c
+        return inside
+
     def _warn(self, key, text: str) -> None:
         if key not in self._warned:
             self._warned.add(key)
@@ -231,7 +305,7 @@ class Aircraft:
         self.drop_target = None
         self.events.append(Event(t, "block", (block,)))
 
-    def moved(self, changed, t: float) -> None:
+    def moved(self, changed: int | str, t: float) -> None:
         """A waypoint or variable changed: rebuild the current path if it was built from it."""
         if self.motion is not None and changed in self.motion.inputs:
             self.motion = None
@@ -257,6 +331,8 @@ class Aircraft:
         self._run_stages(t)
 
     def _run_stages(self, t: float) -> None:
+        tested: set[tuple[int, int]] = set()
+        """Loop tests passed this cycle: a loop that comes round without flying waits for the next."""
         for _ in range(100):  # a plan that derouting in circles without flying must not hang us
             stages = self.plan.blocks[self.block]
             if self.stage >= len(stages):
@@ -272,7 +348,8 @@ class Aircraft:
                     self._next_stage(t)
                     continue
                 if kind in INSTANT:
-                    self._instant(cs, t)
+                    if self._instant(cs, t, tested):
+                        return
                     continue
                 self.motion = self._build(cs, t)
                 if self.motion.follower is not None and self.motion.follower.finished:
@@ -285,20 +362,70 @@ class Aircraft:
             return
         self._warn(("loop", self.block), f"block {self.block} keeps derouting without flying")
 
-    def _instant(self, cs: CompiledStage, t: float) -> None:
+    def _instant(self, cs: CompiledStage, t: float, tested: set[tuple[int, int]]) -> bool:
+        """Run an instantaneous stage; True when the cycle ends here (the generated code's ``break``)."""
         s = cs.stage
+        if s.kind in LOOPS:
+            return self._loop(cs, t, tested)
         if s.kind == "set":
-            self.variables[s.attrs["var"]] = float(cs.exprs["value"](self._env))
+            var = s.attrs["var"]
+            self.variables["kill_throttle" if var == "autopilot.kill_throttle" else var] = \
+                float(cs.exprs["value"](self._env))
             self._next_stage(t)
-        elif s.kind in ("call", "call_once"):
+        elif s.kind == "call_once" or (s.kind == "call" and (s.get("loop") or "TRUE").upper() == "FALSE"):
             cs.exprs["fun"](self._env)
             self._next_stage(t)
+            return (s.get("break") or "FALSE").upper() == "TRUE"
+        elif s.kind == "call":  # called again every cycle while it returns true
+            if not cs.exprs["fun"](self._env):
+                self._next_stage(t)
+                return (s.get("break") or "FALSE").upper() == "TRUE"
+            until = cs.exprs.get("until")
+            if until is not None and until(self._env):
+                self._next_stage(t)
+            return True
+        elif s.kind == "exit_block":
+            self.stage = len(self.plan.blocks[self.block])
         elif s.kind == "deroute":
             self.jump(self.plan.block_ids[s.attrs["block"]], t)
         else:  # return: back where the last jump came from
             block, stage = self.previous
             self.jump(block, t)
             self.stage = stage
+        return False
+
+    def _loop(self, cs: CompiledStage, t: float, tested: set[tuple[int, int]]) -> bool:
+        """``for_init``, the ``while``/``for`` test, the ``goto`` back to it, as gen_flight_plan.ml
+        writes them; a test passed twice in one cycle waits for the next (the body flew nothing)."""
+        s = cs.stage
+        if s.kind == "goto":
+            self._goto(s.target, t)
+            return False
+        if s.kind == "for_init":
+            v = for_variable(s.attrs["var"])
+            self.variables[v] = float(cs.exprs["from"](self._env)) - 1
+            self.variables[v + "_to"] = float(cs.exprs["to"](self._env))
+            self._next_stage(t)
+            return False
+        if (self.block, self.stage) in tested:
+            return True
+        tested.add((self.block, self.stage))
+        if s.kind == "for":
+            v = for_variable(s.attrs["var"])
+            self.variables[v] += 1
+            ends = self.variables[v] > self.variables[v + "_to"]
+        else:
+            cond = cs.exprs.get("cond")
+            ends = not (cond(self._env) if cond is not None else True)
+        if ends:
+            self._goto(s.target, t)
+        else:
+            self._next_stage(t)
+        return False
+
+    def _goto(self, index: int, t: float) -> None:
+        self.stage = index - 1
+        self._next_stage(t)
 
     def _build(self, cs: CompiledStage, t: float) -> Motion:
         """The motion of a motion stage, built by its kind's builder (``MOTIONS``), begun where the aircraft is."""
@@ -315,7 +442,7 @@ class Aircraft:
 
     def _vertical(self, cs: CompiledStage, m: Motion, wp_alt: float) -> Motion:
         """The stage's vertical mode on ``m``: its alt, else its height above ground, else ``wp_alt``."""
-        m.vmode = cs.stage.get("vmode", "alt")
+        m.vmode = cs.stage.attrs.get("vmode", "alt")
         if "alt" in cs.exprs:
             m.alt = self._number(cs, "alt", wp_alt)
         elif "height" in cs.exprs:
@@ -326,18 +453,20 @@ class Aircraft:
         m.climb = self._number(cs, "climb", 0.0)
         return m
 
-    def _attitude(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def attitude_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """Wings at the stage's roll, no path."""
         return self._vertical(cs, Motion(None, roll=math.radians(self._number(cs, "roll", 0.0)),
                                          horizontal="ATTITUDE"), self.air.alt)
 
-    def _go(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def go_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """A route from ``from`` to ``wp`` (reached by a leg unless already on it), or a leg to ``wp``
         arriving on the next stage's route."""
         s, drone, wind = cs.stage, self.drone, self.wind
         wp = self.wp_ids[s.attrs["wp"]]
         target = self._point(s.attrs["wp"])
         inputs = {wp}
+        if self.nav == "paparazzi":
+            return self._go_paparazzi(cs, here, target, wp)
         if s.get("hmode") == "route" and "from" in s.attrs:
             start = self._point(s.attrs["from"])
             inputs.add(self.wp_ids[s.attrs["from"]])
@@ -345,7 +474,7 @@ class Aircraft:
             c = math.atan2(target.y - start.y, target.x - start.x)
             near = math.dist((here.x, here.y), (start.x, start.y)) < ON_ROUTE
             if near and (course is None or abs(wrap(course - c)) < 0.35):
-                lead = (route,)
+                lead: tuple[Segment, ...] = (route,)
             else:
                 lead = leg_path(drone, wind, here, course, start, c) + (route,)
             m = self._vertical(cs, Motion(Follower(lead), horizontal="ROUTE", target=target), self.waypoints[wp][2])
@@ -361,7 +490,30 @@ class Aircraft:
         m.inputs = frozenset(inputs)
         return m
 
-    def _circle(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def _go_paparazzi(self, cs: CompiledStage, here: Point, target: Point, wp: int) -> Motion:
+        """``go`` as Paparazzi flies it: at the waypoint (direct) or the carrot on the route from
+        ``from`` (else the last waypoint reached), until approaching the waypoint."""
+        s = cs.stage
+        inputs = {wp}
+        route = s.get("hmode") == "route"
+        start = here
+        if route and "from" in s.attrs:
+            start = self._point(s.attrs["from"])
+            inputs.add(self.wp_ids[s.attrs["from"]])
+        elif route and self.last_wp is not None:
+            start = self.last_wp
+        at = self._number(cs, "approaching_time", self.nav_params.carrot)
+        m = self._vertical(cs, Motion(Goto(self.nav_params, target, start, route, at), target=target,
+                                      horizontal="ROUTE" if route else "WAYPOINT"), self.waypoints[wp][2])
+        if m.vmode == "glide" and route:
+            m.glide = (Line(start, target), self._alt_of(s.attrs.get("from")), self.waypoints[wp][2])
+        m.inputs = frozenset(inputs)
+        return m
+
+    def _alt_of(self, name: str | None) -> float:
+        return self.waypoints[self.wp_ids[name]][2] if name else self.air.alt
+
+    def circle_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``circle`` (and ``home``, round HOME): onto the circle, then round it, never tighter than
         the aircraft can turn."""
         s = cs.stage
@@ -373,12 +525,16 @@ class Aircraft:
             self._warn(("radius", self.block), f"circle radius {abs(r):.1f} m is tighter than its turn "
                                                f"radius {radius_min:.1f} m: flown at the turn radius")
         radius = max(abs(r), radius_min)
-        lead, arc = self._onto_circle(here, course, center, radius, clockwise=r > 0)
         inputs = {self.wp_ids[name], s.attrs.get("radius")}
-        return self._vertical(cs, Motion(Follower(lead, (arc,), repeat=True), horizontal="CIRCLE", target=center,
+        if self.nav == "paparazzi":
+            follower: Follower | Navigator = Circle(self.nav_params, center, radius, clockwise=r > 0)
+        else:
+            lead, arc = self._onto_circle(here, course, center, radius, clockwise=r > 0)
+            follower = Follower(lead, (arc,), repeat=True)
+        return self._vertical(cs, Motion(follower, horizontal="CIRCLE", target=center,
                                          inputs=frozenset(inputs)), self.waypoints[self.wp_ids[name]][2])
 
-    def _eight(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def eight_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """The leg to the crossing point on the figure's entry course, then eights (the first is the task)."""
         s, drone, wind = cs.stage, self.drone, self.wind
         radius_min = drone.turn_radius(wind)
@@ -389,6 +545,12 @@ class Aircraft:
                                                f"{radius_min:.1f} m")
         if r <= 0:
             r = radius_min
+        inputs = {self.wp_ids[s.attrs["center"]], self.wp_ids[s.attrs["turn_around"]], s.attrs["radius"]}
+        if self.nav == "paparazzi":
+            return self._vertical(cs, Motion(EightNav(self.nav_params, center, turn, r), horizontal="CIRCLE",
+                                             task="identify", geometry=(center,), target=center,
+                                             inputs=frozenset(inputs)),
+                                  self.waypoints[self.wp_ids[s.attrs["center"]]][2])
         dx, dy = turn.x - center.x, turn.y - center.y
         n = math.hypot(dx, dy)
         eight = Eight(center, abs(r), (dx / n, dy / n) if n > 1e-6 else (1.0, 0.0))
@@ -396,12 +558,11 @@ class Aircraft:
         first = pattern[0]
         entry = math.atan2(first.end.y - first.start.y, first.end.x - first.start.x)
         lead = leg_path(drone, wind, here, course, center, entry)
-        inputs = {self.wp_ids[s.attrs["center"]], self.wp_ids[s.attrs["turn_around"]], s.attrs["radius"]}
         return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="CIRCLE", task="identify",
                                          geometry=(center,), target=center, inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["center"]]][2])
 
-    def _survey(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+    def survey_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
         """``survey_rectangle``: the leg to the first sweep, then the lawnmower, again and again (the
         first whole survey is the task)."""
         s, drone, wind = cs.stage, self.drone, self.wind
@@ -414,16 +575,42 @@ class Aircraft:
                                              f"radius {radius_min:.1f} m")
         if grid <= 0:
             grid = 2 * radius_min
+        inputs = {self.wp_ids[s.attrs["wp1"]], self.wp_ids[s.attrs["wp2"]], s.attrs["grid"]}
+        if self.nav == "paparazzi":
+            nav = SurveyNav(self.nav_params, sw, ne, grid, here.x, here.y, course)
+            return self._vertical(cs, Motion(nav, horizontal="ROUTE", task="scan", geometry=(sw, ne),
+                                             target=Point(nav.x0, nav.from_y), inputs=frozenset(inputs)),
+                                  self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
         survey = Survey(sw, ne, grid)
         pattern = survey.path()
         last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
         lead = leg_path(drone, wind, here, course, survey.start, math.pi / 2)
         back = leg_path(drone, wind, survey.end, last, survey.start, math.pi / 2)
-        inputs = {self.wp_ids[s.attrs["wp1"]], self.wp_ids[s.attrs["wp2"]], s.attrs["grid"]}
         return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True, back=back), horizontal="ROUTE",
                                          task="scan", geometry=(sw, ne), target=survey.start,
                                          inputs=frozenset(inputs)),
                               self.waypoints[self.wp_ids[s.attrs["wp1"]]][2])
+
+    def oval_motion(self, cs: CompiledStage, here: Point, course: float | None) -> Motion:
+        """``oval p1 p2 radius``: round ``p1`` and ``p2`` (radius > 0 clockwise) joined by two lines,
+        again and again. A minimal builder over the existing follower: the leg onto the first line,
+        then line, half circle round ``p2``, line, half circle round ``p1``."""
+        s = cs.stage
+        p1, p2 = self._point(s.attrs["p1"]), self._point(s.attrs["p2"])
+        r = self._number(cs, "radius", DEFAULT_CIRCLE_RADIUS)
+        radius = max(abs(r), self.drone.turn_radius(self.wind))
+        d = math.atan2(p2.y - p1.y, p2.x - p1.x) if (p1.x, p1.y) != (p2.x, p2.y) else 0.0
+        side = -1.0 if r > 0 else 1.0  # clockwise: the lines are on the left of p1 -> p2
+        nx, ny = -math.sin(d) * -side, math.cos(d) * -side
+        a0, a1 = Point(p1.x + radius * nx, p1.y + radius * ny), Point(p2.x + radius * nx, p2.y + radius * ny)
+        b1, b0 = Point(p2.x - radius * nx, p2.y - radius * ny), Point(p1.x - radius * nx, p1.y - radius * ny)
+        sweep = side * math.pi
+        start = math.atan2(ny, nx)
+        pattern = (Line(a0, a1), Arc(p2, radius, start, sweep), Line(b1, b0), Arc(p1, radius, start + math.pi, sweep))
+        lead = leg_path(self.drone, self.wind, here, course, a0, d)
+        inputs = {self.wp_ids[s.attrs["p1"]], self.wp_ids[s.attrs["p2"]], s.attrs["radius"]}
+        return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="ROUTE", target=p2,
+                                         inputs=frozenset(inputs)), self.waypoints[self.wp_ids[s.attrs["p1"]]][2])
 
     def _aligned_arrival(self, wp_name: str) -> float | None:
         """The course to arrive on at ``wp_name``: the next stage's, if it is a route from there."""
@@ -456,7 +643,7 @@ class Aircraft:
         no = self.plan.blocks[self.block][self.stage].stage.no
         if what == "entry":
             self.events.append(Event(t, "entry", (self.block, no)))
-        elif what == "lap" and m is not None and m.task and m.follower.laps == 1:
+        elif what == "lap" and m is not None and m.task and m.follower is not None and m.follower.laps == 1:
             self.events.append(Event(t, "task", (m.task, *m.geometry)))
 
     # -- flight -----------------------------------------------------------------------------------
@@ -469,8 +656,8 @@ class Aircraft:
             return
         air, drone, wind = self.air, self.drone, self.wind
         thrust = not (m.vmode == "throttle" and m.throttle <= 0)
-        if self.on_ground:
-            if not thrust or m.follower is None or m.follower.segment is None:
+        if self.on_ground:  # a killed throttle (kill_throttle = 1) keeps it there too
+            if not thrust or self.variables["kill_throttle"] or m.follower is None or m.follower.segment is None:
                 return
             self.on_ground = False
             air.airspeed = drone.airspeed
@@ -479,7 +666,10 @@ class Aircraft:
             end = seg.end if isinstance(seg, Line) else seg.point(seg.start_angle + 0.01 * seg.sweep)
             air.hold_course(math.atan2(end.y - start.y, end.x - start.x), wind)
             self.events.append(Event(t, "takeoff"))
-        if m.follower is not None:
+        if isinstance(m.follower, Navigator):
+            course, speed = air.course_and_speed(wind)
+            air.bank = m.follower.bank(air.x, air.y, course, speed, air.bank, dt)
+        elif m.follower is not None:
             air.bank = air.bank_for(m.follower.command(air, wind), wind, math.radians(drone.max_bank))
         else:
             limit = math.radians(drone.max_bank)
@@ -501,13 +691,16 @@ class Aircraft:
                 self._follower_event(what, t + frac * dt)
                 if what == "end":
                     ended_at = t + frac * dt
+                    if isinstance(m.follower, Goto):
+                        self.last_wp = m.follower.wp
                     if self.drop_target is not None:  # the climb-out after the release: the drop is done
                         self.events.append(Event(ended_at, "task", ("drop", self.drop_target)))
                         self.drop_target = None
         if m.vmode == "glide" and m.glide is not None:
+            assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
             route, a0, a1 = m.glide
-            if m.follower.finished or m.follower.segment is route:
-                along = 1.0 if m.follower.finished else max(0.0, min(1.0, m.follower.tracker.progress / max(route.length, 1e-9)))
+            along = 1.0 if m.follower.finished else m.follower.along(route)
+            if along is not None:
                 air.alt = a0 + (a1 - a0) * along
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))
@@ -560,8 +753,26 @@ class Aircraft:
         return point, alt, course
 
 
+def sector_function(name: str) -> str:
+    """The generator's name for a sector's test: ``Inside`` + the name, first letter capitalised."""
+    return "Inside" + name[:1].upper() + name[1:]
+
+
+_OLD_NAMES: dict[str, Callable[[Aircraft], float]] = {
+    "estimator_z": lambda a: a.air.alt, "estimator_x": lambda a: a.air.x, "estimator_y": lambda a: a.air.y,
+    "estimator_flight_time": lambda a: a.flight_time, "autopilot_flight_time": lambda a: a.flight_time,
+    "autopilot.flight_time": lambda a: a.flight_time,
+    "autopilot.kill_throttle": lambda a: a.variables["kill_throttle"],
+    "estimator_hspeed_mod": lambda a: 0.0 if a.on_ground else a.air.course_and_speed(a.wind)[1],
+    "estimator_hspeed_dir": lambda a: a.air.course_and_speed(a.wind)[0], "nav_block": lambda a: a.block,
+    "nav_stage": lambda a: a.stage,
+}
+"""State the firmware exposes under these names (2000s ``estimator_*`` and today's ``autopilot.*``)."""
+
+
 MOTIONS: dict[str, Callable[[Aircraft, CompiledStage, Point, float | None], Motion]] = {
-    "attitude": Aircraft._attitude, "go": Aircraft._go, "circle": Aircraft._circle, "home": Aircraft._circle,
-    "eight": Aircraft._eight, "survey_rectangle": Aircraft._survey,
+    "attitude": Aircraft.attitude_motion, "go": Aircraft.go_motion,
+    "circle": Aircraft.circle_motion, "home": Aircraft.circle_motion,
+    "eight": Aircraft.eight_motion, "survey_rectangle": Aircraft.survey_motion, "oval": Aircraft.oval_motion,
 }
 """The motion stages simulated, each kind with its builder (the stage, where the aircraft is, its course)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import re
 import signal
@@ -14,26 +15,29 @@ from datetime import datetime
 from pathlib import Path
 from collections.abc import Iterator
 
-from ..args import UsageError, bus, load, seconds, speed
+from ..args import UsageError, bus, key, load, seconds, speed
 
 
-def add_parsers(sub) -> None:
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
     from ..agents.bus import default_bus
 
     p = sub.add_parser("sim", help="the patrol simulator alone on an Ivy bus, standing in for Paparazzi's server")
     p.add_argument("--mission", help="mission file (TOML); default: the embedded default mission")
     p.add_argument("--scenario", help="scenario file or name (scenario0 ... scenario5); default: nominal")
     p.add_argument("--speed", type=speed, default=1.0, help="times real time (default 1)")
-    p.add_argument("-b", "--bus", type=bus, default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("-b", "--bus", type=bus, default=None,
+                   help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--flight-plan", help="fly this flight plan as it is (default: the patrol's plan placed on the "
                                          "mission's field)")
     p.add_argument("--duration", type=seconds, help="stop after this many simulated seconds")
     p.add_argument("--status", type=seconds, default=10.0, metavar="S",
                    help="wall seconds between status lines (0: none; default 10)")
+    p.add_argument("--key", type=key, help="the patrol's key file (patrol key new): sign the task results")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
-    p.add_argument("-b", "--bus", type=bus, default=None, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
+    p.add_argument("-b", "--bus", type=bus, default=None,
+                   help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--filter", help="only lines matching this regular expression (searched anywhere in the line)")
     p.add_argument("--count", type=int, help="stop after this many lines")
     p.add_argument("--duration", type=seconds, help="stop after this many seconds")
@@ -72,7 +76,7 @@ def _stopped_by_signals() -> Iterator[threading.Event]:
             signal.signal(sig, handler)
 
 
-def cmd_sim(args) -> int:
+def cmd_sim(args: argparse.Namespace) -> int:
     import logging
 
     from ..agents.flightplan import FlightPlanError, write_flight_plan
@@ -85,15 +89,17 @@ def cmd_sim(args) -> int:
     scenario = _scenario(args.scenario, mission)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
         try:
-            path = Path(args.flight_plan) if args.flight_plan else write_flight_plan(mission, Path(tmp) / "flight_plan.xml")
+            path = (Path(args.flight_plan) if args.flight_plan
+                    else write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
             sim = Simulator(mission, scenario, path)
         except FlightPlanError as e:
             raise UsageError(f"bad flight plan: {e}") from None
         print(f"patrol sim: {len(mission.drones)} aircraft ({', '.join(str(d.id) for d in mission.drones)}) on {bus}, "
-              f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}", flush=True)
+              f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}, task results "
+              f"{'signed' if args.key else 'unsigned'}", flush=True)
         try:
             lag = run(sim, bus, args.speed, duration=args.duration, status_every=args.status or None,
-                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set)
+                      say=lambda s: print(s, flush=True), should_stop=stopped.is_set, key=args.key)
         except KeyboardInterrupt:
             print("patrol sim: stopped", flush=True)
             return 0
@@ -108,7 +114,7 @@ def cmd_sim(args) -> int:
     return 0
 
 
-def cmd_bus_monitor(args) -> int:
+def cmd_bus_monitor(args: argparse.Namespace) -> int:
     from ..agents.bus import IvyBus
 
     bus = _bus(args.bus)

@@ -13,8 +13,10 @@ Two calls drive it, and nothing else (the Ivy shell and the in-process runner bo
 - ``advance(until) -> list[(time, line)]``: fly every aircraft to sim time ``until`` on a
   discrete-event clock (physics steps of at most ``dt``, cut at telemetry ticks and scenario
   events) and return every line published on the way, with its sim time. Telemetry goes out every
-  0.5 s per aircraft, WIND every 5 s, NEW_AIRCRAFT once at time 0; task results at the moment the
-  task ends.
+  0.5 s per aircraft (with DL_VALUES when the plan has settings), WIND every 5 s; NEW_AIRCRAFT at
+  time 0 and again every 5 s until a first line has come in (a peer whose handshake is done: what is
+  sent before it is lost, paparazzi-protocol.md section 1.6); task results at the moment the task
+  ends.
 
 The same sequence of calls gives the same lines: runs are deterministic. ``journal`` records what
 happened (blocks, stages, task entries and results, take-offs, landings, crashes, link losses) with
@@ -34,7 +36,7 @@ from ..agents.mission import Kind, Mission, Point, Wind
 from ..agents.protocol import BadMessage
 from ..agents.timing import Arc
 from .aircraft import Aircraft, CompiledPlan, Event
-from .scenario import Scenario
+from .scenario import Scenario, Trigger, WindChange
 
 log = logging.getLogger("patrol.sim")
 
@@ -47,6 +49,9 @@ DT = 0.1
 MATCH = 5.0
 """m: a task's waypoints this close to a target's geometry are that target."""
 COLORS = ("#ff0000", "#00c000", "#2060ff", "#ff8000", "#c000c0", "#00c0c0", "#808000", "#804000")
+FIELD = 10.0
+"""A MOVE_WAYPOINT farther than this many ``max_dist_from_home`` from the plan's HOME is not on the
+plan's field: refused."""
 NO_FILE = "file:///dev/null"
 """CONFIG's airframe, radio and settings: a simulated aircraft has none of these files."""
 
@@ -70,7 +75,8 @@ class Simulator:
     """Paparazzi's server + link + aircraft for ``mission``, with the troubles of ``scenario``."""
 
     def __init__(self, mission: Mission, scenario: Scenario | None = None,
-                 flight_plan_path: str | Path | None = None, *, dt: float = DT, epoch: float = EPOCH):
+                 flight_plan_path: str | Path | None = None, *, dt: float = DT, epoch: float = EPOCH,
+                 nav: str = "model", airframe: dict[str, float] | None = None):
         if not (isinstance(dt, (int, float)) and 0 < dt <= 1.0):
             raise ValueError(f"dt must be in (0, 1] s, got {dt!r}")
         self.mission, self.scenario = mission, scenario or Scenario()
@@ -89,16 +95,20 @@ class Simulator:
         self.journal: list[tuple[float, int, str, tuple]] = []
         waypoints = {w.id: [*self._plan_xy(w.x, w.y), w.alt] for w in self.plan.waypoints}
         self.aircraft: dict[str, _Ac] = {
-            str(d.id): _Ac(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt))
+            str(d.id): _Ac(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt, nav, airframe))
             for d in mission.drones}
         self._failures = {f.target: f.times for f in self.scenario.failures}
-        timed = [(c.at, "crash", c) for c in self.scenario.crashes if c.at is not None]
+        timed: list[tuple[float, str, Trigger | WindChange]] = [
+            (c.at, "crash", c) for c in self.scenario.crashes if c.at is not None]
         timed += [(c.at, "link_loss", c) for c in self.scenario.link_losses if c.at is not None]
         timed += [(w.at, "wind", w) for w in self.scenario.winds]
         self._timed = sorted(timed, key=lambda e: e[0])
         self._next_tick = 0.0
         self._next_wind = 0.0
-        self._announced = False
+        self._next_announce = 0.0
+        self._heard = False
+        home = self.plan.waypoint("HOME")
+        self._home = (home.x, home.y)
 
     # -- frames -------------------------------------------------------------------------------------
 
@@ -113,6 +123,7 @@ class Simulator:
     def handle(self, line: str) -> list[str]:
         """React to one bus line at sim time ``now``; returns the answers and echoes to publish."""
         parts = line.split()
+        self._heard = True
         request = next((p for p in parts[1:3] if p in ("AIRCRAFTS_REQ", "CONFIG_REQ")), None)
         if request:
             return self._request(line, request)
@@ -143,9 +154,13 @@ class Simulator:
                 return self._reject(line, f"no waypoint {msg.wp_id} (the plan has 1..{len(self.plan.waypoints)})")
             if not (-90 <= msg.lat <= 90 and -180 <= msg.long <= 180):
                 return self._reject(line, f"not a position: {msg.lat}, {msg.long}")
+            px, py = self.plan.frame.to_xy(msg.lat, msg.long)
+            far = math.hypot(px - self._home[0], py - self._home[1])
+            if far > FIELD * self.plan.max_dist_from_home:
+                return self._reject(line, f"{msg.lat}, {msg.long} is {far / 1000:.1f} km from the plan's HOME (its "
+                                          f"field: {FIELD:g} x max_dist_from_home = "
+                                          f"{FIELD * self.plan.max_dist_from_home / 1000:.1f} km)")
             x, y = self.frame.to_xy(msg.lat, msg.long)
-            if math.hypot(x, y) > 100_000:
-                return self._reject(line, f"{msg.lat}, {msg.long} is {math.hypot(x, y) / 1000:.0f} km from the field")
             a.waypoints[msg.wp_id] = [x, y, msg.alt]
             if msg.wp_id not in ac.moved:
                 ac.moved = tuple(sorted(ac.moved + (msg.wp_id,)))
@@ -190,7 +205,8 @@ class Simulator:
     def next_output(self) -> float:
         """Sim time at which periodic output (telemetry, wind, a scripted event) next falls due:
         a real-time shell can sleep until then."""
-        return min(self._next_tick, self._next_wind, self._timed[0][0] if self._timed else math.inf)
+        announce = math.inf if self._heard else self._next_announce
+        return min(self._next_tick, self._next_wind, announce, self._timed[0][0] if self._timed else math.inf)
 
     def advance(self, until: float) -> list[tuple[float, str]]:
         """Fly to sim time ``until``; every line published on the way, with its sim time."""
@@ -216,7 +232,7 @@ class Simulator:
         t = self.now
         while self._timed and self._timed[0][0] <= t + 1e-9:
             _, kind, what = self._timed.pop(0)
-            if kind == "wind":
+            if isinstance(what, WindChange):
                 self._set_wind(what.wind, t)
             else:
                 self._befall(self.aircraft[str(what.drone)], kind, what, t, out)
@@ -224,9 +240,9 @@ class Simulator:
             if ac.link_back_at is not None and ac.link_back_at <= t + 1e-9:
                 ac.aircraft.link_lost_at = ac.link_back_at = None
                 self._note(t, ac, "link_back")
-        if not self._announced:
-            self._announced = True
-            out.extend((t, P.NEW_AIRCRAFT.format(k)) for k in self.aircraft)
+        if not self._heard and t >= self._next_announce - 1e-9:
+            self._next_announce += WIND_PERIOD
+            out.extend((t, P.NEW_AIRCRAFT.format(k)) for k, ac in self.aircraft.items() if not ac.crashed)
         if t >= self._next_tick - 1e-9:
             self._next_tick += TELEMETRY_PERIOD
             for ac in self.aircraft.values():
@@ -288,9 +304,9 @@ class Simulator:
         for c in self.scenario.crashes:
             if c.drone == d and c.after_tasks == ac.tasks:
                 self._befall(ac, "crash", c, e.time, out)
-        for c in self.scenario.link_losses:
-            if c.drone == d and c.after_tasks == ac.tasks:
-                self._befall(ac, "link_loss", c, e.time, out)
+        for loss in self.scenario.link_losses:
+            if loss.drone == d and loss.after_tasks == ac.tasks:
+                self._befall(ac, "link_loss", loss, e.time, out)
 
     def _match(self, kind: str, geometry: tuple) -> str:
         """The mission target whose geometry the task's waypoints match ('-' if none)."""
@@ -300,6 +316,7 @@ class Simulator:
             if t.kind is not want:
                 continue
             if want is Kind.SCAN:
+                assert t.sw is not None and t.ne is not None  # a scan has both corners (Target checks)
                 sw, ne = geometry
                 d = max(math.dist((sw.x, sw.y), (t.sw.x, t.sw.y)), math.dist((ne.x, ne.y), (t.ne.x, t.ne.y)))
             else:
@@ -336,9 +353,11 @@ class Simulator:
         horizontal = m.horizontal if m else "ATTITUDE"
         if m is not None and m.follower is not None and m.follower.segment is not None:
             horizontal = "CIRCLE" if isinstance(m.follower.segment, Arc) else "ROUTE"
-        gaz = {"alt": "ALT", "climb": "CLIMB", "glide": "CLIMB", "throttle": "THROTTLE"}.get(m.vmode if m else "", "ALT")
+        gaz = {"alt": "ALT", "climb": "CLIMB", "glide": "CLIMB",
+               "throttle": "THROTTLE"}.get(m.vmode if m else "", "ALT")
         return [
-            P.FLIGHT_PARAM.format(k, -math.degrees(air.bank), math.degrees(math.atan2(air.climb, max(air.airspeed, 1.0))),
+            P.FLIGHT_PARAM.format(k, -math.degrees(air.bank),
+                                  math.degrees(math.atan2(air.climb, max(air.airspeed, 1.0))),
                                   _deg_north(air.heading), lat, lon, speed, _deg_north(course), air.alt, air.climb,
                                   air.alt - self.plan.ground_alt, unix, itow, air.airspeed),
             P.NAV_STATUS.format(k, a.block, stage_no, t - a.block_start, t - a.stage_start, tlat, tlon, air.climb,
@@ -346,6 +365,8 @@ class Simulator:
             P.AP_STATUS.format(k, "AUTO2", "COURSE", horizontal, gaz, "3D",
                                "ON" if a.variables.get("kill_throttle") else "OFF", int(a.flight_time), "OK"),
             P.ENGINE_STATUS.format(k, a.throttle, 0.0, 0.0, 0.0, a.volts, a.amps, a.charge_used),
+            *([P.DL_VALUES.format(k, "".join(f"{a.variables[v]:f}," for v in self.plan.settings))]
+              if self.plan.settings else []),
             *(self._waypoint_moved(ac, w) for w in ac.moved),
         ]
 

@@ -32,7 +32,11 @@ from .params import LNSParams
 from .result import Infeasible, Search
 
 
-def lns(search: Search, seed: int = 0, params: LNSParams = LNSParams()) -> dict[str, int]:
+DEFAULT_PARAMS = LNSParams()
+"""The search's numbers unless told otherwise (frozen, so one shared default is safe)."""
+
+
+def lns(search: Search, seed: int = 0, params: LNSParams = DEFAULT_PARAMS) -> dict[str, int]:
     """Improve the incumbent until the search stops; returns statistics of the search."""
     table = search.table
     n, m = table.n_targets, table.n_drones
@@ -69,6 +73,7 @@ def lns(search: Search, seed: int = 0, params: LNSParams = LNSParams()) -> dict[
             cpsat_steps += 1
             if _intensify(search, best, related, rng, params):
                 cpsat_wins += 1
+                assert search.routes is not None  # the greedy plan was offered first
                 best = Plans(table, nodes, search.routes, params)
                 current = best.copy()
             next_cpsat = search.elapsed + params.cpsat_every
