@@ -30,7 +30,9 @@ STEP = 0.5
 """Seconds of mission time between two turns of the clock (the telemetry period)."""
 
 
-class _Part:
+class Part:
+    """A core on the in-process bus, with its compiled subscriptions (patrol.recordings replays into these too)."""
+
     def __init__(self, name: str, core: AgentCore) -> None:
         self.name, self.core = name, core
         self.patterns = [re.compile(p) for p in core.subscriptions]
@@ -42,12 +44,12 @@ class _Part:
 class InProcessBus:
     """Delivers lines among parts the way Ivy would, in order, until nothing is left to deliver."""
 
-    def __init__(self, parts: list[_Part], seen: list[tuple[float, str]] | None = None) -> None:
+    def __init__(self, parts: list[Part], seen: list[tuple[float, str]] | None = None) -> None:
         self.parts = parts
         self.seen: list[tuple[float, str]] = [] if seen is None else seen
         """Every line delivered, with its mission time (a caller's list, to keep a recording of the run)."""
 
-    def publish(self, lines: Iterable[str], now: float, source: _Part | None) -> None:
+    def publish(self, lines: Iterable[str], now: float, source: Part | None) -> None:
         """Deliver ``lines`` and all they lead to; each time nothing is left to deliver, the parts are
         told to settle, as their shells do when their inbox is empty."""
         queue = deque((line, source) for line in lines)
@@ -97,8 +99,8 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     env = Environment(mission, request_prefix="env")
     reactive = JournaledReactive(mission, mode, journal)
     planner = Deliberative(mission, method="auto", max_time=planning_time)
-    sim_part = _Part("sim", _SimPart(sim))
-    parts = [sim_part, _Part("environment", env), _Part("reactive", reactive), _Part("deliberative", planner)]
+    sim_part = Part("sim", _SimPart(sim))
+    parts = [sim_part, Part("environment", env), Part("reactive", reactive), Part("deliberative", planner)]
     bus = InProcessBus(parts, seen)
     for part in parts:
         bus.publish(part.core.start(0.0), 0.0, part)

@@ -17,12 +17,13 @@ from pathlib import Path
 import pytest
 
 from patrol.agents import protocol as P
+from patrol.agents.auth import Signer, Verifier
 from patrol.agents.bus import IvyBus, free_bus
 from patrol.cli import main
 from patrol.logs.ground import ground_messages
 from patrol.logs.reader import Log
 from patrol.recordings.check import check_plans, is_input, normalise
-from patrol.recordings.format import Entry, Header, Recording, Writer
+from patrol.recordings.format import Entry, Header, Recording, Writer, unsigned
 from patrol.recordings.make_fixtures import SCENARIOS, fixture
 from patrol.recordings.record import mission_time
 
@@ -95,6 +96,15 @@ def test_what_legitimately_differs_is_normalised():
     assert is_input("ground FLIGHT_PARAM 1 2") and is_input("env_1 ground AIRCRAFTS 1,")
     assert is_input("patrol_payload PATROL_TASK_RESULT 1 T1 IDENTIFY SUCCESS 3.000")
     assert not is_input("patrol_env env_1 AIRCRAFTS_REQ") and not is_input("patrol_env JUMP_TO_BLOCK 1 2")
+
+
+def test_the_authentication_trailer_is_stripped_for_comparison_and_times():
+    line = P.EVENT.format(1, 2, "READY", "-", 12.25)
+    signed = Signer(b"k" * 32).sign(line)
+    assert signed != line and Verifier(b"k" * 32).check(signed) == line
+    assert unsigned(signed) == line and normalise(signed) == normalise(line)
+    assert mission_time(signed) == 12.25
+    assert unsigned("ground FLIGHT_PARAM 1 ~x") == "ground FLIGHT_PARAM 1 ~x"  # Paparazzi's lines are never signed
 
 
 def test_the_mission_time_of_a_line_is_its_own():

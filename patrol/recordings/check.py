@@ -10,9 +10,9 @@ each recorded request is planned again with the exact method and its makespan co
 recorded plan's (equal within :data:`TOLERANCE` when the recorded plan was proved optimal, else
 no worse).
 
-What legitimately differs is normalised away before comparing: the request ids (``<pid>_<n>``
-on a bus, ``env_<n>`` in-process). TODO: strip the authentication trailer of our lines once
-patrol.agents.auth is merged.
+What legitimately differs is normalised away before comparing: the authentication trailer of our
+lines (patrol.agents.auth: its boot, sequence and clock differ from run to run) and the request ids
+(``<pid>_<n>`` on a bus, ``env_<n>`` in-process).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import math
 import re
 import tempfile
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..agents import protocol as P
@@ -35,9 +35,9 @@ from ..agents.mission import Mission
 from ..agents.missionfile import loads_mission
 from ..agents.reactive import MODES
 from ..agents.reactive.journal import Journal, JournaledReactive
-from ..runner import InProcessBus
+from ..runner import InProcessBus, Part
 from ..sim.shell import SUBSCRIPTIONS as SIM_SUBSCRIPTIONS
-from .format import Recording
+from .format import Recording, unsigned
 from .record import REQUEST_PREFIX, heard_patterns
 
 TOLERANCE = 0.01
@@ -60,29 +60,15 @@ def is_input(line: str) -> bool:
 
 
 def normalise(line: str) -> str:
-    """The line with what legitimately differs between two runs replaced: request ids
-    (``<asker> <id> NAME_REQ``, ``<id> <answerer> NAME``) become ``<n>``."""
-    parts = line.split(" ")
+    """The line with what legitimately differs between two runs stripped or replaced: the
+    authentication trailer goes, request ids (``<asker> <id> NAME_REQ``, ``<id> <answerer> NAME``)
+    become ``<id>_<n>``."""
+    parts = unsigned(line).split(" ")
     for i in (0, 1):
         if len(parts) > i + 1 and _REQUEST_ID.fullmatch(parts[i]) and (i == 0 or parts[2].endswith("_REQ")):
             parts[i] = "<id>_" + parts[i].rpartition("_")[2]
             break
     return " ".join(parts)
-
-
-@dataclass
-class _Part:
-    """A part of the in-process bus (what patrol.runner's InProcessBus delivers to)."""
-
-    name: str
-    core: AgentCore
-    patterns: list[re.Pattern] = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.patterns = [re.compile(p) for p in self.core.subscriptions]
-
-    def wants(self, line: str) -> bool:
-        return any(p.match(line) for p in self.patterns)
 
 
 def with_flight_plan(line: str, uri: str) -> str:
@@ -182,11 +168,11 @@ def _replay(recording: Recording, flight_plan: Path) -> tuple[list[tuple[float, 
             inputs.append((t, e.line))
     asked = (line.split()[1] for _, line in recorded if line.split()[2:3] == [P.AIRCRAFTS_REQ.name])
     prefix = next(asked, REQUEST_PREFIX + "_").rpartition("_")[0]  # the environment asks as it did
-    ground = _Part("ground", RecordedGround(answers, flight_plan))
+    ground = Part("ground", RecordedGround(answers, flight_plan))
     reactive = JournaledReactive(mission, mode, Journal(":memory:"))
-    parts = [ground, _Part("environment", Environment(mission, request_prefix=prefix)), _Part("reactive", reactive),
-             _Part("deliberative", RecordedPlanner(plans))]
-    bus = InProcessBus(parts)  # type: ignore[arg-type]  # a part is what has .core and .wants
+    parts = [ground, Part("environment", Environment(mission, request_prefix=prefix)), Part("reactive", reactive),
+             Part("deliberative", RecordedPlanner(plans))]
+    bus = InProcessBus(parts)
     for part in parts:
         bus.publish(part.core.start(0.0), 0.0, part)
     ticking = [part for part in parts if part.core.ticks]

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from ..agents.auth import TRAILER, ours
+
 MAGIC = "patrol-recording"
 VERSION = 1
 _GZIP = b"\x1f\x8b"
@@ -63,6 +65,15 @@ class Header:
         return out
 
 
+def unsigned(line: str) -> str:
+    """The line without its authentication trailer (patrol.agents.auth), if it is one of ours and has
+    one; not verified: a recording keeps lines as heard, and a key is not needed to read them."""
+    if not ours(line):
+        return line
+    body, _, last = line.rpartition(" ")
+    return body if body and last.startswith(TRAILER) else line
+
+
 def _check_line(line: str) -> str:
     if not line or "\n" in line or "\r" in line:
         raise ValueError(f"a recorded line is one non-empty line: {line[:60]!r}")
@@ -78,7 +89,7 @@ class Writer:
         self.path = Path(path)
         compress = self.path.suffix == ".gz" if compress is None else compress
         raw = self.path.open("wb")
-        binary: IO[bytes] = gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) if compress else raw
+        binary = gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) if compress else raw
         self._raw, self._out = raw, io.TextIOWrapper(binary, encoding="utf-8", newline="\n")
         self.count = 0
         for line in header.lines():

@@ -25,7 +25,7 @@ from ..agents.reactive.core import Reactive
 from ..runner import STEP, run_mission
 from ..sim.scenario import load_scenario
 from ..sim.shell import SUBSCRIPTIONS as SIM_SUBSCRIPTIONS
-from .format import Entry, Header, Writer
+from .format import Entry, Header, Writer, unsigned
 
 AGENT_NAME = "patrol_record"
 REQUEST_PREFIX = "env"
@@ -35,7 +35,8 @@ TIMED = {d.name: d for d in (P.TASK_RESULT, P.EVENT, P.ORDER, P.STATE, P.PLAN_RE
 
 
 def mission_time(line: str) -> float | None:
-    """The mission time a line states, if it is one of our timed messages; else None."""
+    """The mission time a line states, if it is one of our timed messages (signed or not); else None."""
+    line = unsigned(line)
     parts = line.split(maxsplit=2)
     definition = TIMED.get(parts[1]) if len(parts) > 1 else None
     if definition is None:
