@@ -229,7 +229,9 @@ def test_wind_fit_finds_a_known_wind():
 def test_ground_stream_feeds_the_environment_link(flight):
     _, _, _, ground = flight
     base = default_mission()
-    mission = dataclasses.replace(base, drones=(dataclasses.replace(base.drones[0], id=217), *base.drones[1:]))
+    # The patrol's mission placed on the flight's field (its telemetry farther than 10 km is implausible).
+    mission = dataclasses.replace(base, lat0=50.725, lon0=7.55,
+                                  drones=(dataclasses.replace(base.drones[0], id=217), *base.drones[1:]))
     link = PaparazziLink(mission, request_prefix="9")
     states = []
     for _, line in ground:
