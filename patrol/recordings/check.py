@@ -170,7 +170,8 @@ def _replay(recording: Recording, flight_plan: Path) -> tuple[list[tuple[float, 
     prefix = next(asked, REQUEST_PREFIX + "_").rpartition("_")[0]  # the environment asks as it did
     ground = Part("ground", RecordedGround(answers, flight_plan))
     reactive = JournaledReactive(mission, mode, Journal(":memory:"))
-    parts = [ground, Part("environment", Environment(mission, request_prefix=prefix)), Part("reactive", reactive),
+    environment = Environment(mission, request_prefix=prefix, flight_plans=(flight_plan.parent,))
+    parts = [ground, Part("environment", environment), Part("reactive", reactive),
              Part("deliberative", RecordedPlanner(plans))]
     bus = InProcessBus(parts)
     for part in parts:
