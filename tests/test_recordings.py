@@ -268,7 +268,7 @@ def test_a_paparazzi_log_replays_as_the_server_would_publish_it(shared):
     expected = [line for _, line in ground_messages(Log.open(path)) if " FLIGHT_PARAM " in line][:5]
     with IvyBus("test_listener", bus) as listener:
         listener.subscribe(P.FLIGHT_PARAM.pattern())
-        with patrol("replay", str(path), "-b", bus, "--speed", "200") as (proc, printed):
+        with patrol("replay", str(path), "-b", bus, "--speed", "100") as (proc, printed):
             got = [listener.get(timeout=30) for _ in expected]
             proc.send_signal(signal.SIGINT)
             assert proc.wait(timeout=15) == 0
