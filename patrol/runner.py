@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from .agents.core import AgentCore
@@ -75,8 +75,10 @@ class _SimPart(AgentCore):
 
 
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
-                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> Outcome:
-    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory)."""
+                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
+                operator: Sequence[tuple[float, str]] = ()) -> Outcome:
+    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory). ``operator``:
+    (mission time, line) of the operator's lines (``PATROL_TARGET_ADD`` ...), each sent at its time."""
     started = time.perf_counter()
     scenario = scenario or Scenario()
     if run_dir is not None:
@@ -95,7 +97,10 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     reactive = JournaledReactive(mission, mode, journal)
     planner = Deliberative(mission, method="auto", max_time=planning_time)
     sim_part = _Part("sim", _SimPart(sim))
-    parts = [sim_part, _Part("environment", env), _Part("reactive", reactive), _Part("deliberative", planner)]
+    operator_part = _Part("operator", AgentCore())
+    parts = [sim_part, _Part("environment", env), _Part("reactive", reactive), _Part("deliberative", planner),
+             operator_part]
+    to_say = sorted(operator, key=lambda said: said[0])
     bus = InProcessBus(parts)
     for part in parts:
         bus.publish(part.core.start(0.0), 0.0, part)
@@ -107,6 +112,8 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
             bus.publish([line], t, sim_part)
         for part in ticking:
             bus.publish(part.core.tick(now), now, part)
+        while to_say and to_say[0][0] <= now:
+            bus.publish([to_say.pop(0)[1]], now, operator_part)
     events = []
     for _, line in bus.seen:
         if line.split()[1:2] == [EVENT.name]:

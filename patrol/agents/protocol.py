@@ -12,14 +12,15 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import TYPE_CHECKING, Any
 from collections.abc import Iterable, Mapping
 
-from .mission import Kind
+from .mission import Kind, Point, Target
 from .vocabulary import Event, Order, Phase, Verdict
 
 if TYPE_CHECKING:
+    from .geo import LocalFrame
     from .problem import DroneState
 
 TOKEN = re.compile(r"^[^\s]+$")
@@ -129,6 +130,24 @@ class Choice(Field):
             raise BadMessage(f"{self.name}: {text!r} is not one of {words}") from None
 
 
+@dataclass(frozen=True)
+class Text(Field):
+    """Words for a person to read (a reason), blanks and all: only as a message's last field, which
+    takes the rest of the line (runs of blanks read back as one)."""
+
+    name: str
+    unit: str = ""
+
+    def encode(self, value: Any) -> str:
+        text = " ".join(str(value).split())
+        if not text:
+            raise BadMessage(f"{self.name}: empty text (write '-' for none)")
+        return text
+
+    def decode(self, text: str) -> str:
+        return text
+
+
 class Message(dict):
     """A parsed message: its fields by name (also as attributes), plus ``sender`` and ``name``."""
 
@@ -180,6 +199,8 @@ class Definition:
         return self.parse_fields(parts[0], parts[2:])
 
     def parse_fields(self, sender: str, texts: list[str]) -> Message:
+        if self.fields and isinstance(self.fields[-1], Text) and len(texts) > len(self.fields):
+            texts = [*texts[:len(self.fields) - 1], " ".join(texts[len(self.fields) - 1:])]
         if len(texts) != len(self.fields):
             raise BadMessage(f"{self.name} needs {len(self.fields)} fields "
                              f"({' '.join(f.name for f in self.fields)}), got {len(texts)}")
@@ -282,6 +303,15 @@ REACTIVE = "patrol_reactive"
 DELIBERATIVE = "patrol_deliberative"
 PAYLOAD = "patrol_payload"
 """The sender of task outcomes: a vision / payload agent in the field, the simulator here."""
+OPERATOR = "patrol_operator"
+"""The operator's agent (``patrol target add`` / ``withdraw``): targets added and withdrawn in flight."""
+
+
+class Answer(StrEnum):
+    """The reactive agent's answer to an operator's line (``PATROL_TARGET_ACK``)."""
+
+    ACCEPTED = "ACCEPTED"
+    REJECTED = "REJECTED"
 
 TASK_RESULT = Definition("PATROL_TASK_RESULT", (
     Word("ac_id"), Word("target"), Choice("kind", Kind), Choice("result", Verdict), Real("time", "%.3f", "s")),
@@ -315,6 +345,47 @@ PLAN_STOP = Definition("PATROL_PLAN_STOP", (Integer("version"),), REACTIVE, "sto
 WIND_CHANGE = Definition("PATROL_WIND", (
     Real("east", "%.3f", "m/s"), Real("north", "%.3f", "m/s"), Real("time", "%.3f", "s")), ENVIRONMENT,
     "the wind changed")
+
+TARGET_FIELDS = (Word("target"), Choice("kind", Kind), Real("lat1", "%.7f", "deg"), Real("lon1", "%.7f", "deg"),
+                 Real("lat2", "%.7f", "deg"), Real("lon2", "%.7f", "deg"), Real("param", "%.1f", "m"))
+"""A target as orders place it: identify and drop at lat1/lon1 (lat2/lon2 0); a scan's south-west
+corner at lat1/lon1, its north-east one at lat2/lon2; param the eight radius (identify) or the
+survey grid (scan), 0 for the default."""
+TARGET_ADD = Definition("PATROL_TARGET_ADD", (Integer("seq"), *TARGET_FIELDS), OPERATOR,
+                        "add `target` to the mission: `kind` at lat1/lon1 (a scan: lat1/lon1 the south-west "
+                        "corner, lat2/lon2 the north-east one), param the eight radius or the grid, 0 for the "
+                        "default; `seq` the operator's number for the answer")
+TARGET_WITHDRAW = Definition("PATROL_TARGET_WITHDRAW", (Integer("seq"), Word("target")), OPERATOR,
+                             "withdraw `target` from the mission: it leaves pendings")
+TARGET_ACK = Definition("PATROL_TARGET_ACK", (
+    Integer("seq"), Choice("answer", Answer), Word("target"), Text("reason")), REACTIVE,
+    "the answer to the operator's line `seq`: `ACCEPTED` (reason `-`) or `REJECTED` with why")
+TARGET = Definition("PATROL_TARGET", TARGET_FIELDS, REACTIVE,
+                    "a target added to the mission, as the reactive agent took it in (fields of "
+                    "`PATROL_TARGET_ADD` without `seq`)")
+
+
+def target_fields(target: Target, frame: LocalFrame) -> tuple:
+    """The values of :data:`TARGET_FIELDS` for ``target`` (as ``PATROL_ORDER`` places it)."""
+    lat2 = lon2 = 0.0
+    if target.kind is Kind.SCAN:
+        assert target.sw is not None and target.ne is not None  # a scan has both corners (Target checks)
+        lat1, lon1 = frame.to_latlon(target.sw.x, target.sw.y)
+        lat2, lon2 = frame.to_latlon(target.ne.x, target.ne.y)
+        param = target.grid or 0.0
+    else:
+        lat1, lon1 = frame.to_latlon(target.center.x, target.center.y)
+        param = target.radius or 0.0
+    return target.id, target.kind, lat1, lon1, lat2, lon2, param
+
+
+def decode_target(m: Message, frame: LocalFrame) -> Target:
+    """The target of a message with :data:`TARGET_FIELDS`, in the mission's frame; MissionError if it
+    is not a valid target (its problems listed)."""
+    a = Point(*frame.to_xy(m.lat1, m.lon1))
+    if m.kind is Kind.SCAN:
+        return Target(m.target, m.kind, sw=a, ne=Point(*frame.to_xy(m.lat2, m.lon2)), grid=m.param or None)
+    return Target(m.target, m.kind, position=a, radius=(m.param or None) if m.kind is Kind.IDENTIFY else None)
 
 
 def encode_list(items: Iterable[str]) -> str:

@@ -37,7 +37,7 @@ AIRCRAFT_BUILT = ("drone", "plan", "_functions", "_env")
 """What an aircraft is built from, and its expression functions (closures over the aircraft itself)."""
 
 SUBSCRIPTIONS = (P.JUMP_TO_BLOCK.pattern(), P.MOVE_WAYPOINT.pattern(), P.DL_SETTING.pattern(),
-                 P.request_pattern(P.AIRCRAFTS_REQ), P.request_pattern(P.CONFIG_REQ))
+                 P.request_pattern(P.AIRCRAFTS_REQ), P.request_pattern(P.CONFIG_REQ), P.TARGET.pattern())
 
 
 @dataclass

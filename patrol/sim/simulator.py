@@ -32,7 +32,7 @@ from pathlib import Path
 
 from ..agents import protocol as P
 from ..agents.flightplan import FlightPlan, patrol_plan_path, read_flight_plan
-from ..agents.mission import Kind, Mission, Point, Wind
+from ..agents.mission import Kind, Mission, MissionError, Point, Target, Wind
 from ..agents.protocol import BadMessage
 from ..agents.timing import Arc
 from .aircraft import Aircraft, CompiledPlan, Event
@@ -109,6 +109,8 @@ class Simulator:
         self._heard = False
         home = self.plan.waypoint("HOME")
         self._home = (home.x, home.y)
+        self.added: tuple[Target, ...] = ()
+        """Targets the operator added in flight (``PATROL_TARGET``): the payload judges them too."""
 
     # -- frames -------------------------------------------------------------------------------------
 
@@ -124,6 +126,8 @@ class Simulator:
         """React to one bus line at sim time ``now``; returns the answers and echoes to publish."""
         parts = line.split()
         self._heard = True
+        if parts[1:2] == [P.TARGET.name]:
+            return self._learn(line)
         request = next((p for p in parts[1:3] if p in ("AIRCRAFTS_REQ", "CONFIG_REQ")), None)
         if request:
             return self._request(line, request)
@@ -308,11 +312,21 @@ class Simulator:
             if loss.drone == d and loss.after_tasks == ac.tasks:
                 self._befall(ac, "link_loss", loss, e.time, out)
 
+    def _learn(self, line: str) -> list[str]:
+        """A target added in flight, as the reactive agent announces it."""
+        try:
+            target = P.decode_target(P.TARGET.parse(line), self.frame)
+        except (BadMessage, MissionError) as e:
+            return self._reject(line, str(e))
+        if all(t.id != target.id for t in (*self.mission.targets, *self.added)):
+            self.added += (target,)
+        return []
+
     def _match(self, kind: str, geometry: tuple) -> str:
         """The mission target whose geometry the task's waypoints match ('-' if none)."""
         want = Kind(kind)
         best, best_d = "-", MATCH
-        for t in self.mission.targets:
+        for t in (*self.mission.targets, *self.added):
             if t.kind is not want:
                 continue
             if want is Kind.SCAN:

@@ -5,6 +5,10 @@ solving in-process is one synchronous call. On the bus, :class:`AnytimeWorker` r
 thread: every better plan is sent as it is found, and the work stops at the request's deadline, on
 ``PATROL_PLAN_STOP`` or when a newer request arrives.
 
+Targets the operator adds in flight reach it as the reactive agent's ``PATROL_TARGET`` lines, which
+it takes into its mission before the requests that list them (the reactive agent says them again
+to a deliberative agent that joins late).
+
 A request it cannot plan (values out of bounds, a wind the drones cannot fly in, a solver that
 fails) is rejected with a logged reason, never a dead thread; the reactive agent, which never waits
 for a plan, goes on by its rules.
@@ -15,6 +19,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -22,7 +27,8 @@ from ..core import AgentCore
 from ..mission import Mission, MissionError, Point, Wind
 from ..plan import Plan
 from ..problem import DroneState, Problem
-from ..protocol import PLAN, PLAN_REQUEST, PLAN_STOP, BadMessage, decode_drones, decode_list, encode_routes
+from ..protocol import (PLAN, PLAN_REQUEST, PLAN_STOP, TARGET, BadMessage, decode_drones, decode_list, decode_target,
+                        encode_routes)
 from ..timing import TimeTable, time_table
 from .result import Result
 from .solve import solve
@@ -54,10 +60,23 @@ def no_plan_reason(table: TimeTable, result: Result) -> str:
 class Deliberative(AgentCore):
     """Plan requests in, plans out."""
 
-    subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern())
+    subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern(), TARGET.pattern())
 
     def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0) -> None:
         self.mission, self.method, self.max_time = mission, method, max_time
+
+    def learn(self, line: str) -> None:
+        """A target added to the mission (``PATROL_TARGET``): planned from the next request on. One it
+        knows already (said again) changes nothing; a bad one is a logged rejection."""
+        try:
+            target = decode_target(TARGET.parse(line), self.mission.frame)
+            if any(t.id == target.id for t in self.mission.targets):
+                return
+            self.mission = replace(self.mission, targets=(*self.mission.targets, target))
+        except (BadMessage, MissionError) as e:
+            log.warning("rejected target: %s", e)
+            return
+        log.info("target %s added to the mission", target.id)
 
     def problem(self, line: str) -> tuple[int, float, float, Problem]:
         """(version, deadline, time, problem) of a request line; BadMessage if it does not fit."""
@@ -80,7 +99,11 @@ class Deliberative(AgentCore):
 
     def handle(self, line: str, now: float) -> list[str]:
         """In-process: solve at once (within ``max_time``) and answer with the best plan."""
-        if line.split()[1:2] != [PLAN_REQUEST.name]:
+        name = line.split()[1:2]
+        if name == [TARGET.name]:
+            self.learn(line)
+            return []
+        if name != [PLAN_REQUEST.name]:
             return []  # a stop: nothing runs in the background here
         try:
             version, _, _, problem = self.problem(line)
@@ -110,6 +133,9 @@ class AnytimeWorker:
 
     def handle(self, line: str) -> None:
         name = line.split()[1:2]
+        if name == [TARGET.name]:
+            self.core.learn(line)
+            return
         if name == [PLAN_STOP.name]:
             try:
                 version = PLAN_STOP.parse(line).version

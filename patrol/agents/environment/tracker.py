@@ -421,12 +421,10 @@ class Tracker:
 
     def _task_over(self, ac: TrackedAircraft, event: Event) -> list[Output]:
         target = ac.target
-        if event is Event.SUCCESS and target is not None:
-            try:
-                if self.mission.target(target).kind is Kind.DROP:
-                    ac.balls = max(0, ac.balls - 1)
-            except KeyError:
-                pass  # a waypoint task the mission does not list: no ball
+        # The order's own target: a target the operator added in flight is not in the mission.
+        ordered = ac.command.target if ac.command is not None else None
+        if event is Event.SUCCESS and ordered is not None and ordered.kind is Kind.DROP:
+            ac.balls = max(0, ac.balls - 1)
         ac.phase, ac.order, ac.target, ac.command = Phase.FLYING, None, None, None
         return self._event(ac, event, target)
 

@@ -38,13 +38,14 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from ..core import AgentCore
-from ..mission import MAX_ENDURANCE, Kind, Mission, Point, Wind, wind_problems
+from ..mission import MAX_ENDURANCE, Kind, Mission, MissionError, Point, Wind, wind_problems
 from ..problem import DroneState
-from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage,
-                        Message, decode_routes, encode_drones, encode_list)
+from ..protocol import (DELIBERATIVE, EVENT, OPERATOR, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, TARGET,
+                        TARGET_ACK, TARGET_ADD, TARGET_WITHDRAW, WIND_CHANGE, Answer, BadMessage, Message,
+                        decode_routes, decode_target, encode_drones, encode_list)
 from ..timing import finish_time, landing_path, takeoff_path, task_path
 from ..vocabulary import ORDER_OF_KIND, DroneStatus, Order
 from .decision import soonest_target
@@ -104,20 +105,23 @@ class Rejected:
 
     reason: str
     detail: str = ""
+    answer: tuple[str, ...] = ()
+    """Sent all the same: the operator hears why its line was rejected (a stranger hears nothing)."""
 
 
 class _Reject(Exception):
     """Raised while checking a line, before anything changed: the line is rejected."""
 
-    def __init__(self, reason: str, detail: str = "") -> None:
+    def __init__(self, reason: str, detail: str = "", answer: tuple[str, ...] = ()) -> None:
         super().__init__(detail or reason)
-        self.rejected = Rejected(reason, detail)
+        self.rejected = Rejected(reason, detail, answer)
 
 
 class Reactive(AgentCore):
     """Pendings, drones and the latest plan; ``handle`` applies the rule of each message."""
 
-    subscriptions = (EVENT.pattern(), STATE.pattern(), PLAN.pattern(), WIND_CHANGE.pattern())
+    subscriptions = (EVENT.pattern(), STATE.pattern(), PLAN.pattern(), WIND_CHANGE.pattern(),
+                     TARGET_ADD.pattern(), TARGET_WITHDRAW.pattern())
 
     def __init__(self, mission: Mission, mode: str = "online"):
         if mode not in MODES:
@@ -149,6 +153,12 @@ class Reactive(AgentCore):
         self._answers: dict[str, list[str]] = {}
         """The orders given for each event line taken in. The environment repeats an event until an
         order reaches it: a repeat of one already answered gets the same orders again."""
+        self.added: dict[str, str] = {}
+        """The operator's targets taken in, each as its ``PATROL_TARGET`` line (said again to a
+        deliberative agent that joins late). Replaced, never changed in place, as ``withdrawn`` is:
+        :meth:`_save` needs no copy of them."""
+        self.withdrawn: frozenset[str] = frozenset()
+        """Targets the operator withdrew: out of pendings for good."""
 
     # -- entry points ---------------------------------------------------------------------------
 
@@ -182,14 +192,15 @@ class Reactive(AgentCore):
     def joined(self, agent: str, now: float) -> list[str]:
         """A deliberative agent that joins late (or again, after a restart) gets the open request: the
         patrol never waits for it, and it has missed what was asked before it came."""
-        if agent == DELIBERATIVE and self._request is not None:
-            return [self._request]
-        return []
+        if agent != DELIBERATIVE:
+            return []
+        return [*self.added.values(), *([self._request] if self._request is not None else [])]
 
     def handle(self, line: str, now: float) -> list[str]:
-        """Apply one bus line; returns the lines to send (none for a rejected line, which is logged)."""
+        """Apply one bus line; returns the lines to send (for a rejected line, which is logged, only the
+        operator's answer)."""
         out = self.take(line, now)
-        return [] if isinstance(out, Rejected) else out
+        return list(out.answer) if isinstance(out, Rejected) else out
 
     def take(self, line: str, now: float) -> list[str] | Rejected:
         """Take one line in whole, or not at all: the lines to send, or why it was rejected (then the
@@ -228,6 +239,8 @@ class Reactive(AgentCore):
             return self._plan(PLAN.parse(line))
         if name == WIND_CHANGE.name:
             return self._wind(WIND_CHANGE.parse(line))
+        if name in (TARGET_ADD.name, TARGET_WITHDRAW.name):
+            return self._operator(line)
         raise _Reject("not for the reactive agent", repr(line[:60]))
 
     def _check_time(self, t: float) -> None:
@@ -302,7 +315,7 @@ class Reactive(AgentCore):
             if self.mission.target(target).kind is Kind.DROP:
                 drone.balls = max(0, drone.balls - 1)
         elif action is Action.GIVE_BACK:
-            if drone.target is not None:
+            if drone.target is not None and drone.target not in self.withdrawn:
                 self.pending.add(drone.target)
             drone.target = None
         elif action is Action.NEXT_FROM_PLAN:
@@ -358,6 +371,60 @@ class Reactive(AgentCore):
         self.version += 1
         self._stale = self._stale or self.mode == "online"
         return []
+
+    # -- the operator's targets ----------------------------------------------------------------
+
+    def _operator(self, line: str) -> list[str]:
+        """A target added or withdrawn by the operator: answered ``PATROL_TARGET_ACK`` either way. A
+        repeat of a line taken in (the operator says it again until answered) gets the same answer."""
+        if line in self._answers:
+            return list(self._answers[line])
+        if line.split()[0] != OPERATOR:
+            raise _Reject("not from the operator", f"{line.split()[1]} from {line.split()[0]!r}")
+        add = line.split()[1] == TARGET_ADD.name
+        m = (TARGET_ADD if add else TARGET_WITHDRAW).parse(line)
+        try:
+            out = self._add(m) if add else self._withdraw(m)
+        except _Reject as e:
+            r = e.rejected
+            raise _Reject(r.reason, r.detail, (TARGET_ACK.format(m.seq, Answer.REJECTED, m.target,
+                                                                  f"{r.reason}: {r.detail}"),)) from None
+        ack = TARGET_ACK.format(m.seq, Answer.ACCEPTED, m.target, "-")
+        self._answers[line] = [ack]
+        self.version += 1
+        self._stale = self._stale or self.mode == "online"
+        return [ack, *out]
+
+    def _add(self, m: Message) -> list[str]:
+        """The target becomes part of the mission view, and pending; announced as ``PATROL_TARGET``
+        to the deliberative agent and the payload agent, which must know it too."""
+        if any(t.id == m.target for t in self.mission.targets):
+            raise _Reject("duplicate target", f"the mission has a target {m.target} already")
+        try:
+            target = decode_target(m, self.frame)
+            mission = replace(self.mission, targets=(*self.mission.targets, target))
+        except MissionError as e:
+            raise _Reject("bad target", "; ".join(f"{f}: {r}" if f else r for f, r in e.problems)) from None
+        able = [d for d in self.drones.values() if d.in_patrol and mission.drone(d.id).can_do(target, d.balls)]
+        if not able:
+            raise _Reject("no drone can do it", f"no drone in the patrol has the payload for a {target.kind} target")
+        self.mission = mission
+        self.pending.add(target.id)
+        self.added = {**self.added, target.id: TARGET.format(*(m[f.name] for f in TARGET.fields))}
+        return [self.added[target.id]]
+
+    def _withdraw(self, m: Message) -> list[str]:
+        """The target leaves pendings for good. Under way, its drone finishes it (its verdict stands;
+        a failure does not give it back): the drone's next order comes when the task ends."""
+        if m.target in self.withdrawn:
+            raise _Reject("withdrawn already", f"target {m.target} was withdrawn already")
+        if not any(t.id == m.target for t in self.mission.targets):
+            raise _Reject("unknown target", f"the mission has no target {m.target}")
+        if m.target in self.done:
+            raise _Reject("target done", f"target {m.target} is done already")
+        self.withdrawn = self.withdrawn | {m.target}
+        self.pending.discard(m.target)
+        return self._release(self.clock)
 
     # -- decisions ------------------------------------------------------------------------------
 

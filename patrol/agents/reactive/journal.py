@@ -180,6 +180,6 @@ class JournaledReactive(Reactive):
         out = self.take(line, now)
         if isinstance(out, Rejected):
             self.journal.reject(now, line, out)
-            return []
+            return list(out.answer)
         self.journal.write("in", now, [line], then=out)
         return out
