@@ -299,11 +299,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .bench.cli import add_bench_parser
     from .logs.cli import add_log_parser
+    from .operator import add_parser as add_target_parser
     from .sim.cli import add_parsers as add_sim_parsers
 
     add_sim_parsers(sub)
     add_bench_parser(sub)
     add_log_parser(sub)
+    add_target_parser(sub)
     return parser
 
 

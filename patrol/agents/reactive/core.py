@@ -407,7 +407,7 @@ class Reactive(AgentCore):
             raise _Reject("bad target", "; ".join(f"{f}: {r}" if f else r for f, r in e.problems)) from None
         able = [d for d in self.drones.values() if d.in_patrol and mission.drone(d.id).can_do(target, d.balls)]
         if not able:
-            raise _Reject("no drone can do it", f"no drone in the patrol has the payload for a {target.kind} target")
+            raise _Reject("no drone can do it", f"no drone in the patrol has the payload for it ({target.kind})")
         self.mission = mission
         self.pending.add(target.id)
         self.added = {**self.added, target.id: TARGET.format(*(m[f.name] for f in TARGET.fields))}
