@@ -74,7 +74,7 @@ def say(line: str, seq: int, bus_address: str, key_bytes: bytes | None, timeout:
                 ivy.send(line)
                 next_say = now + RESEND
             if now >= deadline:
-                hint = "" if key_bytes is not None else " (without --key the line is unsigned: a patrol with a key drops it)"
+                hint = "" if key_bytes is not None else " (without --key the line is unsigned: a keyed patrol drops it)"
                 raise NoAnswer(f"no answer from the reactive agent within {timeout:g} s{hint}")
             got = ivy.get(timeout=max(0.0, min(next_say, deadline) - now))
             if got is None:
