@@ -78,7 +78,7 @@ def make_report(run_dir: Path) -> Report:
     finally:
         journal.close()
     try:
-        return _draw(run_dir, mission, mode, core, rows)
+        return _draw(run_dir, core.mission, mode, core, rows)  # with the targets the operator added
     except (BadMessage, KeyError) as e:
         raise ReportError(f"{run_dir / 'journal.sqlite'} holds a line that does not fit the mission ({e})") from None
 

@@ -19,6 +19,7 @@ from patrol.agents.protocol import (EVENT, ORDER, PLAN, PLAN_REQUEST, TARGET, TA
                                     TARGET_WITHDRAW, Answer, decode_list, decode_routes, target_fields)
 from patrol.agents.reactive import Reactive
 from patrol.agents.reactive.journal import Journal, JournaledReactive
+from patrol.report import make_report
 from patrol.runner import run_mission
 from patrol.sim.scenario import load_scenario
 
@@ -208,13 +209,16 @@ def test_withdrawing_an_unknown_done_or_withdrawn_target_is_rejected_with_its_re
 
 # -- the simulator's payload and the environment -----------------------------------------------------
 
-def test_a_target_added_at_150_s_is_done_and_so_is_every_other_in_process():
+def test_a_target_added_at_150_s_is_done_and_so_is_every_other_in_process(tmp_path):
     scenario = load_scenario("scenario0", MISSION)
-    outcome = run_mission(MISSION, scenario, "online", operator=[(150.0, add_line())])
+    outcome = run_mission(MISSION, scenario, "online", run_dir=tmp_path, operator=[(150.0, add_line())])
     assert outcome.finished and outcome.left == []
     assert sorted(outcome.done) == sorted([*ALL, "T9"])
     t9 = [e for e in outcome.events if e[3] == "T9"]
     assert [e[2] for e in t9] == ["SUCCESS"] and t9[0][0] > 150.0
+    # The run folder's report replays the journal: the added target is on the map and done.
+    report = make_report(tmp_path)
+    assert sorted(report.outcome.done) == sorted(outcome.done) and report.map_png.is_file()
 
 
 def test_an_added_drop_uses_a_ball_and_a_withdrawn_target_is_never_flown_in_process():
