@@ -5,7 +5,7 @@ is smallest; the target inserted next is the one with the largest regret (how mu
 second-best drone would be), so that targets with one good option get it before it is taken.
 It gives the LNS its start and the exact method its first incumbent, is the ``greedy`` method of
 :func:`.solve.solve` (a plan at once), and is the feasibility test of the generated benchmark
-instances. (The reactive rule is not built on it: it is :func:`patrol.agents.reactive.decision.soonest_target`.)
+instances. (The reactive rule is not built on it: it is :func:`patrol.agents.decision.soonest_target`.)
 """
 
 from __future__ import annotations

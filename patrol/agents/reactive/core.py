@@ -47,7 +47,7 @@ from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STO
                         Message, decode_routes, encode_drones, encode_list)
 from ..timing import finish_time, landing_path, takeoff_path, task_path
 from ..vocabulary import ORDER_OF_KIND, DroneStatus, Order
-from .decision import soonest_target
+from ..decision import soonest_target
 from .rules import RULES, Action
 
 MODES = ("online", "offline", "reactive")
