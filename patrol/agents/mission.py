@@ -11,6 +11,11 @@ reference point, airspeeds up to ``MAX_AIRSPEED``, endurance up to ``MAX_ENDURAN
 ``MAX_RATE``, eight radii and survey grids up to ``MAX_SIZE``, explicit task durations up to
 ``MAX_DURATION``, cruise height up to ``MAX_HEIGHT``, ground altitude in ``GROUND_ALT``, and a wind of
 at most ``MAX_WIND_RATIO`` of every drone's airspeed (:func:`wind_problems`).
+
+Uncertainty, for the failure-aware planner (docs/design.md): a target's ``fail``, the probability
+that one attempt at it fails (below ``MAX_FAIL``), and a drone's ``loss_rate``, how many times an
+hour of flight it is expected to be lost (up to ``MAX_LOSS_RATE``). Both default to 0: the optimistic
+mission of the paper, where every task succeeds and every drone comes home.
 """
 
 from __future__ import annotations
@@ -51,6 +56,11 @@ GROUND_ALT = (-500.0, 9000.0)
 MAX_WIND_RATIO = 0.8
 """The strongest wind a drone flies in, as a fraction of its airspeed: above, it makes less than a
 fifth of its airspeed upwind and its turns (at airspeed + wind) widen more than threefold."""
+
+MAX_FAIL = 0.95
+"""Highest probability that one attempt at a target fails (at 1 it could never be done)."""
+MAX_LOSS_RATE = 60.0
+"""Losses per hour of flight (once a minute: far beyond any patrol worth flying)."""
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 """Target ids travel in bus messages, separated by spaces: letters, digits, ``_ . -`` only."""
@@ -172,6 +182,8 @@ class Drone:
     max_bank: float = 60.0
     """Bank limit (deg): with airspeed and wind, it sets the drone's turn radius."""
     name: str = ""
+    loss_rate: float = 0.0
+    """Expected losses per hour of flight (0: it always comes home)."""
 
     def __post_init__(self) -> None:
         problems: list[tuple[str, str]] = []
@@ -191,6 +203,7 @@ class Drone:
         if isinstance(self.max_bank, (int, float)) and not 5 <= self.max_bank <= 80:
             problems.append(("max_bank", f"must be between 5 and 80 degrees, got {self.max_bank!r}"))
         _string(problems, "name", self.name)
+        _finite(problems, "loss_rate", self.loss_rate, nonnegative=True, maximum=MAX_LOSS_RATE)
         _raise_if(problems)
 
     def turn_radius(self, wind: Wind) -> float:
@@ -225,6 +238,8 @@ class Target:
     grid: float | None = None
     """Distance between the survey's sweep lines (scan)."""
     duration: float | None = None
+    fail: float = 0.0
+    """Probability that one attempt at it fails (0: it never does)."""
 
     def __post_init__(self) -> None:
         problems: list[tuple[str, str]] = []
@@ -255,6 +270,7 @@ class Target:
             _finite(problems, "grid", self.grid, positive=True, maximum=MAX_SIZE)
         if self.duration is not None:
             _finite(problems, "duration", self.duration, nonnegative=True, maximum=MAX_DURATION)
+        _finite(problems, "fail", self.fail, nonnegative=True, maximum=MAX_FAIL)
         _raise_if(problems)
 
     @property

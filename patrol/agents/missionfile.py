@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 from collections.abc import Callable
 
 from .geo import LocalFrame
-from .mission import Drone, Kind, Mission, MissionError, Point, Target, Wind
+from .mission import MAX_FAIL, Drone, Kind, Mission, MissionError, Point, Target, Wind
 
 T = TypeVar("T")
 REQUIRED: Any = object()
@@ -109,10 +109,10 @@ class Reader:
             return None
 
 
-_TOP_KEYS = {"name", "lat0", "lon0", "ground_alt", "height", "home", "wind", "drones", "targets"}
+_TOP_KEYS = {"name", "lat0", "lon0", "ground_alt", "height", "home", "wind", "failures", "drones", "targets"}
 _DRONE_KEYS = {"id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-               "climb_rate", "descent_rate", "max_bank"}
-_TARGET_KEYS = {"id", "kind", "x", "y", "lat", "lon", "sw", "ne", "radius", "grid", "duration"}
+               "climb_rate", "descent_rate", "max_bank", "loss_rate"}
+_TARGET_KEYS = {"id", "kind", "x", "y", "lat", "lon", "sw", "ne", "radius", "grid", "duration", "fail"}
 _POSITION_KEYS = {"x", "y", "lat", "lon"}
 
 
@@ -145,12 +145,28 @@ def _drone(r: Reader) -> Drone | None:
         camera=r.value("camera", False), balls=r.value("balls", 0),
         takeoff=r.real("takeoff", None), landing=r.real("landing", None),
         climb_rate=r.real("climb_rate", 2.0), descent_rate=r.real("descent_rate", 1.5),
-        max_bank=r.real("max_bank", 60.0), name=r.string("name", ""),
+        max_bank=r.real("max_bank", 60.0), name=r.string("name", ""), loss_rate=r.real("loss_rate", 0.0),
     )
     return r.build(lambda: Drone(**values))
 
 
-def _target(r: Reader, frame: LocalFrame | None) -> Target | None:
+def _failures(top: Reader) -> dict[str, float]:
+    """The ``[failures]`` table: a probability that one attempt fails, by kind (a bad one named there)."""
+    if "failures" not in top.table:
+        return {}
+    kinds = {k.value for k in Kind}
+    r = Reader(top.table["failures"], "failures", kinds, top.problems)
+    out = {}
+    for kind in sorted(kinds & set(r.table)):
+        p = r.number(kind)
+        if p is not None and not 0 <= p <= MAX_FAIL:
+            r.problem(kind, f"must be a probability in 0..{MAX_FAIL:g}, got {p!r}")
+        elif p is not None:
+            out[kind] = float(p)
+    return out
+
+
+def _target(r: Reader, frame: LocalFrame | None, failures: dict[str, float]) -> Target | None:
     tid = r.string("id")
     if isinstance(tid, str) and tid:
         r.where += f" ({tid})"
@@ -173,7 +189,10 @@ def _target(r: Reader, frame: LocalFrame | None) -> Target | None:
     if any(k in r.table for k in _POSITION_KEYS):
         position = _point(r.table, r.where, frame, r.problems)
         r.complete &= position is not None
-    values = dict(radius=r.real("radius", None), grid=r.real("grid", None), duration=r.real("duration", None))
+    # A target's own ``fail`` wins over its kind's in ``[failures]``.
+    fail = r.real("fail", failures.get(kind.value if isinstance(kind, Kind) else "", 0.0))
+    values = dict(radius=r.real("radius", None), grid=r.real("grid", None), duration=r.real("duration", None),
+                  fail=fail)
     # The file has no "position" field: a target's position is its own x/y or lat/lon.
     return r.build(lambda: Target(id=tid, kind=kind, position=position, sw=corners.get("sw"),
                                   ne=corners.get("ne"), **values),
@@ -205,7 +224,9 @@ def mission_from_dict(data: dict, source: str = "") -> Mission:
         wind = w.build(lambda: Wind(east, north)) or Wind()
 
     drones = [_drone(Reader(t, where, _DRONE_KEYS, problems)) for where, t in top.tables("drones")]
-    targets = [_target(Reader(t, where, _TARGET_KEYS, problems), frame) for where, t in top.tables("targets")]
+    failures = _failures(top)
+    targets = [_target(Reader(t, where, _TARGET_KEYS, problems), frame, failures)
+               for where, t in top.tables("targets")]
     ground_alt, height = top.real("ground_alt", 0.0), top.real("height", 50.0)
     name = top.string("name", "")
     if problems and not top.table.get("drones"):
@@ -287,9 +308,9 @@ def dumps_mission(mission: Mission) -> str:
     for d in mission.drones:
         lines += ["", "[[drones]]"]
         for key in ("id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-                    "climb_rate", "descent_rate", "max_bank"):
+                    "climb_rate", "descent_rate", "max_bank", "loss_rate"):
             v = getattr(d, key)
-            if v is not None and v != "":
+            if v is not None and v != "" and not (key == "loss_rate" and v == 0):
                 lines.append(f"{key} = {_toml_value(v)}")
     for t in mission.targets:
         lines += ["", "[[targets]]", f"id = {_toml_value(t.id)}", f"kind = {_toml_value(t.kind.value)}"]
@@ -303,4 +324,6 @@ def dumps_mission(mission: Mission) -> str:
         for key in ("radius", "grid", "duration"):
             if getattr(t, key) is not None:
                 lines.append(f"{key} = {getattr(t, key)!r}")
+        if t.fail:
+            lines.append(f"fail = {t.fail!r}")
     return "\n".join(lines) + "\n"
