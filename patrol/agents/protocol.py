@@ -16,7 +16,7 @@ from enum import Enum
 from typing import TYPE_CHECKING, Any
 from collections.abc import Iterable, Mapping
 
-from .mission import Kind
+from .mission import MAX_FAIL, MAX_LOSS_RATE, Kind
 from .vocabulary import Event, Order, Phase, Verdict
 
 if TYPE_CHECKING:
@@ -152,6 +152,9 @@ class Definition:
     sender: str | None = None
     doc: str = ""
     """What it means, in the words of docs/messages.md (a test holds the two together)."""
+    defaults: tuple[str, ...] = ()
+    """The wire text of the last fields when a line leaves them out: a field added to a message
+    later, so that older senders and journals still read."""
 
     def format(self, *values: Any, sender: str | None = None, **named: Any) -> str:
         """The bus line, e.g. ``FLIGHT_PARAM.format(1, 0.0, ..., sender="ground")``."""
@@ -161,11 +164,15 @@ class Definition:
         if values and named:
             raise ValueError("give the fields either in order or by name")
         if named:
+            named = {**self._defaulted(), **named}
             missing = [f.name for f in self.fields if f.name not in named]
             extra = set(named) - {f.name for f in self.fields}
             if missing or extra:
                 raise ValueError(f"{self.name}: missing {missing}, unknown {sorted(extra)}")
             values = tuple(named[f.name] for f in self.fields)
+        short = len(self.fields) - len(values)
+        if 0 < short <= len(self.defaults):
+            values = (*values, *self.defaults[len(self.defaults) - short:])
         if len(values) != len(self.fields):
             raise ValueError(f"{self.name} has {len(self.fields)} fields, got {len(values)} values")
         return " ".join([sender, self.name, *(f.encode(v) for f, v in zip(self.fields, values))])
@@ -179,7 +186,13 @@ class Definition:
             raise BadMessage(f"{self.name} from {parts[0]!r}, expected {self.sender!r}")
         return self.parse_fields(parts[0], parts[2:])
 
+    def _defaulted(self) -> dict[str, str]:
+        return {f.name: d for f, d in zip(self.fields[len(self.fields) - len(self.defaults):], self.defaults)}
+
     def parse_fields(self, sender: str, texts: list[str]) -> Message:
+        short = len(self.fields) - len(texts)
+        if 0 < short <= len(self.defaults):
+            texts = [*texts, *self.defaults[len(self.defaults) - short:]]
         if len(texts) != len(self.fields):
             raise BadMessage(f"{self.name} needs {len(self.fields)} fields "
                              f"({' '.join(f.name for f in self.fields)}), got {len(texts)}")
@@ -305,9 +318,10 @@ STATE = Definition("PATROL_STATE", (
     "a drone as the environment sees it, once a second and at each event")
 PLAN_REQUEST = Definition("PATROL_PLAN_REQ", (
     Integer("version"), Real("deadline", "%.3f", "s"), Real("time", "%.3f", "s"), Real("wind_east", "%.3f", "m/s"),
-    Real("wind_north", "%.3f", "m/s"), Word("pending"), Word("drones")), REACTIVE,
+    Real("wind_north", "%.3f", "m/s"), Word("pending"), Word("drones"), Word("beliefs")), REACTIVE,
     "plan `pending` (target ids, comma-separated, `-` for none) for `drones` "
-    "(`id:x:y:course:ready_in:balls:endurance:airborne;...`)")
+    "(`id:x:y:course:ready_in:balls:endurance:airborne;...`)", defaults=("-",))
+"""``beliefs`` (:func:`encode_beliefs`) came later: a line without it reads as ``-``, nothing may go wrong."""
 PLAN = Definition("PATROL_PLAN", (
     Integer("version"), Real("makespan", "%.3f", "s"), Real("lower_bound", "%.3f", "s"), Integer("optimal"),
     Word("routes")), DELIBERATIVE, "a plan for the state of request `version`")
@@ -377,3 +391,41 @@ def decode_drones(text: str) -> list[dict]:
             raise BadMessage(f"drone state {part!r}: not finite")
         out.append(values)
     return out
+
+
+def encode_beliefs(fail: Mapping[str, float], loss: Mapping[int, float]) -> str:
+    """``fail=target:p,...;loss=id:rate,...``: the probability that one attempt at each target fails and
+    each drone's losses per flight hour, the zeros left out; ``-`` when nothing may go wrong."""
+    parts = []
+    fails = ",".join(f"{t}:{p:.4f}" for t, p in fail.items() if p > 0)
+    losses = ",".join(f"{d}:{r:.4f}" for d, r in loss.items() if r > 0)
+    if fails:
+        parts.append(f"fail={fails}")
+    if losses:
+        parts.append(f"loss={losses}")
+    return ";".join(parts) or "-"
+
+
+def decode_beliefs(text: str) -> tuple[dict[str, float], dict[int, float]]:
+    """(fail by target, loss rate by drone) of :func:`encode_beliefs` (what is left out is 0); BadMessage
+    on anything malformed or out of range."""
+    fail: dict[str, float] = {}
+    loss: dict[int, float] = {}
+    if text == "-":
+        return fail, loss
+    for part in text.split(";"):
+        name, sep, items = part.partition("=")
+        if not sep or name not in ("fail", "loss") or not items:
+            raise BadMessage(f"beliefs {part!r}: expected fail=target:p,... or loss=id:rate,...")
+        for item in items.split(","):
+            key, sep, value = item.rpartition(":")
+            try:
+                v = float(value)
+                k: Any = key if name == "fail" else int(key)
+            except ValueError:
+                raise BadMessage(f"beliefs {item!r}: not {name}=key:number") from None
+            top = MAX_FAIL if name == "fail" else MAX_LOSS_RATE
+            if not sep or not key or not (math.isfinite(v) and 0 <= v <= top):
+                raise BadMessage(f"beliefs {item!r}: {name} must be key:number in 0..{top:g}")
+            (fail if name == "fail" else loss)[k] = v
+    return fail, loss
