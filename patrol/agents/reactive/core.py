@@ -44,10 +44,11 @@ from ..core import AgentCore
 from ..mission import MAX_ENDURANCE, Kind, Mission, Point, Wind, wind_problems
 from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, WIND_CHANGE, BadMessage,
-                        Message, decode_routes, encode_drones, encode_list)
+                        Message, decode_routes, encode_beliefs, encode_drones, encode_list)
 from ..timing import finish_time, landing_path, takeoff_path, task_path
-from ..vocabulary import ORDER_OF_KIND, DroneStatus, Order
 from ..decision import soonest_target
+from ..vocabulary import ORDER_OF_KIND, DroneStatus, Event, Order
+from .beliefs import fail_beliefs, loss_beliefs
 from .rules import RULES, Action
 
 MODES = ("online", "offline", "reactive")
@@ -146,6 +147,8 @@ class Reactive(AgentCore):
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
         """Where and on which course each drone's last ordered task ends."""
+        self.failed: tuple[str, ...] = ()
+        """The target of every attempt seen to fail (replaced, never changed in place: ``_save`` keeps it)."""
         self._answers: dict[str, list[str]] = {}
         """The orders given for each event line taken in. The environment repeats an event until an
         order reaches it: a repeat of one already answered gets the same orders again."""
@@ -283,6 +286,7 @@ class Reactive(AgentCore):
                                                   f"{drone.target}")
         # A repeated event carries the time it first happened: decisions take the time it is now.
         now = max(e.time, self.clock)
+        self._observe(e)
         self.version += 1
         drone.status = rule.status
         out: list[str] = []
@@ -358,6 +362,23 @@ class Reactive(AgentCore):
         self.version += 1
         self._stale = self._stale or self.mode == "online"
         return []
+
+    # -- beliefs (docs/design.md, "Planning for failures") ----------------------------------------
+
+    def _observe(self, e: Message) -> None:
+        """A failed attempt is evidence (a success is in ``done``, a loss in the drones' status)."""
+        if e.event is Event.FAIL:
+            self.failed = (*self.failed, e.target)
+
+    def beliefs(self, now: float) -> tuple[dict[str, float], dict[int, float]]:
+        """(fail by pending target, loss rate by drone in the patrol) as the agent believes them now."""
+        lost = sum(d.status is DroneStatus.LOST for d in self.drones.values())
+        hours = sum(((d.finished if d.finished is not None else now) - d.started) / 3600.0
+                    for d in self.drones.values() if d.started is not None)
+        fail = fail_beliefs(self.mission, self.failed, self.done)
+        loss = loss_beliefs(self.mission, lost, max(0.0, hours))
+        return ({t: fail[t] for t in sorted(self.pending)},
+                {d.id: loss[d.id] for d in self.drones.values() if d.in_patrol})
 
     # -- decisions ------------------------------------------------------------------------------
 
@@ -501,7 +522,8 @@ class Reactive(AgentCore):
         self.asked = self.version
         self._asked_at[self.version] = now
         self._request = PLAN_REQUEST.format(self.version, max(deadline, now), now, self.wind.east, self.wind.north,
-                                            encode_list(sorted(self.pending)), encode_drones(states))
+                                            encode_list(sorted(self.pending)), encode_drones(states),
+                                            encode_beliefs(*self.beliefs(now)))
         out.append(self._request)
         return out
 
