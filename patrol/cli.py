@@ -139,7 +139,7 @@ def cmd_deliberative(args: argparse.Namespace) -> int:
 
     _logging(True)
     serve(load(args.mission), args.bus or default_bus(), speed=args.speed, method=args.method,
-          max_time=args.max_time, key=_key(args))
+          max_time=args.max_time, key=_key(args), planning=args.planning)
     return 0
 
 
@@ -161,7 +161,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     run_dir = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{args.mode}"
     with stopped_by_signals():  # to the end: a signal during the report is an interruption too
         try:
-            result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir)
+            result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir, planning=args.planning)
             try:
                 table = make_report(run_dir).outcome.table()
             except (ReportError, ValueError) as e:  # the mission's outcome stands without its pictures
@@ -206,6 +206,10 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+PLANNING_HELP = ("optimistic: every attempt succeeds and every drone comes home (the paper's); robust: plans judged "
+                 "on sampled futures of the failures and losses the reactive agent believes in (default optimistic)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="patrol", description=__doc__.split("\n")[0] if __doc__ else None)
     parser.add_argument("--version", action="version", version=f"patrol {__import__('patrol').__version__}")
@@ -227,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=cmd_solve)
 
+    from .agents.deliberative.robust import PLANNINGS
     from .agents.reactive import MODES
 
     p = sub.add_parser("run", help="fly a mission: simulator and the three agents as processes on an Ivy bus",
@@ -246,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=speed, default=20.0, help="simulation speed factor (default 20, at most 100)")
     p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
     p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
+    p.add_argument("--planning", choices=PLANNINGS, default="optimistic", help=PLANNING_HELP)
     p.set_defaults(func=cmd_run)
 
     for name, func, what in (("environment", cmd_environment, "the environment agent"),
@@ -274,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--method", choices=("greedy", "exact", "lns", "auto"), default="auto")
             p.add_argument("--max-time", type=seconds, default=10.0, metavar="S",
                            help="most wall seconds per plan request (default 10)")
+            p.add_argument("--planning", choices=PLANNINGS, default="optimistic", help=PLANNING_HELP)
 
     p = sub.add_parser("key", help="the patrol's key, which authenticates its agents' lines on the bus")
     ksub = p.add_subparsers(dest="key_command", metavar="ACTION")

@@ -142,7 +142,8 @@ def stopped_by_signals() -> Iterator[None]:
 class Patrol:
     """The four processes of one run, and a place on the bus to watch events and orders."""
 
-    def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path):
+    def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
+                 planning: str = "optimistic"):
         self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
         self.bus, self.run_dir = bus, run_dir
         self.journal = run_dir / "journal.sqlite"
@@ -154,7 +155,7 @@ class Patrol:
         """A key per run, written with the run folder: every process gets it."""
         common = ("--mission", str(mission_file), "-b", bus, "--key", str(self.key_file))
         self.commands = {
-            "deliberative": _command("deliberative", *common, "--speed", str(speed)),
+            "deliberative": _command("deliberative", *common, "--speed", str(speed), "--planning", planning),
             "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
                                  "--speed", str(speed)),
             "environment": _command("environment", *common, "--speed", str(speed)),
@@ -288,7 +289,7 @@ def exit_code(outcome: Outcome) -> int:
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
            out: TextIO = sys.stdout, timeout: float | None = None,
-           observer: Callable[[str, float], None] | None = None) -> Outcome:
+           observer: Callable[[str, float], None] | None = None, planning: str = "optimistic") -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, received)`` sees every event and order with the ``time.monotonic()`` at which the
@@ -296,7 +297,7 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with a patrol, :class:`LaunchError` when the run is aborted, :class:`Interrupted` on a signal;
     every process started is stopped in each case.
     """
-    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir)
+    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning)
     started = time.monotonic()
     with stopped_by_signals():
         try:

@@ -75,8 +75,10 @@ class _SimPart(AgentCore):
 
 
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
-                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0) -> Outcome:
-    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory)."""
+                run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
+                planning: str = "optimistic") -> Outcome:
+    """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory). ``planning``:
+    ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md)."""
     started = time.perf_counter()
     scenario = scenario or Scenario()
     if run_dir is not None:
@@ -93,7 +95,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     sim = Simulator(mission, scenario, plan_path)
     env = Environment(mission, request_prefix="env", flight_plans=(plan_path.parent,))
     reactive = JournaledReactive(mission, mode, journal)
-    planner = Deliberative(mission, method="auto", max_time=planning_time)
+    planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning)
     sim_part = _Part("sim", _SimPart(sim))
     parts = [sim_part, _Part("environment", env), _Part("reactive", reactive), _Part("deliberative", planner)]
     bus = InProcessBus(parts)

@@ -13,7 +13,8 @@ CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if t
 
 
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
-    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib, fidelity, sim-lag, latency")
+    bench = sub.add_parser("bench", help="benchmarks: table1, fig9, scale, mtsplib, fidelity, sim-lag, latency, "
+                                         "uncertainty")
     bsub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True
 
@@ -67,6 +68,41 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (
 
     _add_latency(bsub)
     _add_log_read(bsub)
+    _add_uncertainty(bsub)
+
+
+def _add_uncertainty(bsub) -> None:
+    from .uncertainty import MISSIONS
+
+    p = bsub.add_parser("uncertainty", help="reactive, offline, optimistic and failure-aware online in sampled "
+                                            "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
+    p.add_argument("--futures", type=int, default=200, help="futures per setting (default 200)")
+    p.add_argument("--missions", nargs="+", default=list(MISSIONS), help="default, MAV{M}-{N} names (default: "
+                                                                         f"{' '.join(MISSIONS)})")
+    p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
+    p.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
+    p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/uncertainty.png)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_uncertainty)
+
+
+def cmd_uncertainty(args: argparse.Namespace) -> int:
+    from .instances import parse_name
+    from .uncertainty import measure, plot, table
+
+    if args.futures < 1:
+        raise UsageError("--futures must be at least 1")
+    for name in args.missions:
+        if name != "default":
+            try:
+                parse_name(name)
+            except ValueError as e:
+                raise UsageError(str(e)) from None
+    figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper)
+    plot(figures, args.output or Path("bench-out/uncertainty.png"))
+    if not args.json:
+        print(table(figures))
+    return _report(figures, args.json)
 
 
 def _add_latency(bsub) -> None:

@@ -22,9 +22,11 @@ from ..core import AgentCore
 from ..mission import Mission, MissionError, Point, Wind
 from ..plan import Plan
 from ..problem import DroneState, Problem
-from ..protocol import PLAN, PLAN_REQUEST, PLAN_STOP, BadMessage, decode_drones, decode_list, encode_routes
+from ..protocol import (PLAN, PLAN_REQUEST, PLAN_STOP, BadMessage, decode_beliefs, decode_drones, decode_list,
+                        encode_routes)
 from ..timing import TimeTable, time_table
 from .result import Result
+from .robust import FUTURES, PLANNINGS, Futures, Recourse, beliefs_for, improve
 from .solve import solve
 
 log = logging.getLogger("patrol.deliberative")
@@ -51,17 +53,48 @@ def no_plan_reason(table: TimeTable, result: Result) -> str:
     return out
 
 
+ROBUST_SHARE = 0.3
+"""Share of a request's budget left to the failure-aware search, after the optimistic one."""
+ROBUST_TIME = 0.25
+"""Most seconds the failure-aware search takes per request (in-process, every request waits for it)."""
+
+
 class Deliberative(AgentCore):
-    """Plan requests in, plans out."""
+    """Plan requests in, plans out; ``planning="robust"`` judges plans on sampled futures of the
+    request's beliefs (:mod:`.robust`), at their mean or at ``quantile``."""
 
     subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern())
 
-    def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0) -> None:
+    def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0,
+                 planning: str = "optimistic", quantile: float | None = None) -> None:
+        if planning not in PLANNINGS:
+            raise ValueError(f"unknown planning {planning!r} (expected one of {', '.join(PLANNINGS)})")
+        if quantile is not None and not 0 < quantile <= 1:
+            raise ValueError(f"the quantile must be in (0, 1], got {quantile!r}")
         self.mission, self.method, self.max_time = mission, method, max_time
+        self.planning, self.quantile = planning, quantile
+        self.beliefs: dict[int, tuple[dict[str, float], dict[int, float]]] = {}
+        """The beliefs of the latest request, by version (only the latest is kept)."""
+
+    def robust(self, version: int, problem: Problem, table: TimeTable, plan: Plan, time_limit: float,
+               stop: threading.Event | None = None) -> Plan | None:
+        """The failure-aware plan from ``plan``, or None if it is not better on the futures (or the
+        planning is optimistic, or nothing may go wrong)."""
+        if self.planning != "robust" or version not in self.beliefs or table.n_targets < 1:
+            return None
+        fail, loss = beliefs_for(table, *self.beliefs[version])
+        futures = Futures.sample(fail, loss, FUTURES, seed=version)
+        if futures.certain:
+            return None
+        routes, value, start = improve(Recourse.of(problem, table), plan.indices(table), futures, self.quantile,
+                                       time_limit=time_limit, seed=version,
+                                       should_stop=stop.is_set if stop is not None else lambda: False)
+        return Plan.from_indices(table, routes) if value < start else None
 
     def problem(self, line: str) -> tuple[int, float, float, Problem]:
         """(version, deadline, time, problem) of a request line; BadMessage if it does not fit."""
         req = PLAN_REQUEST.parse(line)
+        self.beliefs = {req.version: decode_beliefs(req.beliefs)}
         drones = []
         try:
             for d in decode_drones(req.drones):
@@ -93,6 +126,9 @@ class Deliberative(AgentCore):
             if result.plan is None:
                 log.warning("request %s: no plan (%s)", version, no_plan_reason(table, result))
                 return []
+            robust = self.robust(version, problem, table, result.plan, min(ROBUST_TIME, self.max_time))
+            if robust is not None:
+                return [self.plan_line(version, robust, result.lower_bound, False)]
             return [self.plan_line(version, result.plan, result.lower_bound, result.optimal)]
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as e:
             log.warning("request %s rejected: it cannot be planned (%s: %s)", version, type(e).__name__, e)
@@ -126,6 +162,7 @@ class AnytimeWorker:
             return
         self.interrupt()
         budget = min(self.core.max_time, max(0.05, (deadline - now) / self.speed))
+        robust_time = ROBUST_SHARE * budget if self.core.planning == "robust" else 0.0
         stop = threading.Event()
         self._stop, self.version = stop, version
 
@@ -136,11 +173,16 @@ class AnytimeWorker:
         def work() -> None:
             try:
                 table = time_table(problem)
-                result = solve(table, self.core.method, time_limit=budget, stop=stop, on_improvement=improved)
+                result = solve(table, self.core.method, time_limit=budget - robust_time, stop=stop,
+                               on_improvement=improved)
                 if stop.is_set():
                     return
                 if result.plan is None:
                     log.warning("request %s: no plan (%s)", version, no_plan_reason(table, result))
+                    return
+                robust = self.core.robust(version, problem, table, result.plan, robust_time, stop)
+                if robust is not None and not stop.is_set():
+                    self.send(self.core.plan_line(version, robust, result.lower_bound, False))
                 elif result.optimal:
                     self.send(self.core.plan_line(version, result.plan, result.lower_bound, True))
             except Exception:  # the thread ends with a logged rejection, the agent serves the next request

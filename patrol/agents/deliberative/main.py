@@ -15,17 +15,17 @@ log = logging.getLogger("patrol.deliberative")
 
 
 def serve(mission: Mission, bus: str, speed: float = 1.0, method: str = "auto", max_time: float = 10.0,
-          stop: threading.Event | None = None, key: bytes | None = None) -> None:
+          stop: threading.Event | None = None, key: bytes | None = None, planning: str = "optimistic") -> None:
     """Run the deliberative agent until stopped; with ``key``, its lines of ours are signed and checked."""
     stop = stop or threading.Event()
     stop_on_signals(stop)
-    core = Deliberative(mission, method=method, max_time=max_time)
+    core = Deliberative(mission, method=method, max_time=max_time, planning=planning)
     ivy = IvyBus(DELIBERATIVE, bus, key=key)
     for pattern in core.subscriptions:
         ivy.subscribe(pattern)
     worker = AnytimeWorker(core, ivy.send, speed=speed)
     ivy.start()
-    log.info("deliberative agent on %s (%s, at most %g s per request)", bus, method, max_time)
+    log.info("deliberative agent on %s (%s, %s, at most %g s per request)", bus, method, planning, max_time)
     try:
         while not stop.is_set():
             line = ivy.get(timeout=0.2)

@@ -1,0 +1,284 @@
+"""Failure-aware planning: plans judged on sampled futures, flown with the reactive agent's recourse.
+
+The optimistic planner minimises the makespan of a plan where every attempt succeeds and every drone
+comes home. Here a plan is judged by the makespan it really leads to, in expectation (or at a
+quantile) over a fixed set of sampled futures (:class:`Futures`, seeded per request: the same
+futures for every candidate, so two plans differ by the plan, not by luck). A future draws how many
+attempts at each target fail before one succeeds (geometric, of the request's belief) and when each
+drone is lost (exponential, of its loss rate per flight hour).
+
+:func:`fly` flies a plan in one future the way the patrol would (docs/design.md, "Planning for
+failures"): each drone follows its route; a FAIL puts the target back in pendings and the drone's
+next target is the decision rule's at once (:func:`patrol.agents.decision.soonest`, the reactive
+agent's very rule); a lost drone's target goes back to pendings; the online re-plan is approximated
+by the rule too: a drone whose route is used up takes, by the rule, what no route holds any more
+(failed targets, lost drones' ones), holds while others' routes hold work it could do (it is
+released by the next failure or loss), and lands otherwise. Times are the time table's, plus the
+time to go round a target again after it failed.
+
+:func:`improve` searches from the optimistic plan: random relocations and swaps of targets, each
+judged on the futures, the best kept while it lowers the objective, within a budget of evaluations
+and of time. With beliefs of zero every future is the nominal one, where a plan's objective is its
+makespan: the optimistic plan stays.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..decision import soonest
+from ..problem import Problem
+from ..timing import TimeTable, dubins, task_ends, turn_radius
+
+PLANNINGS = ("optimistic", "robust")
+FUTURES = 32
+"""Futures sampled per request."""
+EVALUATIONS = 150
+"""Most candidate plans judged per request."""
+BATCH = 10
+"""Random moves tried per step of the search (the best one is kept if it improves)."""
+UNDONE_PENALTY = 3600.0
+"""Seconds a target left undone weighs in a future's cost (more than any makespan it could save)."""
+MAX_FAILS = 30
+"""Failed attempts drawn at most per target (at the highest probability, 0.95, a rare tail)."""
+
+
+@dataclass(frozen=True)
+class Futures:
+    """``fails[f, j]``: failed attempts at target j before it succeeds in future f; ``lost[f, k]``: s
+    from now until drone k is lost (inf: never)."""
+
+    fails: np.ndarray
+    lost: np.ndarray
+
+    @classmethod
+    def sample(cls, fail: Sequence[float], loss_rate: Sequence[float], n: int, seed: int) -> Futures:
+        """``n`` futures for targets failing with probabilities ``fail`` and drones lost at ``loss_rate``
+        per flight hour."""
+        rng = np.random.default_rng(seed)
+        p = np.asarray(fail, float)
+        fails = np.minimum(rng.geometric(1.0 - p, size=(n, len(p))) - 1, MAX_FAILS)
+        rate = np.asarray(loss_rate, float) / 3600.0
+        draws = rng.exponential(1.0, size=(n, len(rate)))
+        lost = np.where(rate > 0, draws / np.where(rate > 0, rate, 1.0), np.inf)
+        return cls(fails.astype(int), lost)
+
+    @property
+    def certain(self) -> bool:
+        """Nothing goes wrong in any of them."""
+        return not self.fails.any() and not np.isfinite(self.lost).any()
+
+
+class Recourse:
+    """The time table as plain lists (one decision at a time, numpy is slower than floats), with the
+    time to go round a target again after it failed on the diagonal."""
+
+    def __init__(self, table: TimeTable, again: np.ndarray) -> None:
+        self.table = table
+        self.start = table.start.tolist()
+        arc = table.arc.copy()
+        for k in range(table.n_drones):
+            np.fill_diagonal(arc[k], again[k])
+        self.arc = arc.tolist()
+        self.land = table.land.tolist()
+        self.empty = table.empty.tolist()
+        self.endurance = table.endurance.tolist()
+        self.balls = table.balls.tolist()
+        self.allowed = table.allowed.tolist()
+        self.is_drop = table.is_drop.tolist()
+        self.by_id = sorted(range(table.n_targets), key=lambda j: table.target_ids[j])
+        """Target positions in id order: the order the reactive rule breaks ties in."""
+
+    @classmethod
+    def of(cls, problem: Problem, table: TimeTable) -> Recourse:
+        """For ``table`` of ``problem``: the time from each target's end round to its start again."""
+        ends = task_ends(problem)
+        again = np.empty((table.n_drones, table.n_targets))
+        for k, state in enumerate(problem.drones):
+            drone = problem.mission.drone(state.id)
+            legs, _ = dubins(drone.airspeed, problem.wind, turn_radius(drone, problem.wind), ends.exit_x, ends.exit_y,
+                             ends.exit_course, ends.entry_x, ends.entry_y, ends.entry_course)
+            again[k] = legs + ends.durations[k]
+        return cls(table, again)
+
+
+def fly(rc: Recourse, routes: Sequence[Sequence[int]], fails: Sequence[int],
+        lost: Sequence[float]) -> tuple[float, int]:
+    """(makespan from now, targets left undone) of ``routes`` in one future (module docstring)."""
+    m = len(routes)
+    pending = set(range(len(rc.by_id)))
+    left = list(fails)
+    queue = [list(r) for r in routes]
+    at: list[int | None] = [None] * m
+    balls = list(rc.balls)
+    gone = [False] * m
+    holding: dict[int, float] = {}
+    doing: set[int] = set()
+    landed: list[float] = []
+    events: list[tuple[float, int, int, int, bool]] = []  # (time, order, drone, task ended or -1, failed)
+    seq = 0
+
+    def push(t: float, k: int, j: int = -1, failed: bool = False) -> None:
+        nonlocal seq
+        seq += 1
+        heapq.heappush(events, (t, seq, k, j, failed))
+
+    def planned() -> set[int]:
+        return {j for k in range(m) if not gone[k] for j in queue[k] if j in pending}
+
+    def can(k: int, j: int) -> bool:
+        return rc.allowed[k][j] and (balls[k] > 0 or not rc.is_drop[j])
+
+    def rule(k: int, now: float, candidates: Sequence[int]) -> int | None:
+        here = at[k]
+        row = rc.start[k] if here is None else rc.arc[k][here]
+        allowed = [can(k, j) for j in range(len(row))]
+        return soonest(candidates, row, rc.land[k], allowed, rc.endurance[k] - now)
+
+    def release(now: float) -> None:
+        for k, since in sorted(holding.items()):
+            push(max(since, now), k)
+        holding.clear()
+
+    def land(k: int, now: float) -> None:
+        gone[k] = True
+        end = now + (rc.empty[k] if at[k] is None else rc.land[k][at[k]])
+        if lost[k] >= end:
+            landed.append(end)
+
+    for k in range(m):
+        push(0.0, k)
+        if math.isfinite(lost[k]):
+            push(lost[k], k, -2)
+    while events:
+        now, _, k, ended, failed = heapq.heappop(events)
+        if gone[k]:
+            continue
+        if ended == -2:  # lost: its task goes back to pendings, the others may take it
+            gone[k] = True
+            holding.pop(k, None)
+            if at[k] is not None and at[k] in doing:
+                pending.add(at[k])
+            release(now)
+            continue
+        doing_k = at[k] if ended >= 0 else None
+        if doing_k is not None:
+            doing.discard(doing_k)
+            if failed:
+                pending.add(doing_k)
+            elif rc.is_drop[doing_k]:
+                balls[k] -= 1
+        if failed:
+            j = rule(k, now, [j for j in rc.by_id if j in pending])
+            release(now)
+        else:
+            j = next((j for j in queue[k] if j in pending), None)
+            if j is None:
+                taken = planned()
+                j = rule(k, now, [j for j in rc.by_id if j in pending and j not in taken])
+                if j is None and any(can(k, i) for i in taken):
+                    holding[k] = now
+                    continue
+        if j is None:
+            land(k, now)
+            continue
+        pending.discard(j)
+        if j in queue[k]:
+            queue[k].remove(j)
+        end = now + (rc.start[k][j] if at[k] is None else rc.arc[k][at[k]][j])
+        at[k] = j
+        doing.add(j)
+        fail_now = left[j] > 0
+        if fail_now:
+            left[j] -= 1
+        push(end, k, j, fail_now)
+    for k, since in holding.items():
+        if not gone[k]:
+            land(k, since)
+    return max(landed, default=0.0), len(pending | doing)
+
+
+def costs(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures) -> np.ndarray:
+    """Per future: the makespan, plus ``UNDONE_PENALTY`` for each target left undone."""
+    out = np.empty(len(futures.fails))
+    for f, (fails, lost) in enumerate(zip(futures.fails.tolist(), futures.lost.tolist())):
+        makespan, undone = fly(rc, routes, fails, lost)
+        out[f] = makespan + UNDONE_PENALTY * undone
+    return out
+
+
+def objective(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, quantile: float | None = None) -> float:
+    """The mean cost over the futures, or its ``quantile`` (nearest rank, as :func:`patrol.stats.quantiles`)."""
+    c = costs(rc, routes, futures)
+    if quantile is None:
+        return float(c.mean())
+    s = np.sort(c)
+    return float(s[max(0, math.ceil(quantile * len(s)) - 1)])
+
+
+def _neighbour(routes: list[list[int]], rc: Recourse, rng: np.random.Generator) -> list[list[int]] | None:
+    """A random relocation (to any place, in any route whose payload allows it) or swap of targets."""
+    filled = [k for k, r in enumerate(routes) if r]
+    if not filled:
+        return None
+    new = [list(r) for r in routes]
+    a = int(rng.choice(filled))
+    i = int(rng.integers(len(new[a])))
+    t = new[a][i]
+    b = int(rng.integers(len(new)))
+    if rng.random() < 0.3 and new[b] and b != a:  # swap
+        q = int(rng.integers(len(new[b])))
+        u = new[b][q]
+        if not (rc.allowed[b][t] and rc.allowed[a][u]):
+            return None
+        new[a][i], new[b][q] = u, t
+    else:
+        if not rc.allowed[b][t]:
+            return None
+        del new[a][i]
+        new[b].insert(int(rng.integers(len(new[b]) + 1)), t)
+    for k, r in enumerate(new):  # a route must stay within the drone's balls and endurance
+        if sum(rc.is_drop[j] for j in r) > rc.balls[k] or rc.table.route_cost(k, r) > rc.endurance[k] + 1e-9:
+            return None
+    return new
+
+
+def improve(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, quantile: float | None = None,
+            time_limit: float = 1.0, evaluations: int = EVALUATIONS, seed: int = 0,
+            should_stop: Callable[[], bool] = lambda: False) -> tuple[list[list[int]], float, float]:
+    """(routes, their objective, the start's objective): a descent from ``routes`` on the futures."""
+    best = [list(r) for r in routes]
+    start = value = objective(rc, best, futures, quantile)
+    if futures.certain:
+        return best, value, start
+    rng = np.random.default_rng(seed)
+    ends = time.perf_counter() + time_limit
+    used = 1
+    while used < evaluations and time.perf_counter() < ends and not should_stop():
+        step_best, step_value = None, value
+        for _ in range(BATCH):
+            candidate = _neighbour(best, rc, rng)
+            if candidate is None:
+                continue
+            used += 1
+            v = objective(rc, candidate, futures, quantile)
+            if v < step_value - 1e-9:
+                step_best, step_value = candidate, v
+            if used >= evaluations or time.perf_counter() >= ends:
+                break
+        if step_best is not None:
+            best, value = step_best, step_value
+    return best, value, start
+
+
+def beliefs_for(table: TimeTable, fail: Mapping[str, float],
+                loss: Mapping[int, float]) -> tuple[list[float], list[float]]:
+    """The request's beliefs in the table's order (what a request leaves out is 0)."""
+    return [fail.get(t, 0.0) for t in table.target_ids], [loss.get(d, 0.0) for d in table.drone_ids]
+

@@ -1,0 +1,159 @@
+"""``patrol bench uncertainty``: the four approaches flown in sampled futures of failures and losses.
+
+For each mission (the default one, generated MAV3-12 and MAV4-16), failure probability per attempt
+(0, 0.1, 0.2, 0.3) and drone loss rate per flight hour (0, 1), ``futures`` futures are drawn (seeded
+by the setting and the future's number, so every approach flies the very same ones): how many times
+each target fails before it succeeds (a scenario :class:`~patrol.sim.scenario.Failure`) and when
+each drone crashes (a :class:`~patrol.sim.scenario.Crash` at that time, if within the mission).
+The mission carries the same probabilities as its priors (``fail``, ``loss_rate``): the
+failure-aware planner starts from them, the others ignore them. Each future is flown in-process
+(:func:`patrol.runner.run_mission`) by reactive, offline, optimistic online (the paper's) and
+failure-aware online (``planning="robust"``). The paper's scenarios 2 and 5 (known failure counts,
+scenario 5 with a crash) are flown too, on the default mission with priors 0.3 and 1 an hour.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import TextIO
+
+from ..agents.missionfile import default_mission
+from ..agents.mission import Mission
+from ..runner import run_mission
+from ..sim.scenario import Crash, Failure, Scenario, load_scenario
+from ..stats import quantiles
+from .instances import generate
+
+MISSIONS = ("default", "MAV3-12", "MAV4-16")
+PROBABILITIES = (0.0, 0.1, 0.2, 0.3)
+LOSS_RATES = (0.0, 1.0)
+APPROACHES = ("reactive", "offline", "optimistic", "failure-aware")
+RUN = {"reactive": ("reactive", "optimistic"), "offline": ("offline", "optimistic"),
+       "optimistic": ("online", "optimistic"), "failure-aware": ("online", "robust")}
+"""Each approach as (reactive mode, planning)."""
+HORIZON = 3600.0
+"""Crashes are drawn within the first hour of the mission (a crash after landing changes nothing)."""
+MAX_FAILS = 10
+"""Failed attempts drawn at most per target."""
+PAPER = ("scenario2", "scenario5")
+
+
+def mission_of(name: str, fail: float, loss_rate: float) -> Mission:
+    """The mission ``name`` with every target failing at ``fail`` and every drone lost at ``loss_rate``."""
+    base = default_mission() if name == "default" else generate(name)
+    return dataclasses.replace(
+        base, targets=tuple(dataclasses.replace(t, fail=fail) for t in base.targets),
+        drones=tuple(dataclasses.replace(d, loss_rate=loss_rate) for d in base.drones))
+
+
+def future(mission: Mission, fail: float, loss_rate: float, seed: str) -> Scenario:
+    """One sampled future: a target fails a geometric number of times, a drone crashes at an
+    exponential time of its flight (take-off is within seconds of the start)."""
+    rng = random.Random(seed)
+    failures = []
+    for t in mission.targets:
+        n = 0
+        while n < MAX_FAILS and rng.random() < fail:
+            n += 1
+        if n:
+            failures.append(Failure(t.id, n))
+    crashes = []
+    for d in mission.drones:
+        at = rng.expovariate(loss_rate / 3600.0) if loss_rate > 0 else None
+        if at is not None and at < HORIZON:
+            crashes.append(Crash(d.id, at=round(at, 1)))
+    return Scenario(seed, "sampled future", tuple(failures), tuple(crashes))
+
+
+def _fly(job: tuple[str, float, float, str, Scenario | None, str]) -> tuple[float | None, int]:
+    name, fail, loss_rate, seed, scenario, approach = job
+    mission = mission_of(name, fail, loss_rate)
+    if scenario is None:
+        scenario = future(mission, fail, loss_rate, seed)
+    mode, planning = RUN[approach]
+    outcome = run_mission(mission, scenario, mode=mode, planning=planning, planning_time=2.0)
+    return outcome.makespan, len(outcome.left)
+
+
+def _summary(results: list[tuple[float | None, int]]) -> dict:
+    q = quantiles(m for m, _ in results if m is not None)
+    return {"mean": q.get("mean"), "p90": q.get("p90"), "max": q.get("max"),
+            "undone": sum(u for _, u in results) / max(1, len(results))}
+
+
+def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
+            out: TextIO = sys.stderr) -> dict:
+    """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
+    ``paper/<scenario>`` for the paper's scenarios; progress on ``out``."""
+    settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
+    figures: dict = {}
+    started = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for i, (name, p, loss) in enumerate(settings, 1):
+            key = f"{name}/p{p:g}/loss{loss:g}"
+            jobs_here = [(name, p, loss, f"{key}/{f}", None, a) for f in range(futures) for a in APPROACHES]
+            results: dict[str, list] = {a: [] for a in APPROACHES}
+            for n, (job, result) in enumerate(zip(jobs_here, pool.map(_fly, jobs_here)), 1):
+                results[job[5]].append(result)
+                if n % len(APPROACHES) == 0:
+                    print(f"\r{key}: {n // len(APPROACHES)}/{futures} futures ({i}/{len(settings)} settings, "
+                          f"{time.perf_counter() - started:.0f} s)", end="", file=out, flush=True)
+            print(file=out)
+            figures[key] = {a: _summary(r) for a, r in results.items()}
+        if paper:
+            mission = mission_of("default", 0.3, 1.0)
+            for sc in PAPER:
+                scenario = load_scenario(sc, mission)
+                jobs_here = [("default", 0.3, 1.0, sc, scenario, a) for a in APPROACHES]
+                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(APPROACHES, pool.map(_fly, jobs_here))}
+                print(f"paper {sc} done", file=out)
+    return figures
+
+
+def table(figures: dict) -> str:
+    """One row per setting: each approach's mean / p90 / max makespan and targets undone."""
+    from ..tables import table as render
+
+    head = ("setting", *(f"{a} mean/p90/max (undone)" for a in APPROACHES))
+    rows = []
+    for key, by in figures.items():
+        cells = []
+        for a in APPROACHES:
+            s = by[a]
+            cells.append("—" if s["mean"] is None else
+                         f"{s['mean']:.0f}/{s['p90']:.0f}/{s['max']:.0f} ({s['undone']:.2f})")
+        rows.append((key, *cells))
+    return render(head, rows, "l" + "r" * len(APPROACHES))
+
+
+def plot(figures: dict, path: Path) -> None:
+    """Mean and p90 makespan against the failure probability, per mission and loss rate."""
+    from ..plots import plt
+
+    keys = [k for k in figures if not k.startswith("paper/")]
+    panels = sorted({(k.split("/")[0], k.split("/")[2]) for k in keys}, key=lambda x: (MISSIONS.index(x[0])
+                                                                                      if x[0] in MISSIONS else 9, x[1]))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 4.0), squeeze=False)
+    for ax, (name, loss) in zip(axes[0], panels):
+        here = sorted((k for k in keys if k.startswith(f"{name}/") and k.endswith(f"/{loss}")),
+                      key=lambda k: float(k.split("/")[1][1:]))
+        ps = [float(k.split("/")[1][1:]) for k in here]
+        for a in APPROACHES:
+            line, = ax.plot(ps, [figures[k][a]["mean"] for k in here], marker="o", label=f"{a} mean")
+            ax.plot(ps, [figures[k][a]["p90"] for k in here], linestyle="--", color=line.get_color(), linewidth=1.0)
+        ax.set_title(f"{name}, {loss.replace('loss', 'loss ')} / h")
+        ax.set_xlabel("failure probability per attempt")
+        ax.set_ylabel("makespan (s; dashed: p90)")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("Makespan in sampled futures of failures and losses")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
