@@ -1,0 +1,180 @@
+"""Failure-aware planning: the mission's priors, the reactive agent's beliefs, the plan request that
+carries them, the robust evaluation (flown with the real decision rule) and the bench's shape."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from patrol.agents import decision
+from patrol.agents.deliberative.agent import Deliberative
+from patrol.agents.deliberative import robust
+from patrol.agents.deliberative.robust import Futures, Recourse, fly, improve, objective
+from patrol.agents.deliberative.solve import solve
+from patrol.agents.mission import Drone, Kind, Mission, MissionError, Point, Target
+from patrol.agents.missionfile import default_mission, dumps_mission, loads_mission
+from patrol.agents.problem import Problem
+from patrol.agents.protocol import EVENT, PLAN, PLAN_REQUEST, BadMessage, decode_beliefs, encode_beliefs
+from patrol.agents.reactive.core import Reactive
+from patrol.agents.timing import time_table
+from patrol.agents.vocabulary import Event
+
+
+def test_mission_fields_round_trip_and_failures_by_kind_give_way_to_a_targets_own():
+    text = dumps_mission(default_mission()).replace("[home]", "[failures]\nidentify = 0.2\nscan = 0.4\n\n[home]", 1)
+    text = text.replace("[[drones]]", "[[drones]]\nloss_rate = 1.5", 1)
+    first = text.index("[[targets]]")
+    text = text[:first] + text[first:].replace("kind = ", "fail = 0.05\nkind = ", 1)
+    mission = loads_mission(text)
+    assert mission.targets[0].fail == 0.05  # its own
+    assert {t.fail for t in mission.targets[1:] if t.kind is Kind.IDENTIFY} == {0.2}
+    assert {t.fail for t in mission.targets if t.kind is Kind.SCAN} == {0.4}
+    assert {t.fail for t in mission.targets if t.kind is Kind.DROP} == {0.0}
+    assert [d.loss_rate for d in mission.drones] == [1.5, 0.0, 0.0]
+    assert loads_mission(dumps_mission(mission)) == mission
+    assert default_mission().targets[0].fail == 0.0 and default_mission().drones[0].loss_rate == 0.0
+
+
+@pytest.mark.parametrize("bad, field", [("fail = 1.0", "fail"), ("fail = -0.1", "fail"), ('fail = "x"', "fail")])
+def test_bad_failure_probabilities_are_named(bad, field):
+    text = dumps_mission(default_mission())
+    first = text.index("[[targets]]")
+    with pytest.raises(MissionError) as e:
+        loads_mission(text[:first] + text[first:].replace("kind = ", f"{bad}\nkind = ", 1))
+    assert any(f.endswith(f"(T1).{field}") for f, _ in e.value.problems), e.value.problems
+    with pytest.raises(MissionError, match=r"failures.identify: must be a probability"):
+        loads_mission(text.replace("[home]", "[failures]\nidentify = 2\n\n[home]", 1))
+    with pytest.raises(MissionError, match=r"failures.bogus: unknown field"):
+        loads_mission(text.replace("[home]", "[failures]\nbogus = 0.1\n\n[home]", 1))
+    with pytest.raises(MissionError, match="loss_rate"):
+        Drone(1, 15.0, 1800.0, loss_rate=-1.0)
+
+
+def _event(ac_id: int, event: Event, target: str, t: float, seq: int) -> str:
+    return EVENT.format(seq, ac_id, event, target, t)
+
+
+def _fly_first_task(r: Reactive) -> tuple[int, str]:
+    """Drone 1 takes off and gets its first target from the rule; (drone, target)."""
+    r.start(0.0)
+    r.handle(_event(1, Event.READY, "-", 0.0, 1), 0.0)
+    r.handle(_event(1, Event.FLYING, "-", 20.0, 2), 20.0)
+    return 1, r.drones[1].target
+
+
+def _request_beliefs(r: Reactive, now: float) -> tuple[dict, dict]:
+    (line,) = [l for l in r.settle(now) if l.split()[1] == PLAN_REQUEST.name]
+    return decode_beliefs(PLAN_REQUEST.parse(line).beliefs)
+
+
+def test_beliefs_update_on_fail_success_and_lost_and_ride_on_the_plan_request():
+    mission = default_mission()
+    mission = dataclasses.replace(mission, targets=tuple(dataclasses.replace(t, fail=0.2) for t in mission.targets),
+                                  drones=tuple(dataclasses.replace(d, loss_rate=0.5) for d in mission.drones))
+    r = Reactive(mission, "reactive")
+    k, target = _fly_first_task(r)
+    kind = mission.target(target).kind
+    same = [t.id for t in mission.targets if t.kind is kind]
+    fail, loss = r.beliefs(20.0)
+    assert target not in fail and set(fail) == r.pending  # the pending targets only
+    assert all(v == pytest.approx(0.2) for v in fail.values()) and loss[1] == pytest.approx(0.5 / (1 + 20 / 3600))
+    r.handle(_event(k, Event.FAIL, target, 100.0, 3), 100.0)
+    fail, _ = r.beliefs(100.0)
+    assert [t for t in same if t in fail]
+    assert all(fail[t] == pytest.approx((0.8 + 1) / 5) for t in same if t in fail)  # pooled by kind
+    target = r.drones[k].target
+    r.handle(_event(k, Event.SUCCESS, target, 200.0, 4), 200.0)
+    fail, _ = r.beliefs(200.0)
+    kind2 = mission.target(target).kind
+    expected = (0.8 + (kind2 is kind)) / (5 + 1)
+    assert all(fail[t.id] == pytest.approx(expected) for t in mission.targets if t.kind is kind2 and t.id in fail)
+    r.handle(_event(2, Event.LOST_AC, "-", 210.0, 5), 210.0)
+    _, loss = r.beliefs(210.0)
+    assert 2 not in loss and loss[1] == pytest.approx((0.5 + 1) / (1 + 210 / 3600))  # drone 1 flew 210 s
+    # Online, every request carries them (zeros left out).
+    online = Reactive(mission, "online")
+    (line,) = [l for l in online.start(0.0) if l.split()[1] == PLAN_REQUEST.name]
+    fail, loss = decode_beliefs(PLAN_REQUEST.parse(line).beliefs)
+    assert fail == {t.id: 0.2 for t in mission.targets} and loss == {d.id: 0.5 for d in mission.drones}
+
+
+def test_the_beliefs_field_parses_is_checked_and_an_older_request_without_it_still_reads():
+    text = encode_beliefs({"T1": 0.25, "T2": 0.0}, {3: 1.0})
+    assert text == "fail=T1:0.2500;loss=3:1.0000"
+    assert decode_beliefs(text) == ({"T1": 0.25}, {3: 1.0})
+    assert encode_beliefs({"T1": 0.0}, {}) == "-" and decode_beliefs("-") == ({}, {})
+    for bad in ("fail=T1:2", "loss=x:1", "fail=T1", "risk=T1:0.1", "fail="):
+        with pytest.raises(BadMessage):
+            decode_beliefs(bad)
+    old = "patrol_reactive PATROL_PLAN_REQ 3 10.000 0.000 0.000 0.000 T1,T2 1:0.00:0.00:-:0.000:1:1800.00:0"
+    assert PLAN_REQUEST.parse(old).beliefs == "-"
+    assert PLAN_REQUEST.format(3, 10.0, 0.0, 0.0, 0.0, "T1,T2", "1:0.00:0.00:-:0.000:1:1800.00:0") == old + " -"
+
+
+def _two_target_mission(fail: float) -> Mission:
+    """One drone, HOME at the origin, a risky target A and a safe one B."""
+    return Mission(48.0, 1.0, Point(0, 0), (Drone(1, 15.0, 3600.0, camera=True),),
+                   (Target("A", Kind.IDENTIFY, Point(400, 0), duration=60.0, fail=fail),
+                    Target("B", Kind.IDENTIFY, Point(450, 300), duration=60.0)))
+
+
+def test_the_robust_evaluation_flies_the_real_rule(monkeypatch):
+    mission = _two_target_mission(0.5)
+    problem = Problem.initial(mission)
+    table = time_table(problem)
+    rc = Recourse.of(problem, table)
+    a, b = table.target_ids.index("A"), table.target_ids.index("B")
+    futures = Futures.sample([0.5 if t == "A" else 0.0 for t in table.target_ids], [0.0], 64, seed=1)
+    nominal = table.route_cost(0, [a, b])
+    # Every failure of A costs one more round of it: the expectation is above the nominal makespan.
+    assert objective(rc, [[a, b]], futures) > nominal + 30.0
+    # The recourse is the real rule's: every choice after a failure goes through decision.soonest.
+    calls = []
+    real = decision.soonest
+    monkeypatch.setattr(robust, "soonest", lambda *args: calls.append(args) or real(*args))
+    makespan, undone = fly(rc, [[a, b]], [2 if t == "A" else 0 for t in table.target_ids], [np.inf])
+    # Two failures of A, two decisions by the rule over the pendings; the route used up, one over the
+    # targets no route holds (none: it lands).
+    assert undone == 0 and [sorted(c[0]) for c in calls] == [sorted([a, b]), sorted([a, b]), []]
+    assert makespan == pytest.approx(table.start[0, a] + 2 * rc.arc[0][a][a] + table.arc[0, a, b] + table.land[0, b])
+
+
+def test_with_probabilities_zero_the_robust_planner_keeps_the_optimistic_makespan():
+    mission = default_mission()
+    problem = Problem.initial(mission)
+    table = time_table(problem)
+    plan = solve(table, "auto", time_limit=5.0).plan
+    rc = Recourse.of(problem, table)
+    futures = Futures.sample([0.0] * table.n_targets, [0.0] * table.n_drones, 8, seed=3)
+    assert futures.certain
+    routes, value, start = improve(rc, plan.indices(table), futures)
+    assert value == start == pytest.approx(plan.makespan)
+    assert max(table.route_cost(k, r) for k, r in enumerate(routes)) == pytest.approx(plan.makespan)
+    # And the agent answers such a request with the very plan of the optimistic one.
+    line = Reactive(mission, "online").start(0.0)[-1]
+    optimistic = Deliberative(mission, max_time=5.0).handle(line, 0.0)
+    robust_line = Deliberative(mission, max_time=5.0, planning="robust").handle(line, 0.0)
+    assert PLAN.parse(robust_line[0]).makespan == pytest.approx(PLAN.parse(optimistic[0]).makespan)
+    with pytest.raises(ValueError, match="planning"):
+        Deliberative(mission, planning="hopeful")
+
+
+def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeypatch):
+    from patrol.bench import uncertainty
+    from patrol.cli import main
+
+    monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
+    monkeypatch.setattr(uncertainty, "LOSS_RATES", (1.0,))
+    assert main(["bench", "uncertainty", "--futures", "2", "--missions", "default", "--no-paper", "--jobs", "1",
+                 "--json", "-o", str(capsys and "/tmp/patrol-test-uncertainty.png")]) == 0
+    out, err = capsys.readouterr()
+    figures = json.loads(out)
+    assert list(figures) == ["default/p0.3/loss1"]
+    by = figures["default/p0.3/loss1"]
+    assert set(by) == {"reactive", "offline", "optimistic", "failure-aware"}
+    for s in by.values():
+        assert set(s) == {"mean", "p90", "max", "undone"} and s["mean"] <= s["max"]
+    assert "2/2 futures" in err
