@@ -79,10 +79,12 @@ class _SimPart(AgentCore):
 
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
                 run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
-                seen: list[tuple[float, str]] | None = None, operator: Sequence[tuple[float, str]] = ()) -> Outcome:
+                seen: list[tuple[float, str]] | None = None, operator: Sequence[tuple[float, str]] = (),
+                planning: str = "optimistic") -> Outcome:
     """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory), and every line
     of the run, with its mission time, to ``seen`` if given (``patrol record --run``). ``operator``:
-    (mission time, line) of the operator's lines (``PATROL_TARGET_ADD`` ...), each sent at its time."""
+    (mission time, line) of the operator's lines (``PATROL_TARGET_ADD`` ...), each sent at its time.
+    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md)."""
     started = time.perf_counter()
     scenario = scenario or Scenario()
     if run_dir is not None:
@@ -99,7 +101,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     sim = Simulator(mission, scenario, plan_path)
     env = Environment(mission, request_prefix="env", flight_plans=(plan_path.parent,))
     reactive = JournaledReactive(mission, mode, journal)
-    planner = Deliberative(mission, method="auto", max_time=planning_time)
+    planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning)
     sim_part = Part("sim", _SimPart(sim))
     operator_part = Part("operator", AgentCore())
     parts = [sim_part, Part("environment", env), Part("reactive", reactive), Part("deliberative", planner),

@@ -45,10 +45,11 @@ from ..mission import MAX_ENDURANCE, Kind, Mission, MissionError, Point, Wind, w
 from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, OPERATOR, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, TARGET,
                         TARGET_ACK, TARGET_ADD, TARGET_WITHDRAW, WIND_CHANGE, Answer, BadMessage, Message,
-                        decode_routes, decode_target, encode_drones, encode_list)
+                        decode_routes, decode_target, encode_beliefs, encode_drones, encode_list)
 from ..timing import finish_time, landing_path, takeoff_path, task_path
-from ..vocabulary import ORDER_OF_KIND, DroneStatus, Order
-from .decision import soonest_target
+from ..decision import soonest_target
+from ..vocabulary import ORDER_OF_KIND, DroneStatus, Event, Order
+from .beliefs import fail_beliefs, loss_beliefs
 from .rules import RULES, Action
 
 MODES = ("online", "offline", "reactive")
@@ -148,6 +149,8 @@ class Reactive(AgentCore):
         self.decisions = {"plan": 0, "rule": 0}
         self._last_exit: dict[int, tuple[Point, float | None]] = {}
         """Where and on which course each drone's last ordered task ends."""
+        self.failed: tuple[str, ...] = ()
+        """The target of every attempt seen to fail (replaced, never changed in place: ``_save`` keeps it)."""
         self._answers: dict[str, list[str]] = {}
         """The orders given for each event line taken in. The environment repeats an event until an
         order reaches it: a repeat of one already answered gets the same orders again."""
@@ -292,6 +295,7 @@ class Reactive(AgentCore):
                                                   f"{drone.target}")
         # A repeated event carries the time it first happened: decisions take the time it is now.
         now = max(e.time, self.clock)
+        self._observe(e)
         self.version += 1
         drone.status = rule.status
         out: list[str] = []
@@ -424,6 +428,23 @@ class Reactive(AgentCore):
         self.withdrawn = self.withdrawn | {m.target}
         self.pending.discard(m.target)
         return self._release(self.clock)
+
+    # -- beliefs (docs/design.md, "Planning for failures") ----------------------------------------
+
+    def _observe(self, e: Message) -> None:
+        """A failed attempt is evidence (a success is in ``done``, a loss in the drones' status)."""
+        if e.event is Event.FAIL:
+            self.failed = (*self.failed, e.target)
+
+    def beliefs(self, now: float) -> tuple[dict[str, float], dict[int, float]]:
+        """(fail by pending target, loss rate by drone in the patrol) as the agent believes them now."""
+        lost = sum(d.status is DroneStatus.LOST for d in self.drones.values())
+        hours = sum(((d.finished if d.finished is not None else now) - d.started) / 3600.0
+                    for d in self.drones.values() if d.started is not None)
+        fail = fail_beliefs(self.mission, self.failed, self.done)
+        loss = loss_beliefs(self.mission, lost, max(0.0, hours))
+        return ({t: fail[t] for t in sorted(self.pending)},
+                {d.id: loss[d.id] for d in self.drones.values() if d.in_patrol})
 
     # -- decisions ------------------------------------------------------------------------------
 
@@ -567,7 +588,8 @@ class Reactive(AgentCore):
         self.asked = self.version
         self._asked_at[self.version] = now
         self._request = PLAN_REQUEST.format(self.version, max(deadline, now), now, self.wind.east, self.wind.north,
-                                            encode_list(sorted(self.pending)), encode_drones(states))
+                                            encode_list(sorted(self.pending)), encode_drones(states),
+                                            encode_beliefs(*self.beliefs(now)))
         out.append(self._request)
         return out
 
