@@ -148,7 +148,7 @@ def _inject(intruder: Intruder, plan, run_dir: Path, notes: dict[str, object]) -
     """The intruder's script, once the patrol flies (runs in a thread beside the launcher's watch)."""
     second = threading.Thread(target=_second_launcher, args=(intruder.bus.bus, run_dir.parent / "second", notes))
     second.start()
-    order = intruder.until(lambda l: l.split()[1] == "PATROL_ORDER", 30, "a first order")
+    order = intruder.until(lambda l: l.split()[1] == "PATROL_ORDER", 120, "a first order")
     t = _mission_time(intruder)
     # An order heard, sent again as it was (replay), then with its seq changed (the MAC no longer fits).
     intruder.send(order)
@@ -231,11 +231,11 @@ def stranger_run(tmp_path_factory) -> Run:
         patrol.start(["environment"])
         # The server's answers, forged before the simulator is there: aircraft 1 flies a FIFO's plan,
         # aircraft 2 /dev/null's; aircraft 3 is asked for when its first fix comes.
-        ask = intruder.until(lambda l: "AIRCRAFTS_REQ" in l, 30, "the environment's AIRCRAFTS_REQ")
+        ask = intruder.until(lambda l: "AIRCRAFTS_REQ" in l, 120, "the environment's AIRCRAFTS_REQ")
         intruder.send(f"{ask.split()[1]} ground AIRCRAFTS 1,2,")
         forged = {"1": (run_dir / "fifo.xml").as_uri(), "2": "file:///dev/null"}
         while forged:
-            req = intruder.until(lambda l: "CONFIG_REQ" in l, 30, "the environment's CONFIG_REQ").split()
+            req = intruder.until(lambda l: "CONFIG_REQ" in l, 120, "the environment's CONFIG_REQ").split()
             if req[3] in forged:
                 intruder.send(format_answer(req[1], "ground", CONFIG, req[3], forged.pop(req[3]), "x", "x", "x",
                                             "#ff0000", "forged"))

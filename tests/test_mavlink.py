@@ -11,6 +11,7 @@ import pytest
 
 from patrol.agents import mavmission as mm
 from patrol.agents.environment.core import Environment
+from patrol.agents.shell import MissionClock
 from patrol.agents.environment.mavlink import GCS, LINE, MavlinkLink, mission_items
 from patrol.agents.environment.tracker import Command
 from patrol.agents.flightplan import write_flight_plan
@@ -263,6 +264,7 @@ class Ground:
         self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.1)
         self.env = Environment(default_mission(), link="mavlink")
+        self.clock = MissionClock()  # as the shell has it: telemetry's time, moved on by wall time between
         self.peer: tuple[str, int] | None = None
         self.events: list = []
 
@@ -280,10 +282,12 @@ class Ground:
                 return True
             try:
                 data, self.peer = self.sock.recvfrom(65535)
-                self.send(self.env.handle(f"{LINE} {self.peer[0]}:{self.peer[1]} {data.hex()}", self.env.clock))
+                self.send(self.env.handle(f"{LINE} {self.peer[0]}:{self.peer[1]} {data.hex()}", self.clock.now()))
             except TimeoutError:
                 pass
-            self.send(self.env.tick(self.env.clock))
+            if self.env.clock:
+                self.clock.observe(self.env.clock)
+            self.send(self.env.tick(self.clock.now()))
         return done()
 
     def close(self) -> None:

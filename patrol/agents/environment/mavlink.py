@@ -269,7 +269,7 @@ class MavlinkLink:
             if not v.lost and wall - v.heard_at > self.lost_after:
                 v.lost = True
                 log.warning("aircraft %s: no heartbeat for %.1f s", v.id, wall - v.heard_at)
-                news.append(Dropped(v.id))
+                news.append(Dropped(v.id, silent=True))
         return news
 
     def handle(self, line: str) -> tuple[list[str], list[News]]:

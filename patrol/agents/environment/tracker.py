@@ -109,6 +109,9 @@ class Dropped:
     """The link no longer knows the aircraft (the ground station dropped it)."""
 
     ac_id: int
+    silent: bool = False
+    """The link itself heard nothing from it for its own time-out (MAVLink's heartbeat loss): lost at
+    once. Otherwise (Paparazzi's AIRCRAFT_DIE, which anyone may send) only if its telemetry stops too."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -281,6 +284,8 @@ class Tracker:
         ac = self.aircraft[news.ac_id]
         if ac.phase.final or ac.phase is Phase.UNKNOWN or ac.dropped_at is not None:
             return []
+        if news.silent:
+            return self._lost(ac, "the link heard nothing from it for its time-out")
         ac.dropped_at = self.clock
         return []
 
