@@ -333,8 +333,8 @@ TASK_RESULT = Definition("PATROL_TASK_RESULT", (
     PAYLOAD, "end of an identify, drop or scan on `target` (a mission target id): `result` is `SUCCESS` or `FAIL`")
 EVENT = Definition("PATROL_EVENT", (
     Integer("seq"), Integer("ac_id"), Choice("event", Event), Word("target"), Real("time", "%.3f", "s")),
-    ENVIRONMENT, "what happened to a drone: `READY`, `FLYING`, `SUCCESS`, `FAIL`, `LOST_AC`, `LANDED`; "
-    "`target` the task's, or `-`")
+    ENVIRONMENT, "what happened to a drone: `READY`, `FLYING`, `SUCCESS`, `FAIL`, `LOST_AC`, `LANDED`, "
+    "`FOUND_AC` (a lost one heard again); `target` the task's, or `-`")
 ORDER = Definition("PATROL_ORDER", (
     Integer("seq"), Integer("ac_id"), Choice("order", Order), Word("target"), Real("lat1", "%.7f", "deg"),
     Real("lon1", "%.7f", "deg"), Real("lat2", "%.7f", "deg"), Real("lon2", "%.7f", "deg"), Real("param", "%.1f", "m"),
