@@ -75,6 +75,18 @@ def cmd_solve(args: argparse.Namespace) -> int:
     return 0 if result.plan is not None else 1
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from .export import export, read_plan
+
+    mission = load(args.mission)
+    try:
+        written = export(read_plan(Path(args.plan), mission), mission, args.format, Path(args.output))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    print("wrote " + (", ".join(str(p) for p in written) or "nothing: no drone has a target"), file=sys.stderr)
+    return 0
+
+
 def _logging(verbose: bool) -> None:
     import logging
 
@@ -271,6 +283,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on standard error")
     p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("export", help="a solved plan as each drone's mission file for a MAVLink ground station",
+                       description="Write each drone's whole mission (take-off, its tasks in order, landing, each "
+                                   "order as the MAVLink link uploads it) as a QGroundControl .plan or a QGC WPL 110 "
+                                   ".waypoints file, one per drone with a target (docs/mavlink.md).")
+    p.add_argument("plan", metavar="PLAN", help="the output of patrol solve --json, for the mission given")
+    p.add_argument("--mission", help="the plan's mission file (default: the embedded default mission)")
+    p.add_argument("--format", choices=("plan", "waypoints"), default="plan",
+                   help="plan: QGroundControl's JSON .plan (default); waypoints: QGC WPL 110 text")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="the folder for the files (made if need be)")
+    p.set_defaults(func=cmd_export)
 
     from .agents.deliberative.robust import PLANNINGS
     from .agents.reactive import MODES
