@@ -199,4 +199,4 @@ def test_mavsdk_as_the_ground_station_imports_our_plan_uploads_it_to_the_simulat
     assert len(downloaded) == len(imported)
     assert downloaded[0].command == mavlink.MAV_CMD_NAV_WAYPOINT and downloaded[0].frame == mavlink.MAV_FRAME_GLOBAL
     assert [fields(i) for i in downloaded[1:]] == [fields(i) for i in imported[1:]]
-    assert "aircraft 2: mission of %d items" % len(imported) in log.read_text()
+    assert f"aircraft 2: mission of {len(imported)} items" in log.read_text()
