@@ -3,7 +3,7 @@
 import pytest
 
 from patrol.agents.environment.orders import OrderNames
-from patrol.agents.environment.paparazzi import PaparazziLink, stages
+from patrol.agents.environment.paparazzi import ASK_AGAIN_TICKS, PaparazziLink, stages
 from patrol.agents.environment.tracker import AircraftState, Command, Dropped, Stage
 from patrol.agents.flightplan import read_flight_plan, write_flight_plan
 from patrol.agents.mission import EIGHT_RADIUS, Wind
@@ -82,6 +82,15 @@ def test_the_server_is_asked_again_until_it_answers():
     assert link.tick(1.0) == ["patrol_env 7_2 AIRCRAFTS_REQ"]
     link.handle("7_2 ground AIRCRAFTS 1,")
     assert link.tick(5.0) == []
+
+
+def test_before_any_telemetry_the_server_is_asked_again_though_mission_time_stands_still():
+    """The first request may go out before the server's handshake (Ivy drops it): the mission clock
+    does not move before a first fix, so the ticks count."""
+    link = PaparazziLink(MISSION, request_prefix="7")
+    link.start(0.0)
+    asked = [link.tick(0.0) for _ in range(ASK_AGAIN_TICKS)]
+    assert asked[:-1] == [[]] * (ASK_AGAIN_TICKS - 1) and asked[-1] == ["patrol_env 7_2 AIRCRAFTS_REQ"]
 
 
 def test_commands_become_ground_lines_with_the_flight_plans_ids(link, plan):

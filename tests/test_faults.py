@@ -315,13 +315,14 @@ def test_three_spoofed_landed_are_rejected_and_the_drones_fly_on(strangers):
 
 
 def test_a_fix_an_hour_ahead_is_rejected(strangers):
-    ahead = re.findall(r"rejected time ahead of aircraft 1: (\d+\.\d) s, the clock is at (\d+\.\d) s",
+    ahead = re.findall(r"rejected \(time ahead, \d+ so far\): aircraft 1: (\d+\.\d) s, the clock is at (\d+\.\d) s",
                        strangers.log("environment"))
     assert [(t, c) for t, c in ahead if float(t) - float(c) > 3000] and len(ahead) == 1
 
 
 def test_a_wind_of_1e308_is_rejected(strangers):
-    assert len(re.findall(r"rejected wind of aircraft -: \S+ m/s, at most 1\d\.\d", strangers.log("environment"))) == 1
+    assert len(re.findall(r"rejected \(wind, \d+ so far\): aircraft -: \S+ m/s, at most 1\d\.\d",
+                          strangers.log("environment"))) == 1
 
 
 def test_2000_junk_lines_are_rejected_and_counted(strangers):

@@ -46,6 +46,8 @@ FIELD_RANGE = 10_000.0
 """m: a fix farther than this from the flight plan's reference (lat0, lon0) is rejected."""
 CONFIG_RETRY = 10.0
 """s: an aircraft whose flight plan was refused is asked for again after this long."""
+ASK_AGAIN_TICKS = 5
+"""Ticks (a fifth of a second each on the bus) between two AIRCRAFTS_REQ while the server does not answer."""
 WAYPOINT_TOLERANCE = 1.0
 """m: a waypoint reported this close to where we moved it is where we moved it (the uplink rounds)."""
 
@@ -134,6 +136,7 @@ class PaparazziLink:
         self.listed = False
         """Whether the server answered AIRCRAFTS_REQ (until then, ask again every second)."""
         self.asked_at = -math.inf
+        self.ticks_unanswered = 0
         self.subscriptions = (
             FLIGHT_PARAM.pattern(), NAV_STATUS.pattern(), AP_STATUS.pattern(), ENGINE_STATUS.pattern(),
             WIND.pattern(), NEW_AIRCRAFT.pattern(), AIRCRAFT_DIE.pattern(), WAYPOINT_MOVED.pattern(),
@@ -141,13 +144,16 @@ class PaparazziLink:
 
     def start(self, now: float) -> list[str]:
         """Ask the server which aircraft there are."""
-        self.asked_at = now
+        self.asked_at, self.ticks_unanswered = now, 0
         return [self._request(AIRCRAFTS_REQ)]
 
     def tick(self, now: float) -> list[str]:
-        """Ask again while the server has not answered (it was not there yet), and for the flight
-        plans refused a while ago."""
-        out = self.start(now) if not self.listed and now - self.asked_at >= 1.0 else []
+        """Ask again while the server has not answered (it was not there yet, or the request went out
+        before its handshake), and for the flight plans refused a while ago. Before any telemetry the
+        mission clock stands still, so the ticks count too (:data:`ASK_AGAIN_TICKS`)."""
+        self.ticks_unanswered += 1
+        again = now - self.asked_at >= 1.0 or self.ticks_unanswered >= ASK_AGAIN_TICKS
+        out = self.start(now) if not self.listed and again else []
         for ac in self.aircraft.values():
             if not ac.configured and ac.refused_at is not None and now - ac.refused_at >= CONFIG_RETRY:
                 out += self._configure(ac)
