@@ -329,7 +329,7 @@ def test_2000_junk_lines_are_rejected_and_counted(strangers):
     env = strangers.log("environment")
     assert "cur_block: 'junk" in env  # logged, at a bounded rate (core.count_rejection)
     [summary] = re.findall(r"lines rejected by the agent: (.+)", env)  # every one counted
-    assert dict((r, int(n)) for r, n in (part.split() for part in summary.split(", ")))["malformed"] == JUNK
+    assert dict((r, int(n)) for r, n in (part.rsplit(" ", 1) for part in summary.split(", ")))["malformed"] == JUNK
     # The launcher's own count: the spoofed LAND, LOST_AC, three LANDED, the malformed line; the junk and
     # the altered order with a wrong trailer.
     assert strangers.monitor_rejected == {"unsigned": 1 + 1 + 3 + 1, "bad_mac": JUNK + 1, "replay": 1}

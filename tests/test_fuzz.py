@@ -249,6 +249,6 @@ def test_a_running_patrol_fuzzed_over_the_bus_counts_every_line_and_finishes(tmp
     env = (tmp_path / "run" / "environment.log").read_text()
     reactive = (tmp_path / "run" / "reactive.log").read_text()
     [counted] = re.findall(r"lines rejected by the agent: (.+)", env)  # logged at a bounded rate, all counted
-    assert dict((r, int(n)) for r, n in (part.split() for part in counted.split(", ")))["malformed"] == BUS_LINES
+    assert dict((r, int(n)) for r, n in (part.rsplit(" ", 1) for part in counted.split(", ")))["malformed"] == BUS_LINES
     [summary] = re.findall(r"patrol_reactive: lines of ours rejected: (.+)", reactive)
     assert sum(int(part.split()[1]) for part in summary.split(", ")) == BUS_LINES
