@@ -86,3 +86,29 @@ def key(text: str) -> bytes:
         return load_key(Path(text))
     except KeyFileError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def add_signing(p: argparse.ArgumentParser) -> None:
+    """The MAVLink signing options of a command with ``--link mavlink`` (docs/mavlink.md "Signing")."""
+    p.add_argument("--mavlink-key", type=key, metavar="FILE",
+                   help="with --link mavlink: the MAVLink 2 signing key (patrol key mavlink): sign every frame, "
+                        "refuse those not rightly signed")
+    p.add_argument("--insecure", action="store_true",
+                   help="with --link mavlink: no signing, for vehicles that lack it (anyone on the link can "
+                        "command them)")
+
+
+def signing(args: argparse.Namespace) -> bytes | None:
+    """The MAVLink key, or None with a warning for ``--insecure``; signing is on unless turned off."""
+    if args.link != "mavlink":
+        return None
+    if args.insecure == (args.mavlink_key is not None):
+        raise UsageError("--link mavlink signs its frames: give --mavlink-key FILE (made by patrol key mavlink), "
+                         "or --insecure for vehicles without signing" if not args.insecure
+                         else "--mavlink-key and --insecure exclude each other")
+    if args.insecure:
+        import logging
+
+        logging.getLogger("patrol").warning("--insecure: MAVLink frames are neither signed nor checked, anyone on "
+                                            "the link can command the vehicles")
+    return args.mavlink_key

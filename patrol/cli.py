@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from .agents.mission import MissionError
-from .args import UsageError, bus, key, load, output_file, seconds, speed
+from .args import UsageError, add_signing, bus, key, load, output_file, seconds, speed, signing
 
 
 MODE_HELP = ("how the reactive agent decides: online re-plans after every change (default), offline plans once "
@@ -103,6 +103,18 @@ def cmd_key(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_key_mavlink(args: argparse.Namespace) -> int:
+    from .agents.auth import KeyFileError, mavlink_key, new_key
+
+    try:
+        path = new_key(Path(args.output), force=args.force, key=mavlink_key(args.passphrase))
+    except KeyFileError as e:
+        raise UsageError(str(e)) from None
+    print(f"wrote {path} (readable by you only): give it to the vehicles and the environment with --mavlink-key "
+          f"{path}; MAVProxy: signing key <passphrase>", file=sys.stderr)
+    return 0
+
+
 def cmd_environment(args: argparse.Namespace) -> int:
     from .agents.bus import default_bus
     from .agents.environment.main import serve
@@ -115,7 +127,7 @@ def cmd_environment(args: argparse.Namespace) -> int:
     try:
         serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
               flight_plans=folders, journal=Path(args.journal) if args.journal else None, key=_key(args),
-              endpoint=args.endpoint if args.link == "mavlink" else None)
+              endpoint=args.endpoint if args.link == "mavlink" else None, mavlink_key=signing(args))
     except ValueError as e:
         raise UsageError(str(e)) from None
     return 0
@@ -320,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--endpoint", default="udpin:127.0.0.1:14550",
                            help="with --link mavlink: udpin:HOST:PORT (listen, the vehicles send there; default "
                                 "udpin:127.0.0.1:14550) or udpout:HOST:PORT (we speak first)")
+            add_signing(p)
         elif name == "reactive":
             p.add_argument("--mode", choices=MODES, default="online", help=MODE_HELP)
             p.add_argument("--journal", default="journal.sqlite", help="the mission journal (resumed if it exists)")
@@ -336,6 +349,13 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("-o", "--output", required=True, help="the key file to write")
     k.add_argument("--force", action="store_true", help="replace the file if it exists")
     k.set_defaults(func=cmd_key)
+    k = ksub.add_parser("mavlink", help="write the MAVLink 2 signing key of a passphrase (its SHA-256, as MAVProxy "
+                                        "and QGroundControl derive it), readable by you only")
+    k.add_argument("-o", "--output", required=True, help="the key file to write")
+    k.add_argument("--passphrase", required=True, help="one ASCII word, the one given to MAVProxy's signing setup "
+                                                       "(visible to other users in the process list while it runs)")
+    k.add_argument("--force", action="store_true", help="replace the file if it exists")
+    k.set_defaults(func=cmd_key_mavlink)
 
     p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder; or the PNGs of a real "
                                       "flight from its Paparazzi log")

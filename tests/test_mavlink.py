@@ -242,7 +242,7 @@ def sim_vehicles(tmp_path):
     log = tmp_path / "sim.err"
     with open(log, "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "--link", "mavlink", "--endpoint",
-                                 f"udpout:127.0.0.1:{port}", "--speed", "5", "--status", "0"],
+                                 f"udpout:127.0.0.1:{port}", "--speed", "5", "--status", "0", "--insecure"],
                                 cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)
     try:
         yield port, proc, log

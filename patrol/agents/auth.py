@@ -77,6 +77,18 @@ def new_key(path: Path, force: bool = False, key: bytes | None = None) -> Path:
     return path
 
 
+def mavlink_key(passphrase: str) -> bytes:
+    """The MAVLink 2 signing key of a passphrase: its SHA-256, as MAVProxy's ``signing setup`` and
+    QGroundControl derive it, so the same passphrase typed there gives the same key. MAVProxy takes
+    one ASCII word: anything else is refused."""
+    if not passphrase:
+        raise KeyFileError("the passphrase is empty")
+    if not passphrase.isascii() or any(c.isspace() or not c.isprintable() for c in passphrase):
+        raise KeyFileError("the passphrase must be one word of printable ASCII (MAVProxy's signing setup takes "
+                           "no other)")
+    return hashlib.sha256(passphrase.encode("ascii")).digest()
+
+
 def load_key(path: Path) -> bytes:
     """The key in ``path``; refused if others may read it (as ssh refuses such a private key)."""
     path = Path(path)

@@ -19,13 +19,23 @@ own peer only, anything else is ignored and counted (:attr:`Transfer.ignored`).
 Timers (the devguide's advice): an item is asked for again after ``item_timeout`` s (a lost
 request or a lost item), a count or the last item is sent again after ``timeout`` s, at most
 ``retries`` times; then the transfer gives up (the receiver says ``OPERATION_CANCELLED``).
+
+MAVLink 2 signing (:class:`Codec`, docs/mavlink.md "Signing"): with a key, every frame sent is
+signed, and a frame received unsigned, wrongly signed, replayed or timed outside :data:`WINDOW` of
+our clock is refused and named. pymavlink's own check stores a stream's timestamp before it
+verifies the signature, so one forged frame with a far-future timestamp locks the genuine sender
+out (shared/docs/mavlink-link.md 4.4); ours verifies first and moves nothing for a refused frame.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import logging
 import math
 import os
+import struct
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum, StrEnum
@@ -367,23 +377,112 @@ def from_wire(msg: MAVLinkMessage) -> Message | None:
     return None
 
 
-def parser(system: int, component: int) -> mavlink.MAVLink:
-    """A MAVLink 2 codec that packs as (``system``, ``component``) and parses any byte stream,
-    a bad frame coming out as a ``BAD_DATA`` message (counted, never an exception)."""
-    mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
-    mav.robust_parsing = True
-    return mav
+SIGNING_EPOCH = 1420070400
+"""Unix time of 2015-01-01, from which signing timestamps count in 10 µs units."""
+WINDOW = 60.0
+"""s: a signed frame stamped further than this from our clock is refused (the devguide's limit on a new stream)."""
+KEY_BYTES = 32
 
 
-def datagram(codec: mavlink.MAVLink, data: bytes) -> tuple[list[MAVLinkMessage], list[str]]:
+class Refusal(StrEnum):
+    """Why signing refused a frame."""
+
+    UNSIGNED = "unsigned"
+    BAD_SIGNATURE = "bad signature"
+    """Signed with another key, or altered."""
+    REPLAY = "replay"
+    """Not later than the last frame accepted on its stream (link id, system, component)."""
+    OUT_OF_WINDOW = "out of window"
+    """Rightly signed, but stamped more than :data:`WINDOW` away from our clock."""
+
+
+def stamp(unix: float) -> int:
+    """The signing timestamp of a Unix time (10 µs units since 2015-01-01)."""
+    return int((unix - SIGNING_EPOCH) * 1e5)
+
+
+class _Stamps(mavlink.MAVLinkSigning):
+    """pymavlink's signing state, whose outgoing timestamp never falls behind our clock (a quiet
+    link's frames are not taken for old ones by a peer that restarts: mavlink-link.md 4.4)."""
+
+    def __init__(self, clock: Callable[[], float]) -> None:
+        self._clock, self._timestamp = clock, 0
+        super().__init__()
+
+    @property  # type: ignore[override]  # an attribute in pymavlink
+    def timestamp(self) -> int:
+        return max(self._timestamp, stamp(self._clock()))
+
+    @timestamp.setter
+    def timestamp(self, value: int) -> None:
+        self._timestamp = value
+
+
+class Codec(mavlink.MAVLink):
+    """A MAVLink 2 codec that packs as (``system``, ``component``) and parses any byte stream, a bad
+    frame coming out as a ``BAD_DATA`` message (counted, never an exception); with ``key``, it signs
+    what it packs and refuses what is not rightly signed, each refusal's reason in :attr:`refused`."""
+
+    def __init__(self, system: int, component: int, key: bytes | None = None,
+                 clock: Callable[[], float] = time.time, link_id: int = 0) -> None:
+        super().__init__(None, srcSystem=system, srcComponent=component)
+        self.robust_parsing = True
+        self.refused: list[Refusal] = []
+        """Reasons of the frames refused by signing and not yet taken by :func:`datagram`."""
+        self._why: Refusal | None = None
+        self.clock = clock
+        if key is not None:
+            if len(key) != KEY_BYTES:
+                raise ValueError(f"a MAVLink signing key is {KEY_BYTES} bytes, not {len(key)}")
+            self.signing = _Stamps(clock)
+            self.signing.secret_key, self.signing.link_id, self.signing.sign_outgoing = key, link_id, True
+            self.signing.allow_unsigned_callback = self._refuse
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        """A signed frame's signature, then its time, then its stream's order; only a frame that
+        passes all three moves its stream's timestamp."""
+        key = self.signing.secret_key
+        assert key is not None  # pymavlink asks only when signing is on
+        signature = hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(signature, bytes(msgbuf[-6:])):
+            self._why = Refusal.BAD_SIGNATURE
+            return False
+        low, high = struct.unpack("<IH", msgbuf[-12:-6])
+        timestamp = low + (high << 32)
+        if abs(timestamp - stamp(self.clock())) > WINDOW * 1e5:
+            self._why = Refusal.OUT_OF_WINDOW
+            return False
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        if timestamp <= self.signing.stream_timestamps.get(stream, -1):
+            self._why = Refusal.REPLAY
+            return False
+        self.signing.stream_timestamps[stream] = timestamp
+        return True
+
+    def _refuse(self, mav: mavlink.MAVLink, msg_id: int) -> bool:
+        """pymavlink's last word on a frame not rightly signed: refused, whatever its kind."""
+        self.refused.append(self._why or Refusal.UNSIGNED)
+        self._why = None
+        return False
+
+
+def parser(system: int, component: int, key: bytes | None = None,
+           clock: Callable[[], float] = time.time) -> Codec:
+    """A :class:`Codec` for (``system``, ``component``), signing with ``key`` if one is given."""
+    return Codec(system, component, key, clock)
+
+
+def datagram(codec: Codec, data: bytes) -> tuple[list[MAVLinkMessage], list[str]]:
     """The messages of one UDP datagram, and why each bad frame in it was refused ("bad frame",
-    "truncated", "unknown message"); a datagram holds whole frames, so nothing is kept for the next."""
+    "truncated", "unknown message", or a :class:`Refusal` of signing); a datagram holds whole
+    frames, so nothing is kept for the next."""
     good: list[MAVLinkMessage] = []
     bad: list[str] = []
     for msg in codec.parse_buffer(data) or []:
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            bad.append("bad frame")
+            refused = msg.reason == "Invalid signature" and codec.refused
+            bad.append(codec.refused.pop(0) if refused else "bad frame")
         elif kind.startswith("UNKNOWN_"):
             bad.append("unknown message")
         else:

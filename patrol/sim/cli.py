@@ -15,7 +15,7 @@ from datetime import datetime
 from pathlib import Path
 from collections.abc import Iterator
 
-from ..args import UsageError, bus, key, load, seconds, speed
+from ..args import UsageError, add_signing, bus, key, load, seconds, speed, signing
 
 
 SIM_ENDPOINT = "udpout:127.0.0.1:14550"
@@ -47,6 +47,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argpa
     p.add_argument("--endpoint", default=SIM_ENDPOINT,
                    help=f"with --link mavlink: udpout:HOST:PORT (send to a ground station listening there) or "
                         f"udpin:HOST:PORT (listen; the ground station speaks first) (default {SIM_ENDPOINT})")
+    add_signing(p)
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bus-monitor", help="print what goes on an Ivy bus, each line with a wall-clock timestamp")
@@ -148,13 +149,14 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
                          "shapes): leave --flight-plan out")
     from ..agents.flightplan import write_flight_plan
 
+    mavlink_key = signing(args)
     mission = load(args.mission)
     scenario = _scenario(args.scenario, mission)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
         sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
         print(f"patrol sim: {len(mission.drones)} MAVLink vehicle(s) (system ids "
               f"{', '.join(str(d.id) for d in mission.drones)}) on {args.endpoint}, x{args.speed:g}, "
-              f"scenario {scenario.name}", flush=True)
+              f"scenario {scenario.name}, {'signed' if mavlink_key else 'UNSIGNED (--insecure)'}", flush=True)
         every = args.status or None
         shown = [0.0]
 
@@ -164,8 +166,8 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
                 print(status_line(sim), flush=True)
 
         try:
-            vehicles = run(sim, args.endpoint, args.speed, duration=args.duration, should_stop=stopped.is_set,
-                           status=status)
+            vehicles = run(sim, args.endpoint, args.speed, key=mavlink_key, duration=args.duration,
+                           should_stop=stopped.is_set, status=status)
         except ValueError as e:
             raise UsageError(str(e)) from None
         except KeyboardInterrupt:

@@ -21,6 +21,9 @@ whichever link the agents use. Around it, each aircraft is a vehicle of its own:
   reported mode (no pilot is simulated).
 - A vehicle ignores what is addressed to another system id; bad frames, unknown system ids and
   refused items are counted in :attr:`Vehicles.rejected` and logged.
+- With a key, MAVLink 2 signing: every frame a vehicle sends is signed, and frames unsigned,
+  wrongly signed, replayed or out of the time window are refused and counted (docs/mavlink.md).
+  The vehicles' key is their file's, not a ground station's: SETUP_SIGNING is refused.
 """
 
 from __future__ import annotations
@@ -92,17 +95,20 @@ class Vehicle:
 class Vehicles:
     """The simulator's aircraft as MAVLink vehicles: datagrams in, frames out (no socket)."""
 
-    def __init__(self, sim: Simulator, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, sim: Simulator, clock: Callable[[], float] = time.monotonic, key: bytes | None = None,
+                 wall: Callable[[], float] = time.time) -> None:
+        """``clock`` times the transfers; with ``key``, frames are signed and checked against ``wall``
+        (Unix time, which a peer's signing timestamps follow)."""
         self.sim, self.clock = sim, clock
         self.plan = sim.plan
-        self.codec = parser(0, 0)
+        self.codec = parser(0, 0, key, wall)
         self.rejected: Counter[str] = Counter()
         """Refused frames, messages and items, per reason."""
         lat, lon = self.plan.frame.to_latlon(*self._home_xy())
         self.home = Item(0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, x=_e7(lat), y=_e7(lon),
                          z=self.plan.ground_alt)
-        self.vehicles = {int(k): Vehicle(int(k), parser(int(k), 1), parser(int(k), PAYLOAD), [self.home])
-                         for k in sim.aircraft}
+        self.vehicles = {int(k): Vehicle(int(k), parser(int(k), 1, key, wall), parser(int(k), PAYLOAD, key, wall),
+                                         [self.home]) for k in sim.aircraft}
 
     def _home_xy(self) -> tuple[float, float]:
         home = self.plan.waypoint("HOME")
@@ -143,6 +149,9 @@ class Vehicles:
         kind: str = msg.get_type()  # type: ignore[attr-defined]
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(v, msg, kind)
+        if kind == "SETUP_SIGNING":  # a key over the air, never: its key is its file's
+            self._reject("setup signing", f"from {source} for system {v.id}")
+            return []
         if kind == "MISSION_CLEAR_ALL":
             v.mission, v.seq, v.shape, v.flying = [self.home], 0, None, False
             return self._frames(v, [to_wire(Ack(Result.ACCEPTED), source)])
@@ -489,13 +498,15 @@ def _e7(degrees: float) -> int:
     return int(round(degrees * 1e7))
 
 
-def run(sim: Simulator, endpoint: str, speed: float = 1.0, *, duration: float | None = None,
-        should_stop: Callable[[], bool] = lambda: False, status: Callable[[float], None] | None = None) -> Vehicles:
+def run(sim: Simulator, endpoint: str, speed: float = 1.0, *, key: bytes | None = None,
+        duration: float | None = None, should_stop: Callable[[], bool] = lambda: False,
+        status: Callable[[float], None] | None = None) -> Vehicles:
     """Fly ``sim``'s aircraft as MAVLink vehicles on ``endpoint`` until ``duration`` sim s have passed
-    (None: until stopped); ``status`` is called about every wall second."""
+    (None: until stopped), signing with ``key`` (None: unsigned); ``status`` is called about every
+    wall second."""
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be a positive number, got {speed!r}")
-    vehicles = Vehicles(sim)
+    vehicles = Vehicles(sim, key=key)
     conn = connect(endpoint, (0, 0))
     try:
         wall0, sim0 = time.monotonic(), sim.now

@@ -120,10 +120,11 @@ class Environment(AgentCore):
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, lost_after: float = 10.0,
                  state_period: float = 1.0, request_prefix: str | None = None, outcome_grace: float = 120.0,
                  repeat_after: float = 5.0, flight_plans: Sequence[Path] | None = None,
-                 journal: JournalView | None = None, clock: float | None = None, link: str = "paparazzi") -> None:
+                 journal: JournalView | None = None, clock: float | None = None, link: str = "paparazzi",
+                 mavlink_key: bytes | None = None) -> None:
         """``journal``: resume the patrol it tells (a restarted agent), at mission time ``clock``
         (default: the journal's latest). ``link``: ``paparazzi`` (ground messages on the Ivy bus) or
-        ``mavlink`` (docs/mavlink.md)."""
+        ``mavlink`` (docs/mavlink.md), signed with ``mavlink_key`` (None: unsigned)."""
         self.mission = mission
         if link not in LINKS:
             raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
@@ -131,7 +132,7 @@ class Environment(AgentCore):
                                outcome_grace=outcome_grace, repeat_after=repeat_after)
         self.link: PaparazziLink | MavlinkLink = (
             PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible)
-            if link == "paparazzi" else MavlinkLink(mission))
+            if link == "paparazzi" else MavlinkLink(mission, key=mavlink_key))
         self.subscriptions = self.link.subscriptions + (TASK_RESULT.pattern(), ORDER.pattern())
         self.malformed: Counter[str] = Counter()
         """Lines that fit no message of theirs (``"malformed"``): logged and counted, nothing changed."""

@@ -20,9 +20,11 @@ log = logging.getLogger("patrol.environment")
 
 def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10.0,
           stop: threading.Event | None = None, flight_plans: Sequence[Path] | None = None,
-          journal: Path | None = None, key: bytes | None = None, endpoint: str | None = None) -> None:
+          journal: Path | None = None, key: bytes | None = None, endpoint: str | None = None,
+          mavlink_key: bytes | None = None) -> None:
     """Run the environment agent until stopped; with ``key``, its lines of ours are signed and checked;
-    with a MAVLink ``endpoint``, the aircraft are reached there (ValueError if it is not one).
+    with a MAVLink ``endpoint``, the aircraft are reached there (ValueError if it is not one), their
+    frames signed and checked with ``mavlink_key`` (None: unsigned).
 
     ``journal``: the reactive agent's, read once to resume the patrol (a restarted agent); its
     latest mission time moves on by the wall time since it was written, times ``speed``."""
@@ -31,7 +33,7 @@ def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10
     view = read_journal(journal) if journal is not None and journal.exists() else None
     clock = view.time + max(0.0, time.time() - view.wall) * speed if view is not None and view.wall else None
     core = Environment(mission, lost_after=lost_after, flight_plans=flight_plans, journal=view, clock=clock,
-                       link="paparazzi" if endpoint is None else "mavlink")
+                       link="paparazzi" if endpoint is None else "mavlink", mavlink_key=mavlink_key)
     shell = IvyBus(ENVIRONMENT, bus, key=key) if endpoint is None else MavlinkBus(ENVIRONMENT, bus, endpoint, key=key)
     log.info("environment agent on %s%s, %d drone(s) expected", bus, f", aircraft on MAVLink {endpoint}"
              if endpoint else "", len(mission.drones))

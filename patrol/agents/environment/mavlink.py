@@ -24,7 +24,9 @@ and out (``*`` for every vehicle heard): such lines never go on the Ivy bus, :cl
   ``PATROL_TASK_RESULT <target> <kind> <result>`` (:class:`TaskVerdict`).
 
 Bad frames (bad CRC, truncated, unknown message), unknown system ids and stray traffic are counted
-in :attr:`MavlinkLink.rejected` and logged, never raised.
+in :attr:`MavlinkLink.rejected` and logged, never raised. With a key, MAVLink 2 signing: what we
+send is signed; frames unsigned, wrongly signed, replayed or out of the time window are refused
+and counted the same way (:class:`~..mavmission.Codec`, docs/mavlink.md "Signing").
 """
 
 from __future__ import annotations
@@ -228,11 +230,14 @@ class MavlinkLink:
     """MAVLink datagrams in as aircraft states and verdicts; the tracker's commands out as missions."""
 
     def __init__(self, mission: Mission, clock: Callable[[], float] = time.monotonic,
-                 lost_after: float = LOST_AFTER) -> None:
+                 lost_after: float = LOST_AFTER, key: bytes | None = None,
+                 wall: Callable[[], float] = time.time) -> None:
+        """With ``key``, frames are signed and checked against ``wall`` (Unix time, which the
+        vehicles' signing timestamps follow); None: unsigned (``--insecure``)."""
         self.mission = mission
         self.known = {d.id for d in mission.drones}
         self.clock, self.lost_after = clock, lost_after
-        self.codec = parser(*GCS)
+        self.codec = parser(*GCS, key, wall)
         self.vehicles: dict[int, Vehicle] = {}
         self.t0: float | None = None
         self.beat_at = -math.inf
