@@ -326,9 +326,9 @@ class MavlinkLink:
     def _message(self, msg: object, address: str) -> tuple[list[str], list[News]]:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()  # type: ignore[attr-defined]
         kind: str = msg.get_type()  # type: ignore[attr-defined]
-        target = getattr(msg, "target_system", 0)
-        if target not in (0, GCS[0]):
-            return [], []  # another ground station's traffic (a routed link fans out)
+        target = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
+        if target[0] not in (0, GCS[0]) or target[1] not in (0, GCS[1]):
+            return [], []  # another ground station's traffic (a routed link fans out: MAVProxy's, 255/230)
         if sysid == GCS[0]:
             return [], []  # a ground station: not a drone
         if sysid not in self.known:
