@@ -159,5 +159,8 @@ def test_a_signed_patrol_takes_off_and_the_strangers_frames_are_counted(tmp_path
     assert vehicles.receive(mm.to_wire(Count(2), (2, 1)).pack(stranger)) == []
     impostor = mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 8, 3).pack(mm.parser(2, 1, mavlink_key("x")))
     assert env.link.handle(f"{LINE} 10.0.0.9:1 {impostor.hex()}") == ([], [])
-    assert vehicles.rejected == {"unsigned": 1} and env.link.rejected == {"bad signature": 1}
+    # A key over the air, even rightly signed: refused, the vehicles' key is their file's.
+    setup = mavlink.MAVLink_setup_signing_message(2, 1, list(mavlink_key("x")), 0).pack(env.link.codec)
+    assert vehicles.receive(setup) == []
+    assert vehicles.rejected == {"unsigned": 1, "setup signing": 1} and env.link.rejected == {"bad signature": 1}
     assert env.link.vehicles[2].status != mavlink.MAV_STATE_FLIGHT_TERMINATION
