@@ -102,10 +102,11 @@ def signing(args: argparse.Namespace) -> bytes | None:
     """The MAVLink key, or None with a warning for ``--insecure``; signing is on unless turned off."""
     if args.link != "mavlink":
         return None
-    if args.insecure == (args.mavlink_key is not None):
+    if args.insecure and args.mavlink_key is not None:
+        raise UsageError("--mavlink-key and --insecure exclude each other")
+    if not args.insecure and args.mavlink_key is None:
         raise UsageError("--link mavlink signs its frames: give --mavlink-key FILE (made by patrol key mavlink), "
-                         "or --insecure for vehicles without signing" if not args.insecure
-                         else "--mavlink-key and --insecure exclude each other")
+                         "or --insecure for vehicles without signing")
     if args.insecure:
         import logging
 
