@@ -140,8 +140,9 @@ def sim_vehicles(tmp_path):
     port = free_udp_port()
     log = tmp_path / "sim.err"
     with open(log, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "--link", "mavlink", "--endpoint",
-                                 f"udpout:127.0.0.1:{port}", "--speed", "5", "--status", "0"],
+        # --insecure: MAVSDK's ground station here signs nothing (signing is tested with MAVProxy)
+        proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "--link", "mavlink", "--insecure",
+                                 "--endpoint", f"udpout:127.0.0.1:{port}", "--speed", "5", "--status", "0"],
                                 cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)
     try:
         yield port, log
