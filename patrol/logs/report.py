@@ -1,8 +1,10 @@
-"""``patrol report LOG``: the PNGs a pilot looks at after a real flight, from its Paparazzi log.
+"""``patrol report LOG``: the PNGs a pilot looks at after a real flight, from its Paparazzi log
+(or a MAVLink ``.tlog``, read by :mod:`.tlog` into the same :class:`~.flight.Flight`).
 
 Ground track on the flight plan's waypoints, blocks and modes over time, altitude, ground speed and
 airspeed, battery; times are the log's (s from its start), positions metres east/north of the
-navigation reference (see :mod:`.flight`).
+navigation reference (see :mod:`.flight`), of home for a tlog. A :class:`Style` says what the
+plots call things: Paparazzi's words, or MAVLink's.
 """
 
 from __future__ import annotations
@@ -17,10 +19,56 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from . import tlog  # noqa: E402
 from .flight import Flight, open_flight  # noqa: E402
 
 MODE_COLOURS = {"MANUAL": "0.75", "AUTO1": "tab:orange", "AUTO2": "tab:green", "HOME": "tab:red",
                 "NOGPS": "tab:purple", "FAIL": "crimson"}
+HORIZ_COLOURS = {"CIRCLE": "tab:blue", "ROUTE": "tab:red", "WAYPOINT": "0.75", "ATTITUDE": "tab:purple"}
+
+
+@dataclass(frozen=True)
+class Style:
+    """The words and colours of a log's kind: the plots draw any :class:`Flight` the same way."""
+
+    mode_colours: dict[str, str]
+    second_colours: dict[str, str]
+    rows: tuple[str, str, str]
+    """Timeline rows, top down: blocks, modes, second modes (the horizontal mode, or armed)."""
+    bands: str
+    """What the altitude plot's title says of its bands."""
+    frame: str
+    gps_altitude: str | None
+    """Label of the GPS altitude dots (None: not drawn, the track's altitude being the estimator's)."""
+    estimator: str
+    ground: str
+    height: str
+    ground_speed: str
+    airspeed: str
+    wind: str
+    waypoints: str
+    block: str
+    """What the timeline's top row shows one of (its legend names them all)."""
+    no_battery: str
+    unshaded: str = "MANUAL"
+
+
+PAPARAZZI = Style(MODE_COLOURS, HORIZ_COLOURS, ("flight-plan block", "autopilot mode", "horizontal mode"),
+                  "green bands: AUTO2, orange: AUTO1", "the navigation reference", "GPS altitude",
+                  "estimator altitude", "ground", "height above ground (m)", "ground speed (GPS)",
+                  "airspeed (pitot)", "wind speed (ground station's estimate)", "flight plan waypoints",
+                  "block", "no battery readings in the log")
+ARDUPLANE_COLOURS = {"MANUAL": "0.75", "AUTO": "tab:green", "RTL": "tab:red", "CIRCLE": "tab:blue",
+                     "LOITER": "tab:cyan", "GUIDED": "tab:olive", "TAKEOFF": "tab:brown", "FBWA": "tab:orange",
+                     "FBWB": "gold", "CRUISE": "yellowgreen", "QSTABILIZE": "plum", "QHOVER": "violet",
+                     "QLOITER": "tab:purple", "QLAND": "tab:pink", "QRTL": "crimson"}
+MAVLINK = Style(ARDUPLANE_COLOURS, {"armed": "tab:red", "disarmed": "0.85"},
+                ("mission item (current)", "mode (HEARTBEAT)", "armed"),
+                "bands: the modes, coloured as in timeline.png", "home", None,
+                "altitude (GLOBAL_POSITION_INT)", "home", "height above home (m, relative_alt)",
+                "ground speed (GLOBAL_POSITION_INT)", "airspeed (VFR_HUD)", "", "mission items",
+                "mission item", "no battery readings in the log (voltage 0, current -1: the vehicle has "
+                                 "no battery monitor)")
 
 
 @dataclass
@@ -37,15 +85,24 @@ def default_folder(path: Path) -> Path:
 def make_log_report(path: str | Path, out: str | Path | None = None, messages: str | Path | None = None,
                     ac_id: str | None = None) -> LogReport:
     """Write the flight's PNGs into ``out`` (default ``<log>.report/`` beside it); ValueError if the
-    log cannot be read."""
+    log cannot be read. A ``.tlog`` takes no ``messages``; ``ac_id`` is then its MAVLink system id."""
     path = Path(path)
-    flight = open_flight(path, messages, ac_id)
+    if tlog.is_tlog(path):
+        if messages is not None:
+            raise ValueError("--messages is for a Paparazzi .data; a .tlog's messages are MAVLink's")
+        mavlink = tlog.open_flight(path, ac_id)
+        flight, style = mavlink, MAVLINK
+        marks = [(t, f"reached {seq}") for t, seq in mavlink.reached]
+    else:
+        flight, style, marks = open_flight(path, messages, ac_id), PAPARAZZI, []
     folder = Path(out) if out is not None else default_folder(path)
     folder.mkdir(parents=True, exist_ok=True)
     title = f"{flight.name or 'aircraft'} ({flight.ac_id}), {path.stem}"
-    pngs = [track(flight, folder / "track.png", title), timeline(flight, folder / "timeline.png", title),
-            altitude(flight, folder / "altitude.png", title), speeds(flight, folder / "speeds.png", title),
-            battery(flight, folder / "battery.png", title)]
+    pngs = [track(flight, folder / "track.png", title, style),
+            timeline(flight, folder / "timeline.png", title, style, marks),
+            altitude(flight, folder / "altitude.png", title, style),
+            speeds(flight, folder / "speeds.png", title, style),
+            battery(flight, folder / "battery.png", title, style)]
     return LogReport(flight, pngs)
 
 
@@ -60,14 +117,14 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _shade_modes(ax, flight: Flight) -> None:
+def _shade_modes(ax, flight: Flight, style: Style) -> None:
     """AUTO2 (and other automatic modes) as light bands behind a time plot."""
     for t0, t1, (ap, _) in _spans(flight.modes, flight.end):
-        if ap != "MANUAL":
-            ax.axvspan(t0, t1, color=MODE_COLOURS.get(ap, "0.9"), alpha=0.08, linewidth=0)
+        if ap != style.unshaded:
+            ax.axvspan(t0, t1, color=style.mode_colours.get(ap, "0.9"), alpha=0.08, linewidth=0)
 
 
-def track(flight: Flight, path: Path, title: str) -> Path:
+def track(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI) -> Path:
     """Ground track, coloured by time, on the plan's waypoints and the circles and segments flown."""
     fig, ax = plt.subplots(figsize=(8.5, 7.5), layout="constrained")
     g = flight.gps
@@ -91,11 +148,11 @@ def track(flight: Flight, path: Path, title: str) -> Path:
         far = 3 * max(np.ptp(g["x"]) if len(g) else 500.0, np.ptp(g["y"]) if len(g) else 500.0, 200.0)
         shown = {n: p for n, p in flight.waypoints.items() if np.hypot(*p) < far}
         xs, ys = zip(*shown.values())
-        ax.plot(xs, ys, "k^", markersize=6, label="flight plan waypoints", zorder=3)
+        ax.plot(xs, ys, "k^", markersize=6, label=style.waypoints, zorder=3)
         for name, (x, y) in shown.items():
             ax.annotate(name, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m east of the navigation reference)")
+    ax.set_xlabel(f"x (m east of {style.frame})")
     ax.set_ylabel("y (m north)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
@@ -115,11 +172,10 @@ def _runs(spans: list[tuple[float, float, Any]]) -> list[tuple[float, float, Any
     return out
 
 
-HORIZ_COLOURS = {"CIRCLE": "tab:blue", "ROUTE": "tab:red", "WAYPOINT": "0.75", "ATTITUDE": "tab:purple"}
-
-
-def timeline(flight: Flight, path: Path, title: str) -> Path:
-    """Flight-plan blocks and autopilot / horizontal modes over time, one row each."""
+def timeline(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI,
+             marks: list[tuple[float, str]] | None = None) -> Path:
+    """Flight-plan blocks and autopilot / horizontal modes over time, one row each; ``marks``, events
+    (a mission item reached), as ticks on the top row."""
     from matplotlib.patches import Patch
 
     fig, ax = plt.subplots(figsize=(13, 4.5), layout="constrained")
@@ -129,9 +185,9 @@ def timeline(flight: Flight, path: Path, title: str) -> Path:
     names = sorted({b for *_, b in blocks})
     rows = [
         (2, [(t0, t1, flight.block_name(b), colours[names.index(b) % len(colours)]) for t0, t1, b in blocks]),
-        (1, [(t0, t1, m, MODE_COLOURS.get(m, "0.5")) for t0, t1, m in
+        (1, [(t0, t1, m, style.mode_colours.get(m, "0.5")) for t0, t1, m in
              _runs([(t0, t1, w[0]) for t0, t1, w in _spans(flight.modes, flight.end)])]),
-        (0, [(t0, t1, m, HORIZ_COLOURS.get(m, "0.5")) for t0, t1, m in
+        (0, [(t0, t1, m, style.second_colours.get(m, "0.5")) for t0, t1, m in
              _runs([(t0, t1, w[1]) for t0, t1, w in _spans(flight.modes, flight.end)])]),
     ]
     for y, bars in rows:
@@ -141,26 +197,30 @@ def timeline(flight: Flight, path: Path, title: str) -> Path:
                 ax.text((t0 + t1) / 2, y, label, ha="center", va="center", fontsize=7, clip_on=True)
     handles = [Patch(color=colours[names.index(b) % len(colours)], label=f"{b}: {flight.block_name(b)}")
                for b in names]
-    fig.legend(handles=handles, loc="outside right center", fontsize=7, title="blocks", title_fontsize=8)
-    ax.set_yticks([0, 1, 2], ["horizontal mode", "autopilot mode", "flight-plan block"])
+    for i, (t, label) in enumerate(marks or []):
+        ax.plot([t, t], [1.7, 2.3], "-", color="k", linewidth=1.5)
+        ax.annotate(label, (t, 2.3), textcoords="offset points", xytext=(2, 2 + 9 * (i % 2)), fontsize=7)
+    fig.legend(handles=handles, loc="outside right center", fontsize=7, title=f"{style.block}s", title_fontsize=8)
+    ax.set_yticks([0, 1, 2], list(reversed(style.rows)))
     ax.set_xlim(flight.start, flight.end)
     ax.set_xlabel("time from log start (s)")
     ax.grid(True, axis="x", alpha=0.3)
-    ax.set_title(f"{title}: blocks and modes (labels where they fit; the legend names every block)")
+    ax.set_title(f"{title}: {style.block}s and modes (labels where they fit; the legend names every {style.block})")
     return _save(fig, path)
 
 
-def altitude(flight: Flight, path: Path, title: str) -> Path:
+def altitude(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI) -> Path:
     """Altitude (estimator and GPS) above sea level, and above the ground altitude when known."""
     fig, ax = plt.subplots(figsize=(12, 4.5), layout="constrained")
-    _shade_modes(ax, flight)
+    _shade_modes(ax, flight, style)
     e, g = flight.estimator, flight.gps
-    if len(g):
-        ax.plot(g.t, g["alt"], ".", color="0.6", markersize=2, label="GPS altitude")
+    if len(g) and style.gps_altitude:
+        ax.plot(g.t, g["alt"], ".", color="0.6", markersize=2, label=style.gps_altitude)
     if len(e):
-        ax.plot(e.t, e["z"], "-", color="tab:blue", linewidth=1.2, label="estimator altitude")
+        ax.plot(e.t, e["z"], "-", color="tab:blue", linewidth=1.2, label=style.estimator)
     if flight.ground_alt is not None:
-        ax.axhline(flight.ground_alt, color="saddlebrown", linestyle=":", label=f"ground {flight.ground_alt:.0f} m")
+        ax.axhline(flight.ground_alt, color="saddlebrown", linestyle=":",
+                   label=f"{style.ground} {flight.ground_alt:.0f} m")
         ground = float(flight.ground_alt)
 
         def height(z: Any) -> Any:
@@ -170,30 +230,30 @@ def altitude(flight: Flight, path: Path, title: str) -> Path:
             return h + ground
 
         above = ax.secondary_yaxis("right", functions=(height, alt))
-        above.set_ylabel("height above ground (m)")
+        above.set_ylabel(style.height)
     ax.set_xlim(flight.start, flight.end)
     ax.set_xlabel("time from log start (s)")
     ax.set_ylabel("altitude (m above sea level)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"{title}: altitude (green bands: AUTO2, orange: AUTO1)")
+    ax.set_title(f"{title}: altitude ({style.bands})")
     return _save(fig, path)
 
 
-def speeds(flight: Flight, path: Path, title: str) -> Path:
+def speeds(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI) -> Path:
     """GPS ground speed and the pitot airspeed (and its setpoint), with the ground's wind estimate."""
     fig, ax = plt.subplots(figsize=(12, 4.5), layout="constrained")
-    _shade_modes(ax, flight)
+    _shade_modes(ax, flight, style)
     g, a = flight.gps, flight.airspeed
     if len(g):
-        ax.plot(g.t, g["speed"], "-", color="0.5", linewidth=0.8, label="ground speed (GPS)")
+        ax.plot(g.t, g["speed"], "-", color="0.5", linewidth=0.8, label=style.ground_speed)
     if len(a):
-        ax.plot(a.t, a["airspeed"], "-", color="tab:blue", linewidth=1.0, label="airspeed (pitot)")
+        ax.plot(a.t, a["airspeed"], "-", color="tab:blue", linewidth=1.0, label=style.airspeed)
         if np.any(np.isfinite(a["airspeed_sp"])):
             ax.plot(a.t, a["airspeed_sp"], "--", color="tab:green", linewidth=1.0, label="airspeed setpoint")
     if flight.winds:
         ax.plot([t for t, _ in flight.winds], [w.speed for _, w in flight.winds], "-", color="tab:red",
-                linewidth=1.2, label="wind speed (ground station's estimate)")
+                linewidth=1.2, label=style.wind)
     ax.set_xlim(flight.start, flight.end)
     ax.set_ylim(bottom=0)
     ax.set_xlabel("time from log start (s)")
@@ -204,12 +264,12 @@ def speeds(flight: Flight, path: Path, title: str) -> Path:
     return _save(fig, path)
 
 
-def battery(flight: Flight, path: Path, title: str) -> Path:
+def battery(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI) -> Path:
     """Battery voltage, current and charge used."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(12, 6), sharex=True, layout="constrained")
     p = flight.power
     for ax in (top, bottom):
-        _shade_modes(ax, flight)
+        _shade_modes(ax, flight, style)
         ax.grid(True, alpha=0.3)
     if len(p):
         top.plot(p.t, p["voltage"], "-", color="tab:blue", linewidth=1.0, label="voltage")
@@ -220,11 +280,14 @@ def battery(flight: Flight, path: Path, title: str) -> Path:
         energy = p["energy"]
         if np.any(np.isfinite(energy)):
             bottom.plot(p.t, energy, "-", color="tab:green", linewidth=1.2, label="charge used")
+    if not len(p) or not np.any(np.isfinite(p["voltage"]) | np.isfinite(p["current"])):
+        top.text(0.5, 0.5, style.no_battery, transform=top.transAxes, ha="center", va="center")
     top.set_ylabel("voltage (V)", color="tab:blue")
     top.legend(loc="lower left", fontsize=8)
     bottom.set_ylabel("charge used (mAh)")
     bottom.set_xlabel("time from log start (s)")
     bottom.set_xlim(flight.start, flight.end)
-    bottom.legend(loc="upper left", fontsize=8)
+    if bottom.get_legend_handles_labels()[0]:
+        bottom.legend(loc="upper left", fontsize=8)
     top.set_title(f"{title}: battery")
     return _save(fig, path)

@@ -162,8 +162,6 @@ class TlogFlight(Flight):
 
     relative_alt: Series = field(default_factory=lambda: _series([], ("alt",)))
     """Height above home (GLOBAL_POSITION_INT relative_alt, m)."""
-    remaining: Series = field(default_factory=lambda: _series([], ("percent",)))
-    """Battery remaining (%), when the vehicle reports it."""
     mission: dict[int, MissionItem] = field(default_factory=dict)
     """The mission the vehicle sent in the log (after its last MISSION_COUNT), by seq."""
     mission_count: int = 0
@@ -174,7 +172,7 @@ class TlogFlight(Flight):
 
     def block_name(self, block: int) -> str:
         item = self.mission.get(block)
-        return f"item {block}" + (f" {item.command_name}" if item else "")
+        return item.command_name if item else f"item {block}"
 
 
 def read_flight(tlog: Tlog, system: int | None = None) -> TlogFlight:
@@ -207,8 +205,6 @@ def read_flight(tlog: Tlog, system: int | None = None) -> TlogFlight:
             rows["air"].append((t, m.airspeed, math.nan))
         elif kind in ("SYS_STATUS", "BATTERY_STATUS"):
             rows["power"].append((t, *_power(m)))
-            if m.battery_remaining >= 0:
-                rows["remaining"].append((t, float(m.battery_remaining)))
         elif kind == "HEARTBEAT" and m.autopilot != GCS_AUTOPILOT:
             entry = (t, mode_name(m), "armed" if armed(m) else "disarmed")
             if not modes or modes[-1][1:] != entry[1:]:
@@ -234,14 +230,14 @@ def read_flight(tlog: Tlog, system: int | None = None) -> TlogFlight:
     waypoints = {f"{i.seq} {i.command_name}": frame.to_xy(i.lat, i.lon) for i in mission.values()
                  if i.lat or i.lon}
     return TlogFlight(
-        ac_id=str(system), name=f"MAVLink system {system}", origin=(east, north, utm_zone(lon0)),
+        ac_id=str(system), name="MAVLink system", origin=(east, north, utm_zone(lon0)),
         gps=_series(gps, ("x", "y", "alt", "speed", "course", "climb")),
         estimator=_series([(t, alt, climb) for t, _, _, alt, _, _, climb in gps], ("z", "z_dot")),
         airspeed=_series(rows["air"], ("airspeed", "airspeed_sp")),
         power=_series(rows["power"], ("voltage", "current", "energy")), modes=modes, blocks=current,
         circles=[], segments=[], ground_alt=alt0, waypoints=waypoints,
         start=0.0, end=(tlog.counts.last or t0) - t0,
-        relative_alt=_series(rows["relative"], ("alt",)), remaining=_series(rows["remaining"], ("percent",)),
+        relative_alt=_series(rows["relative"], ("alt",)),
         mission=mission, mission_count=count, reached=reached, started=t0)
 
 
