@@ -190,7 +190,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from .report import ReportError, make_report
 
     source = Path(args.run_dir)
-    if source.suffix in (".data", ".log") and not source.is_dir():
+    if source.suffix in (".data", ".log", ".tlog") and not source.is_dir():
         from .logs.report import make_log_report
 
         try:
@@ -338,11 +338,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.set_defaults(func=cmd_key)
 
     p = sub.add_parser("report", help="per-drone times, map and Gantt chart of a run folder; or the PNGs of a real "
-                                      "flight from its Paparazzi log")
-    p.add_argument("run_dir", metavar="NAME", help="a run folder, or a Paparazzi log's .data (or .log)")
+                                      "flight from its Paparazzi log or MAVLink .tlog")
+    p.add_argument("run_dir", metavar="NAME", help="a run folder, a Paparazzi log's .data (or .log), or a .tlog")
     p.add_argument("-o", "--output", metavar="DIR", help="for a log: the folder for the PNGs (default <log>.report/)")
     p.add_argument("--messages", metavar="XML", help="for a .data without its .log: pprzlink's messages.xml")
-    p.add_argument("--aircraft", metavar="AC_ID", help="for a log of several aircraft (default: the most GPS fixes)")
+    p.add_argument("--aircraft", metavar="AC_ID", help="for a log of several aircraft (default: the most GPS fixes; "
+                                                         "for a .tlog, a MAVLink system id)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("calibrate", help="fit a drone's parameters (true airspeed, circle factor, carrot, climb, "

@@ -1,4 +1,5 @@
-"""``patrol log info LOG``: what a Paparazzi log holds, for a look before feeding it to the agents."""
+"""``patrol log info LOG``: what a Paparazzi log (or a MAVLink ``.tlog``) holds, for a look before
+feeding it to the agents."""
 
 from __future__ import annotations
 
@@ -8,15 +9,17 @@ from collections import defaultdict
 from ..args import UsageError
 from .ground import FIXED_WING_MODES
 from .reader import Log
+from .tlog import Tlog, is_tlog
 
 
 def add_log_parser(sub) -> None:
     """The ``log`` command and its sub-commands."""
-    p = sub.add_parser("log", help="read Paparazzi server logs (.log + .data)")
+    p = sub.add_parser("log", help="read Paparazzi server logs (.log + .data) and MAVLink telemetry logs (.tlog)")
     lsub = p.add_subparsers(dest="log", metavar="ACTION")
     lsub.required = True
-    i = lsub.add_parser("info", help="aircraft, duration, message counts, unknown/malformed lines, modes over time")
-    i.add_argument("log", help="the .data or .log of a log")
+    i = lsub.add_parser("info", help="aircraft, duration, message counts, unknown/malformed lines (bad frames), "
+                                     "modes over time")
+    i.add_argument("log", help="the .data or .log of a log, or a .tlog")
     i.add_argument("--messages", metavar="XML", help="pprzlink messages.xml, for a .data without its .log")
     i.set_defaults(func=cmd_log_info)
 
@@ -64,6 +67,17 @@ def info(log: Log) -> str:
 
 
 def cmd_log_info(args) -> int:
+    if is_tlog(args.log):
+        from .tlog import info as tlog_info
+
+        if args.messages:
+            raise UsageError("--messages is for a Paparazzi .data; a .tlog's messages are MAVLink's")
+        try:
+            summary = tlog_info(Tlog(args.log))
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        sys.stdout.write(summary + "\n")
+        return 0
     try:
         log = Log.open(args.log, args.messages)
     except ValueError as e:

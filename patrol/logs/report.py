@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import tlog  # noqa: E402
-from .flight import Flight, open_flight  # noqa: E402
+from .flight import Flight, Series, open_flight  # noqa: E402
 
 MODE_COLOURS = {"MANUAL": "0.75", "AUTO1": "tab:orange", "AUTO2": "tab:green", "HOME": "tab:red",
                 "NOGPS": "tab:purple", "FAIL": "crimson"}
@@ -65,7 +65,7 @@ ARDUPLANE_COLOURS = {"MANUAL": "0.75", "AUTO": "tab:green", "RTL": "tab:red", "C
 MAVLINK = Style(ARDUPLANE_COLOURS, {"armed": "tab:red", "disarmed": "0.85"},
                 ("mission item (current)", "mode (HEARTBEAT)", "armed"),
                 "bands: the modes, coloured as in timeline.png", "home", None,
-                "altitude (GLOBAL_POSITION_INT)", "home", "height above home (m, relative_alt)",
+                "altitude (GLOBAL_POSITION_INT)", "home", "height above home (m, HOME_POSITION's altitude)",
                 "ground speed (GLOBAL_POSITION_INT)", "airspeed (VFR_HUD)", "", "mission items",
                 "mission item", "no battery readings in the log (voltage 0, current -1: the vehicle has "
                                  "no battery monitor)")
@@ -92,15 +92,15 @@ def make_log_report(path: str | Path, out: str | Path | None = None, messages: s
             raise ValueError("--messages is for a Paparazzi .data; a .tlog's messages are MAVLink's")
         mavlink = tlog.open_flight(path, ac_id)
         flight, style = mavlink, MAVLINK
-        marks = [(t, f"reached {seq}") for t, seq in mavlink.reached]
+        marks, relative = [(t, f"reached {seq}") for t, seq in mavlink.reached], mavlink.relative_alt
     else:
-        flight, style, marks = open_flight(path, messages, ac_id), PAPARAZZI, []
+        flight, style, marks, relative = open_flight(path, messages, ac_id), PAPARAZZI, [], None
     folder = Path(out) if out is not None else default_folder(path)
     folder.mkdir(parents=True, exist_ok=True)
     title = f"{flight.name or 'aircraft'} ({flight.ac_id}), {path.stem}"
     pngs = [track(flight, folder / "track.png", title, style),
             timeline(flight, folder / "timeline.png", title, style, marks),
-            altitude(flight, folder / "altitude.png", title, style),
+            altitude(flight, folder / "altitude.png", title, style, relative),
             speeds(flight, folder / "speeds.png", title, style),
             battery(flight, folder / "battery.png", title, style)]
     return LogReport(flight, pngs)
@@ -209,8 +209,10 @@ def timeline(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI,
     return _save(fig, path)
 
 
-def altitude(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI) -> Path:
-    """Altitude (estimator and GPS) above sea level, and above the ground altitude when known."""
+def altitude(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI, relative: Series | None = None) -> Path:
+    """Altitude (estimator and GPS) above sea level, and above the ground altitude when known;
+    ``relative``, a height above ground the aircraft reported itself (MAVLink's relative_alt), drawn on
+    the right axis: its own reference shows where it departs from the ground altitude's."""
     fig, ax = plt.subplots(figsize=(12, 4.5), layout="constrained")
     _shade_modes(ax, flight, style)
     e, g = flight.estimator, flight.gps
@@ -229,6 +231,9 @@ def altitude(flight: Flight, path: Path, title: str, style: Style = PAPARAZZI) -
         def alt(h: Any) -> Any:
             return h + ground
 
+        if relative is not None and len(relative):
+            ax.plot(relative.t, relative["alt"] + ground, "--", color="tab:orange", linewidth=1.0,
+                    label="height as reported (relative_alt, right axis)")
         above = ax.secondary_yaxis("right", functions=(height, alt))
         above.set_ylabel(style.height)
     ax.set_xlim(flight.start, flight.end)

@@ -30,12 +30,14 @@ def add_parsers(sub) -> None:
                    help="with --run: keep only the lines some part subscribes to (smaller; enough for --check)")
     p.set_defaults(func=cmd_record)
 
-    p = sub.add_parser("replay", help="play a recording or a Paparazzi .data log on an Ivy bus, or --check a run",
+    p = sub.add_parser("replay", help="play a recording or a Paparazzi .data log on an Ivy bus (a MAVLink .tlog "
+                                      "to a MAVLink endpoint), or --check a run",
                        description="Play a recording back on an Ivy bus with its timing, or a Paparazzi server log "
                                    "(.data with its .log, or --messages) as the server would publish it. With "
                                    "--check, replay a recorded run into fresh agents in-process and print how "
-                                   "their lines differ from the recorded ones (exit code 1 if they do).")
-    p.add_argument("recording", help="a recording (patrol record) or a Paparazzi log's .data / .log")
+                                   "their lines differ from the recorded ones (exit code 1 if they do). A MAVLink "
+                                   ".tlog is played to --endpoint instead, its frames as recorded.")
+    p.add_argument("recording", help="a recording (patrol record), a Paparazzi log's .data / .log, or a .tlog")
     p.add_argument("-b", "--bus", type=bus, help=f"Ivy bus addr:port (default: IVY_BUS or {default_bus()})")
     p.add_argument("--speed", type=speed, default=1.0, help="times the recorded pace (default 1)")
     p.add_argument("--wait-for", metavar="AGENT", help="send nothing before this agent is on the bus "
@@ -43,6 +45,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--name", default="Paparazzi server", help="the player's name on the bus (default: the server's)")
     p.add_argument("--messages", metavar="XML", help="pprzlink messages.xml, for a .data without its .log")
     p.add_argument("--check", action="store_true", help="replay a recorded run into fresh agents and compare")
+    p.add_argument("--endpoint", metavar="udpout:HOST:PORT", help="for a .tlog: the MAVLink endpoint to play it to")
     p.set_defaults(func=cmd_replay)
 
 
@@ -86,6 +89,10 @@ def _record_bus(args, compress: bool | None) -> int:
 
 
 def cmd_replay(args) -> int:
+    from ..logs.tlog import is_tlog
+
+    if is_tlog(args.recording) or args.endpoint:
+        return _replay_tlog(args)
     if args.check:
         return _check(args)
     from ..agents.bus import IvyBus, default_bus
@@ -107,6 +114,28 @@ def cmd_replay(args) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     _say(f"patrol replay: {'stopped' if stop.is_set() else 'done'}, {n} lines sent")
+    return 0
+
+
+def _replay_tlog(args) -> int:
+    from ..agents.shell import stop_on_signals
+    from ..logs.tlog import is_tlog
+    from .replay import play_tlog
+
+    if not is_tlog(args.recording) or not args.endpoint:
+        raise UsageError("a .tlog is played to a MAVLink endpoint: give both the .tlog and --endpoint "
+                         "(e.g. --endpoint udpout:127.0.0.1:14550)")
+    if args.check or args.bus or args.wait_for or args.messages:
+        raise UsageError("-b, --wait-for, --messages and --check are for Ivy recordings, not a .tlog")
+    stop = threading.Event()
+    stop_on_signals(stop)
+    _say(f"patrol replay {args.recording} to {args.endpoint} at x{args.speed:g} (Ctrl-C to stop)")
+    try:
+        n = play_tlog(args.recording, args.endpoint, stop, args.speed,
+                      progress=lambda frames, t: _say(f"replayed {frames} frames, {t:.1f} s of the log"))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    _say(f"patrol replay: {'stopped' if stop.is_set() else 'done'}, {n} frames sent")
     return 0
 
 

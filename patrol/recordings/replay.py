@@ -4,20 +4,24 @@ A recording is sent line by line as it was heard; a Paparazzi ``.data`` log is s
 would have published it (:func:`patrol.logs.ground.ground_messages`), so the environment agent,
 ``patrol bus-monitor`` and any Paparazzi agent see the flight. The player joins the bus as the
 server does (``Paparazzi server``, ready message ``READY``) and sends nothing before a peer is there:
-Ivy drops what is sent before the handshake.
+Ivy drops what is sent before the handshake. A MAVLink ``.tlog`` is played to a MAVLink endpoint
+instead (:func:`play_tlog`): its frames as recorded, so any ground station sees the flight.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 from ..agents.bus import IvyBus
 from ..logs.ground import ground_messages
 from ..logs.reader import Log
 from .format import Entry, Recording
+
+T = TypeVar("T")
 
 LOG_SUFFIXES = (".data", ".log")
 
@@ -59,25 +63,51 @@ def play(source: Iterator[Entry], bus: IvyBus, stop: threading.Event, speed: flo
     if not speed > 0:
         raise ValueError(f"speed must be > 0, got {speed!r}")
     bus.start()
-    sent, elapsed = 0, 0.0
     try:
         if not wait_for_peer(bus, stop, wait_for):
             return 0
-        first: float | None = None
-        wall0 = next_show = time.monotonic()
-        for entry in source:
-            if first is None:
-                first = entry.wall
-            elapsed = entry.wall - first
-            if stop.wait(max(0.0, wall0 + elapsed / speed - time.monotonic())):
-                break
-            bus.send(entry.line)
-            sent += 1
-            if progress is not None and time.monotonic() >= next_show:
-                progress(sent, elapsed)
-                next_show = time.monotonic() + every
+        return paced(((e.wall, e.line) for e in source), bus.send, stop, speed, progress, every)
     finally:
         bus.stop()
+
+
+def paced(source: Iterable[tuple[float, T]], send: Callable[[T], object], stop: threading.Event,
+          speed: float = 1.0, progress: Callable[[int, float], object] | None = None, every: float = 1.0) -> int:
+    """``send`` each (time, what) at its time relative to the first, divided by ``speed``; the number
+    sent. ``progress(sent, recording seconds)`` every ``every`` wall seconds and at the end; stops
+    early when ``stop`` is set."""
+    if not speed > 0:
+        raise ValueError(f"speed must be > 0, got {speed!r}")
+    sent, elapsed = 0, 0.0
+    first: float | None = None
+    wall0 = next_show = time.monotonic()
+    for when, what in source:
+        if first is None:
+            first = when
+        elapsed = when - first
+        if stop.wait(max(0.0, wall0 + elapsed / speed - time.monotonic())):
+            break
+        send(what)
+        sent += 1
+        if progress is not None and time.monotonic() >= next_show:
+            progress(sent, elapsed)
+            next_show = time.monotonic() + every
     if progress is not None:
         progress(sent, elapsed)
     return sent
+
+
+def play_tlog(path: str | Path, endpoint: str, stop: threading.Event, speed: float = 1.0,
+              progress: Callable[[int, float], object] | None = None) -> int:
+    """Send a ``.tlog``'s frames, bytes as recorded, to a MAVLink endpoint (``udpout:HOST:PORT``, or
+    ``udpin:HOST:PORT`` to answer whoever speaks first) on the log's clock; the number sent. ValueError
+    for a missing log or a bad endpoint."""
+    from ..agents.mavmission import connect
+    from ..logs.tlog import Tlog, replay_frames
+
+    frames = replay_frames(Tlog(path))
+    link = connect(endpoint, (255, 0))  # the source ids are unused: we send the frames' own bytes
+    try:
+        return paced(frames, link.write, stop, speed, progress)
+    finally:
+        link.close()
