@@ -186,3 +186,10 @@ def test_replay_sends_the_frames_in_order_on_their_scaled_times(vtol, frames):
     for (_, _, at), (_, _, due) in zip(heard, wanted, strict=True):
         assert at >= due - 0.05  # never before its scaled time (the first frame went at 0)
     assert offsets[-1] == pytest.approx(wanted[-1][2], abs=2.0)
+
+
+def test_replay_of_a_tlog_needs_an_endpoint_and_no_ivy_options(vtol, capsys):
+    assert main(["replay", str(vtol)]) == 2
+    assert "--endpoint" in capsys.readouterr().err
+    assert main(["replay", str(vtol), "--endpoint", "udpout:127.0.0.1:9", "--check"]) == 2
+    assert main(["replay", "run.rec.gz", "--endpoint", "udpout:127.0.0.1:9"]) == 2

@@ -99,12 +99,14 @@ def paced(source: Iterable[tuple[float, T]], send: Callable[[T], object], stop: 
 
 def play_tlog(path: str | Path, endpoint: str, stop: threading.Event, speed: float = 1.0,
               progress: Callable[[int, float], object] | None = None) -> int:
-    """Send a ``.tlog``'s frames, bytes as recorded, to a MAVLink endpoint (``udpout:HOST:PORT``, or
-    ``udpin:HOST:PORT`` to answer whoever speaks first) on the log's clock; the number sent. ValueError
-    for a missing log or a bad endpoint."""
+    """Send a ``.tlog``'s frames, bytes as recorded, to a MAVLink endpoint (``udpout:HOST:PORT``) on
+    the log's clock; the number sent. ValueError for a missing log or a bad endpoint."""
     from ..agents.mavmission import connect
     from ..logs.tlog import Tlog, replay_frames
 
+    if not endpoint.startswith("udpout:"):
+        raise ValueError(f"MAVLink endpoint {endpoint!r}: a replay speaks first, so udpout:HOST:PORT "
+                         "(udpin would drop every frame until a ground station spoke)")
     frames = replay_frames(Tlog(path))
     link = connect(endpoint, (255, 0))  # the source ids are unused: we send the frames' own bytes
     try:
