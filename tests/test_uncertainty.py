@@ -162,14 +162,14 @@ def test_with_probabilities_zero_the_robust_planner_keeps_the_optimistic_makespa
         Deliberative(mission, planning="hopeful")
 
 
-def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeypatch):
+def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeypatch, tmp_path):
     from patrol.bench import uncertainty
     from patrol.cli import main
 
     monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
     monkeypatch.setattr(uncertainty, "LOSS_RATES", (1.0,))
     assert main(["bench", "uncertainty", "--futures", "2", "--missions", "default", "--no-paper", "--jobs", "1",
-                 "--json", "-o", str(capsys and "/tmp/patrol-test-uncertainty.png")]) == 0
+                 "--json", "-o", str(tmp_path / "uncertainty.png")]) == 0
     out, err = capsys.readouterr()
     figures = json.loads(out)
     assert list(figures) == ["default/p0.3/loss1"]

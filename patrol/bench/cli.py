@@ -184,7 +184,7 @@ def _add_flown_again(bsub) -> None:
     p.set_defaults(func=cmd_flown_again)
 
 
-def cmd_flown_again(args) -> int:
+def cmd_flown_again(args: argparse.Namespace) -> int:
     from .flownagain import SHARED_LOG, bench_flown_again
     from .runs import find_shared
 
@@ -201,7 +201,7 @@ def cmd_flown_again(args) -> int:
     return _report({"flown_again": figures}, args.json)
 
 
-def cmd_log_read(args) -> int:
+def cmd_log_read(args: argparse.Namespace) -> int:
     from .logread import SOURCES, measure
 
     root = Path(args.data)

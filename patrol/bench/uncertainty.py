@@ -92,9 +92,10 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
 
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
-            out: TextIO = sys.stderr) -> dict:
+            out: TextIO | None = None) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
-    ``paper/<scenario>`` for the paper's scenarios; progress on ``out``."""
+    ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default)."""
+    out = out or sys.stderr
     settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
     figures: dict = {}
     started = time.perf_counter()

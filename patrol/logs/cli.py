@@ -3,6 +3,7 @@ feeding it to the agents."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections import defaultdict
 
@@ -12,7 +13,7 @@ from .reader import Log
 from .tlog import Tlog, is_tlog
 
 
-def add_log_parser(sub) -> None:
+def add_log_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
     """The ``log`` command and its sub-commands."""
     p = sub.add_parser("log", help="read Paparazzi server logs (.log + .data) and MAVLink telemetry logs (.tlog)")
     lsub = p.add_subparsers(dest="log", metavar="ACTION")
@@ -66,7 +67,7 @@ def info(log: Log) -> str:
     return "\n".join(lines)
 
 
-def cmd_log_info(args) -> int:
+def cmd_log_info(args: argparse.Namespace) -> int:
     if is_tlog(args.log):
         from .tlog import info as tlog_info
 

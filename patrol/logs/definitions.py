@@ -13,6 +13,8 @@ from __future__ import annotations
 import html
 import math
 import re
+from collections.abc import Iterator
+from typing import Any
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,7 +77,7 @@ class FieldDef:
         except KeyError:
             raise ValueError(f"field {self.name}: no conversion from {self.unit!r} to {unit!r}") from None
 
-    def decode(self, text: str):
+    def decode(self, text: str) -> Any:
         """The value of a field's text: int, float, str, or a list for arrays (comma-separated)."""
         if self.is_text:
             return text
@@ -118,7 +120,7 @@ def attributes(text: str) -> dict[str, str]:
     return out
 
 
-def tags(text: str):
+def tags(text: str) -> Iterator[tuple[bool, str, dict[str, str], bool]]:
     """(closing, tag name in lower case, attributes, self-closing) of each tag, comments skipped."""
     for m in TAG.finditer(COMMENT.sub("", text)):
         yield m.group(1) == "/", m.group(2).lower(), attributes(m.group(3)), m.group(4) == "/"

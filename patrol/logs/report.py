@@ -91,7 +91,8 @@ def make_log_report(path: str | Path, out: str | Path | None = None, messages: s
         if messages is not None:
             raise ValueError("--messages is for a Paparazzi .data; a .tlog's messages are MAVLink's")
         mavlink = tlog.open_flight(path, ac_id)
-        flight, style = mavlink, MAVLINK
+        flight: Flight = mavlink
+        style = MAVLINK
         marks, relative = [(t, f"reached {seq}") for t, seq in mavlink.reached], mavlink.relative_alt
     else:
         flight, style, marks, relative = open_flight(path, messages, ac_id), PAPARAZZI, [], None

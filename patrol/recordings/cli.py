@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
 import threading
 from pathlib import Path
@@ -9,7 +10,7 @@ from pathlib import Path
 from ..args import UsageError, bus, load, speed
 
 
-def add_parsers(sub) -> None:
+def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
     """The ``record`` and ``replay`` commands."""
     from ..agents.bus import default_bus
     from ..agents.reactive import MODES
@@ -53,7 +54,7 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def cmd_record(args) -> int:
+def cmd_record(args: argparse.Namespace) -> int:
     from .record import record_run
 
     compress = True if args.gzip else None
@@ -88,7 +89,7 @@ def _record_bus(args, compress: bool | None) -> int:
     return 0
 
 
-def cmd_replay(args) -> int:
+def cmd_replay(args: argparse.Namespace) -> int:
     from ..logs.tlog import is_tlog
 
     if is_tlog(args.recording) or args.endpoint:

@@ -445,7 +445,7 @@ class Survey(Navigator):
         return events
 
 
-def read_airframe(path) -> dict[str, float]:
+def read_airframe(path: str | Path) -> dict[str, float]:
     """The numeric ``<define name= value=>`` of a Paparazzi airframe file (also found inside a
     ``.log``, whose configuration embeds the airframe: the first one there), by name; the last
     definition wins. Attribute names are read case-blind (``NAME``/``VALUE`` in the 2014 logs) and
