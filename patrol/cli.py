@@ -163,7 +163,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     run_dir = Path(args.out) if args.out else Path("runs") / f"{stamp}-{scenario.name}-{args.mode}"
     with stopped_by_signals():  # to the end: a signal during the report is an interruption too
         try:
-            result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir, planning=args.planning)
+            result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir, planning=args.planning,
+                            link=args.link)
             try:
                 table = make_report(run_dir).outcome.table()
             except (ReportError, ValueError) as e:  # the mission's outcome stands without its pictures
@@ -293,6 +294,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
     p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
     p.add_argument("--planning", choices=PLANNINGS, default="optimistic", help=PLANNING_HELP)
+    p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
+                   help="how the environment reaches the simulated aircraft: paparazzi (the simulator as "
+                        "Paparazzi's server on the bus, default) or mavlink (ArduPlane-like vehicles on a free "
+                        "loopback UDP port; docs/mavlink.md)")
     p.set_defaults(func=cmd_run)
 
     for name, func, what in (("environment", cmd_environment, "the environment agent"),

@@ -20,6 +20,7 @@ import heapq
 import os
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -41,6 +42,8 @@ from .outcome import Outcome
 from .sim.shell import AGENT_NAME as SERVER
 
 AGENTS = ("deliberative", "reactive", "environment", "sim")
+LINKS = ("paparazzi", "mavlink")
+"""How the environment reaches the simulated aircraft (docs/mavlink.md)."""
 """Started in this order: the listeners first, the simulator (which starts the clock) last."""
 PLANNER_NICENESS = 10
 IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
@@ -143,9 +146,14 @@ class Patrol:
     """The four processes of one run, and a place on the bus to watch events and orders."""
 
     def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-                 planning: str = "optimistic"):
+                 planning: str = "optimistic", link: str = "paparazzi", endpoints: tuple[str, str] | None = None):
+        """``link``: how the environment reaches the aircraft, ``paparazzi`` (the simulator is Paparazzi's
+        server on the bus) or ``mavlink`` (the simulator's vehicles on UDP, ``endpoints`` the simulator's
+        and the environment's: default a free loopback port, the vehicles sending to the environment)."""
+        if link not in LINKS:
+            raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
         self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
-        self.bus, self.run_dir = bus, run_dir
+        self.bus, self.run_dir, self.link = bus, run_dir, link
         self.journal = run_dir / "journal.sqlite"
         if self.journal.exists():
             raise ValueError(f"{run_dir} already holds a run (its journal would be resumed): choose another folder")
@@ -159,9 +167,14 @@ class Patrol:
             "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
                                  "--speed", str(speed)),
             "environment": _command("environment", *common, "--speed", str(speed)),
-            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--flight-plan",
-                            str(plan_file), "--status", "0", "--state", str(self.sim_state)),
+            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status", "0"),
         }
+        if link == "mavlink":
+            self.endpoints = endpoints or mavlink_pair()
+            self.commands["sim"] += ["--link", "mavlink", "--endpoint", self.endpoints[0]]
+            self.commands["environment"] += ["--link", "mavlink", "--endpoint", self.endpoints[1]]
+        else:  # the MAVLink vehicles fly the patrol's own plan, and keep no state file
+            self.commands["sim"] += ["--flight-plan", str(plan_file), "--state", str(self.sim_state)]
         self.resume = {"sim": ("--resume", str(self.sim_state)), "environment": ("--journal", str(self.journal))}
         """What a restarted process adds to its first command line (the simulator: when its state file
         exists). The environment rebuilds the patrol from telemetry and the reactive agent's journal;
@@ -196,7 +209,8 @@ class Patrol:
         finally:
             journal.close()
         self.opened = True
-        self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}")
+        over = f", aircraft over MAVLink {' -> '.join(self.endpoints)}" if self.link == "mavlink" else ""
+        self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}{over}")
 
     def note(self, text: str) -> None:
         """A line of the launcher's own log in the run folder (restarts, malformed lines, the end)."""
@@ -204,11 +218,20 @@ class Patrol:
             f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}\n")
 
     def start(self, agents: tuple[str, ...] | list[str] = AGENTS, timeout: float = 60.0) -> None:
-        """Start the agents and wait until each is on the bus."""
+        """Start the agents and wait until each is on the bus. Over MAVLink the simulator is not on the
+        bus: it starts once the agents are there (its clock starts at once, its vehicles' first
+        datagrams need the environment's socket)."""
         if not self.watching:
             self._open()
+        later = [a for a in agents if a == "sim" and self.link == "mavlink"]
+        agents = [a for a in agents if a not in later]
         for name in agents:
             self._spawn(name)
+        self._joined(agents, timeout)
+        for name in later:
+            self._spawn(name)
+
+    def _joined(self, agents: list[str], timeout: float) -> None:
         names = [IVY_NAMES[a] for a in agents]
         if not self.monitor.wait_for(*names, timeout=timeout):
             missing = set(names) - self.monitor.peers
@@ -277,6 +300,15 @@ def _command(*args: str) -> list[str]:
     return [sys.executable, "-m", "patrol", *args]
 
 
+def mavlink_pair(host: str = "127.0.0.1") -> tuple[str, str]:
+    """The simulator's and the environment's endpoints on a free UDP port: the vehicles send there
+    (``udpout``), the environment listens (``udpin``) and answers each vehicle where it heard it."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        port = s.getsockname()[1]
+    return f"udpout:{host}:{port}", f"udpin:{host}:{port}"
+
+
 def exit_code(outcome: Outcome) -> int:
     """``patrol run``'s exit code for a patrol that came down: DONE when every target is done (even if
     drones were lost on the way), DRONES_LOST when targets are left and no drone landed, TARGETS_LEFT
@@ -290,7 +322,8 @@ def exit_code(outcome: Outcome) -> int:
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
            out: TextIO = sys.stdout, timeout: float | None = None,
-           observer: Callable[[str, float], None] | None = None, planning: str = "optimistic") -> Outcome:
+           observer: Callable[[str, float], None] | None = None, planning: str = "optimistic",
+           link: str = "paparazzi", endpoints: tuple[str, str] | None = None) -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, received)`` sees every event and order with the ``time.monotonic()`` at which the
@@ -298,13 +331,14 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with a patrol, :class:`LaunchError` when the run is aborted, :class:`Interrupted` on a signal;
     every process started is stopped in each case.
     """
-    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning)
+    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning, link, endpoints)
     started = time.monotonic()
     with stopped_by_signals():
         try:
             patrol.start()
+            over = f", aircraft over MAVLink ({patrol.endpoints[1]})" if link == "mavlink" else ""
             print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
-                  f"mode {mode}, scenario {scenario}, x{speed:g}", file=out, flush=True)
+                  f"mode {mode}, scenario {scenario}, x{speed:g}{over}", file=out, flush=True)
             watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
         finally:
             patrol.stop()

@@ -156,13 +156,17 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
 
 
 def _add_latency(bsub) -> None:
-    p = bsub.add_parser("latency", help="event-to-order latency with 20 drones over the real Ivy bus")
+    p = bsub.add_parser("latency", help="event-to-order latency with 20 drones over the real Ivy bus (or event to "
+                                        "mission accepted over MAVLink)")
     p.add_argument("--drones", type=int, default=20, help="drones in the generated mission (default 20)")
     p.add_argument("--targets", type=int, default=60, help="targets in the generated mission (default 60)")
     p.add_argument("--speed", type=float, default=5.0, help="simulation speed (default 5)")
     p.add_argument("--mode", choices=("online", "offline", "reactive"), default="online",
                    help="how the reactive agent decides (default online)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="missions to fly (default 0 1 2)")
+    p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
+                   help="paparazzi: event to order on the Ivy bus (default); mavlink: the aircraft over MAVLink, "
+                        "event to the vehicle's MISSION_ACK of the order's upload")
     p.add_argument("--json", action="store_true", help="print the figures as JSON (the table goes to stderr)")
     p.set_defaults(func=cmd_latency)
 
@@ -222,7 +226,8 @@ def cmd_latency(args: argparse.Namespace) -> int:
     if not 1 <= args.drones <= 50 or args.targets < 1 or args.speed <= 0:
         raise UsageError("--drones 1..50, --targets >= 1 and --speed > 0, please")
     out = sys.stderr if args.json else sys.stdout
-    return _report(measure(args.drones, args.targets, args.speed, args.mode, tuple(args.seeds), out=out), args.json)
+    return _report(measure(args.drones, args.targets, args.speed, args.mode, tuple(args.seeds), out=out,
+                           link=args.link), args.json)
 
 
 def _jobs(args) -> int:
