@@ -1,0 +1,211 @@
+"""MAVLink end to end (docs/mavlink.md, "End to end"): ``patrol run --link mavlink``, and bad frames
+at both ends of the link -- the environment's adapter and the simulator's vehicles -- counted, logged
+a few times, and never a crash."""
+
+import logging
+import socket
+import threading
+from pathlib import Path
+
+import pytest
+
+from patrol.agents import mavmission as mm
+from patrol.agents.bus import free_bus
+from patrol.agents.environment.core import Environment
+from patrol.agents.environment.mavlink import LINE, MavlinkLink
+from patrol.agents.flightplan import write_flight_plan
+from patrol.agents.mavmission import Count, Item, ItemMessage, Request, Result, mavlink
+from patrol.agents.missionfile import default_mission
+from patrol.agents.protocol import EVENT, ORDER
+from patrol.agents.vocabulary import Event, Order
+from patrol.launch import DONE, exit_code, launch, mavlink_pair
+from patrol.runner import run_mission
+from patrol.sim.mavlink import Vehicles
+from patrol.sim.scenario import load_scenario
+from patrol.sim.simulator import Simulator
+
+GCS = mm.parser(255, 190)
+TOLERANCE = 0.05
+"""Per-drone mission times over MAVLink within 5 % of the in-process (Ivy) run's."""
+
+
+def corrupt(frame: bytes) -> bytes:
+    bad = bytearray(frame)
+    bad[-2] ^= 0x55  # the CRC
+    return bytes(bad)
+
+
+def unknown_message(frame: bytes) -> bytes:
+    bad = bytearray(frame)
+    bad[7:10] = b"\xf0\xff\x00"  # a message id no dialect has
+    return bytes(bad)
+
+
+def bad_frames(system: int) -> dict[str, bytes]:
+    """One datagram for each reason a frame is refused, as if from ``system``."""
+    beat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 10,
+                                             mavlink.MAV_STATE_ACTIVE, 3).pack(mm.parser(system, 1))
+    return {"bad frame": corrupt(beat), "truncated": beat[:8], "unknown message": unknown_message(beat),
+            "unknown system": mavlink.MAVLink_heartbeat_message(1, 3, 0, 10, 4, 3).pack(mm.parser(99, 1))}
+
+
+# -- in-process: the environment's adapter ----------------------------------------------------------
+
+class Clock:
+    def __init__(self) -> None:
+        self.wall = 0.0
+
+    def __call__(self) -> float:
+        return self.wall
+
+
+def heard(env: Environment, data: bytes) -> list[str]:
+    return env.handle(f"{LINE} 10.0.0.1:5000 {data.hex()}", 0.0)
+
+
+def frames_of(lines: list[str]) -> list:
+    """The MAVLink messages in the environment's datagram lines."""
+    return [m for line in lines if line.startswith(LINE)
+            for m in mm.datagram(mm.parser(0, 0), bytes.fromhex(line.split()[2]))[0]]
+
+
+def vehicle_one(env: Environment) -> mm.mavlink.MAVLink:
+    """Drone 1 heard by its heartbeat, timed and placed: the adapter knows it."""
+    codec = mm.parser(1, 1)
+    m = env.mission
+    lat, lon = m.frame.to_latlon(m.home.x, m.home.y)
+    for msg in (mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                  0, 10, mavlink.MAV_STATE_STANDBY, 3),
+                mavlink.MAVLink_system_time_message(1_700_000_000_000_000, 1000),
+                mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_ON_GROUND),
+                mavlink.MAVLink_global_position_int_message(1000, int(lat * 1e7), int(lon * 1e7),
+                                                            int(m.ground_alt * 1000), 0, 0, 0, 0, 0)):
+        heard(env, msg.pack(codec))
+    return codec
+
+
+def test_the_adapter_counts_and_logs_each_bad_frame_and_a_flood_logs_few_lines(caplog):
+    env = Environment(default_mission(), link="mavlink")
+    link: MavlinkLink = env.link  # type: ignore[assignment]
+    link.clock = Clock()
+    vehicle_one(env)
+    assert 1 in link.vehicles and link.rejected == {}
+    with caplog.at_level(logging.WARNING, logger="patrol.environment"):
+        for reason, data in bad_frames(1).items():
+            assert heard(env, data) == [], reason
+            assert link.rejected[reason] == 1, reason
+        for _ in range(2000):  # a flood of bad CRCs
+            heard(env, bad_frames(1)["bad frame"])
+    assert link.rejected["bad frame"] == 2001
+    flood_lines = [r for r in caplog.records if "rejected (bad frame)" in r.getMessage()]
+    assert len(flood_lines) == 10 + 2000 // 100  # the first 10, then one in 100
+    for reason in ("truncated", "unknown message", "unknown system"):
+        assert any(f"rejected ({reason})" in r.getMessage() for r in caplog.records), reason
+    # A malformed datagram line is the core's to count, not a crash either.
+    assert env.handle(f"{LINE} 10.0.0.1:5000 not-hex", 0.0) == [] and env.rejected["malformed"] == 1
+
+
+def test_a_request_for_an_item_out_of_range_fails_the_upload_which_is_sent_again():
+    env = Environment(default_mission(), link="mavlink")
+    link: MavlinkLink = env.link  # type: ignore[assignment]
+    link.clock = Clock()
+    codec = vehicle_one(env)
+    assert link.carries_out(1)
+    order = ORDER.format(1, 1, Order.TOFF, "-", 0, 0, 0, 0, 0, 0.0)
+    [count] = [m for m in frames_of(env.handle(order, 0.0)) if m.get_type() == "MISSION_COUNT"]
+    out = frames_of(heard(env, mm.to_wire(Request(count.count + 5), (255, 190)).pack(codec)))
+    refused = [m for m in out if m.get_type() == "MISSION_ACK"]
+    assert [m.type for m in refused] == [Result.INVALID_SEQUENCE]
+    assert link.failed["upload"] == 1
+    assert [m.count for m in out if m.get_type() == "MISSION_COUNT"] == [count.count]  # uploaded again
+    # An item out of range sent to us while we upload is no transition of ours: ignored, counted.
+    item = Item(1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, x=int(95e7), y=0)
+    assert heard(env, mm.to_wire(ItemMessage(item), (255, 190)).pack(codec)) == []
+    assert link.vehicles[1].upload.transfer.ignored == 1
+
+
+# -- in-process: the simulator's vehicles ----------------------------------------------------------
+
+@pytest.fixture
+def vehicles(tmp_path) -> Vehicles:
+    m = default_mission()
+    return Vehicles(Simulator(m, None, write_flight_plan(m, tmp_path / "fp.xml")), clock=Clock())
+
+
+def answers(vehicles: Vehicles, data: bytes) -> list:
+    return [m for f in vehicles.receive(data) for m in mm.datagram(mm.parser(0, 0), f)[0]]
+
+
+def test_the_vehicles_count_and_log_each_bad_frame_and_a_flood_logs_few_lines(vehicles, caplog):
+    count = mm.to_wire(Count(2), (1, 1)).pack(GCS)
+    with caplog.at_level(logging.WARNING, logger="patrol.sim"):
+        for reason, data in {"bad frame": corrupt(count), "truncated": count[:9],
+                             "unknown message": unknown_message(count),
+                             "unknown system": mm.to_wire(Count(2), (77, 1)).pack(GCS)}.items():
+            assert vehicles.receive(data) == [], reason
+            assert vehicles.rejected[reason] == 1, reason
+        for _ in range(1000):
+            vehicles.receive(unknown_message(count))
+    assert vehicles.rejected["unknown message"] == 1001
+    assert len([r for r in caplog.records if "rejected (unknown message)" in r.getMessage()]) == 10 + 1000 // 100
+    assert [m.get_type() for m in answers(vehicles, count)] == ["MISSION_REQUEST_INT"]  # still serving
+
+
+@pytest.mark.parametrize("x,y,result", [(int(95e7), 0, Result.INVALID_PARAM5_X),
+                                        (int(43e7), int(-181e7), Result.INVALID_PARAM6_Y)])
+def test_an_item_out_of_range_ends_the_upload_refused_and_the_mission_unchanged(vehicles, x, y, result):
+    before = list(vehicles.vehicles[1].mission)
+    assert [m.seq for m in answers(vehicles, mm.to_wire(Count(2), (1, 1)).pack(GCS))] == [0]
+    far = Item(0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, x=x, y=y)
+    [ack] = answers(vehicles, mm.to_wire(ItemMessage(far), (1, 1)).pack(GCS))
+    assert ack.get_type() == "MISSION_ACK" and ack.type == result
+    assert vehicles.rejected["item out of range"] == 1 and vehicles.vehicles[1].mission == before
+    # The next item of that closed upload is a stray, counted; a new upload is served.
+    near = Item(1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_NAV_WAYPOINT, x=int(43e7), y=int(1e7))
+    assert vehicles.receive(mm.to_wire(ItemMessage(near), (1, 1)).pack(GCS)) == []
+    assert vehicles.rejected["stray mission message"] == 1
+
+
+# -- real processes: patrol run --link mavlink -------------------------------------------------------
+
+@pytest.mark.bus
+def test_scenario0_over_mavlink_does_every_target_in_the_in_process_runs_times(tmp_path):
+    # The reactive mode: no planner racing the clock, so both runs take the same decisions and the
+    # comparison measures the link (the online planner's plan depends on the CPU it is given).
+    m = default_mission()
+    ivy = run_mission(m, load_scenario("scenario0", m), "reactive")
+    out = tmp_path / "out.txt"
+    with open(out, "w") as shown:
+        outcome = launch(m, "scenario0", "reactive", 50.0, free_bus(), tmp_path / "run", out=shown, link="mavlink")
+    assert outcome.finished and outcome.left == [] and exit_code(outcome) == DONE, out.read_text()
+    for drone, t in ivy.drone_times.items():
+        assert t is not None and outcome.drone_times[drone] == pytest.approx(t, rel=TOLERANCE), (drone, t)
+    assert "over MAVLink" in (tmp_path / "run" / "launcher.log").read_text()
+
+
+@pytest.mark.bus
+def test_a_flood_of_bad_frames_at_the_environment_is_counted_and_the_patrol_flies_on(tmp_path):
+    m = default_mission()
+    endpoints = mavlink_pair()
+    port = int(endpoints[1].rpartition(":")[2])
+    flooded = threading.Event()
+
+    def flood(line: str, received: float) -> None:
+        if flooded.is_set() or line.split()[1] != EVENT.name or EVENT.parse(line).event != Event.FLYING:
+            return
+        flooded.set()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for _ in range(200):
+                for data in bad_frames(1).values():
+                    s.sendto(data, ("127.0.0.1", port))
+    with open(tmp_path / "out.txt", "w") as shown:
+        outcome = launch(m, "scenario0", "reactive", 50.0, free_bus(), tmp_path / "run", out=shown,
+                         observer=flood, link="mavlink", endpoints=endpoints)
+    assert flooded.is_set()
+    assert outcome.finished and outcome.left == [], (tmp_path / "out.txt").read_text()
+    launcher = (tmp_path / "run" / "launcher.log").read_text()
+    assert "restarts deliberative 0, reactive 0, environment 0, sim 0" in launcher  # nobody crashed
+    log = (tmp_path / "run" / "environment.log").read_text()
+    for reason in ("bad frame", "truncated", "unknown message", "unknown system"):
+        assert f"rejected ({reason})" in log, reason
+    assert log.count("rejected (bad frame)") <= 10 + 200 // 100  # the flood logged a few times only
