@@ -5,7 +5,6 @@ a few times, and never a crash."""
 import logging
 import socket
 import threading
-from pathlib import Path
 
 import pytest
 

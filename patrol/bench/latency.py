@@ -33,6 +33,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -192,10 +193,7 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
           f"seeds {' '.join(map(str, seeds))}", file=out, flush=True)
     for seed in seeds:
         answers, stamps = Answers(), Stamps()
-
-        def observe(line: str, received: float) -> None:
-            stamps.observe(line, received)
-            answers.observe(line, received)
+        observe = _tee(stamps.observe, answers.observe)
         mission = generate(f"MAV{drones}-{targets}", seed)
         with tempfile.TemporaryDirectory(prefix="patrol-latency-") as tmp, open(os.devnull, "w") as quiet:
             if link == "mavlink":
@@ -255,6 +253,14 @@ def measure(drones: int = 20, targets: int = 60, speed: float = 5.0, mode: str =
     print("  slowest: " + "; ".join(f"{s[0]:.0f} ms after {s[3]} of drone {s[2]} at {s[4]:.0f} s (seed {s[1]})"
                                     for s in sorted(samples, reverse=True)[:3]), file=out)
     return figures
+
+
+def _tee(*observers: Callable[[str, float], None]) -> Callable[[str, float], None]:
+    """One launcher observer that hands each line to every one of ``observers``."""
+    def observe(line: str, received: float) -> None:
+        for o in observers:
+            o(line, received)
+    return observe
 
 
 EDGES = (1, 2, 5, 10, 20, 50, 100, 200, 500, math.inf)
