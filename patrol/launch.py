@@ -8,6 +8,10 @@ most ``MAX_RESTARTS`` times each: the reactive agent from its journal, the simul
 file), and stops every process it started when the patrol is down -- also on SIGINT (Ctrl-C),
 SIGTERM or SIGHUP, at any moment.
 
+With ``link="mavlink"`` (``patrol run --link mavlink``) the simulator's aircraft are MAVLink vehicles
+sending to the environment on a free loopback UDP port (:func:`mavlink_pair`): the simulator is then
+not on the bus, and starts once the agents are there (docs/mavlink.md, "End to end").
+
 Exit codes of ``patrol run`` (:func:`exit_code`): 0 every target done (lost drones or not), 3 targets
 left, 4 targets left and every drone lost, 5 aborted (an agent kept failing or the patrol never came
 down), 6 the bus already carries a patrol, 128 + the signal's number when interrupted (130 SIGINT,
