@@ -15,7 +15,7 @@ from patrol.agents.environment.mavlink import LINE, MavlinkLink
 from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.mavmission import Count, Item, ItemMessage, Request, Result, mavlink
 from patrol.agents.missionfile import default_mission
-from patrol.agents.protocol import EVENT, ORDER
+from patrol.agents.protocol import ENVIRONMENT, EVENT, ORDER
 from patrol.agents.vocabulary import Event, Order
 from patrol.launch import DONE, exit_code, launch, mavlink_pair
 from patrol.runner import run_mission
@@ -208,3 +208,27 @@ def test_a_flood_of_bad_frames_at_the_environment_is_counted_and_the_patrol_flie
     for reason in ("bad frame", "truncated", "unknown message", "unknown system"):
         assert f"rejected ({reason})" in log, reason
     assert log.count("rejected (bad frame)") <= 10 + 200 // 100  # the flood logged a few times only
+
+
+# -- the latency bench's relay ---------------------------------------------------------------------
+
+def test_the_bench_relay_forwards_both_ways_and_stamps_each_vehicles_accepted_mission():
+    from patrol.bench.latency import Stamps, Tap
+
+    stamps = Stamps()
+    stamps.observe(EVENT.format(4, 2, Event.READY, "-", 1.0, sender=ENVIRONMENT), 0.0)
+    with Tap(stamps) as tap, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground:
+        ground.bind(tap.ground)
+        for s in (vehicle, ground):
+            s.settimeout(5.0)
+        accepted = mm.to_wire(mm.Ack(Result.ACCEPTED), (255, 190)).pack(mm.parser(2, 1))
+        refused = mm.to_wire(mm.Ack(Result.DENIED), (255, 190)).pack(mm.parser(3, 1))
+        for data in (refused, accepted):
+            vehicle.sendto(data, ("127.0.0.1", tap.port))
+            assert ground.recvfrom(65535)[0] == data
+        answer = mm.to_wire(Count(3), (2, 1)).pack(GCS)
+        ground.sendto(answer, ("127.0.0.1", tap.port))
+        assert vehicle.recvfrom(65535)[0] == answer  # back to the vehicles, wherever they sent from
+    assert list(stamps.accepted) == [2]  # drone 3's refusal is no mission accepted
+    assert stamps.to_accepted(2, 4) is not None and stamps.to_accepted(2, 5) is None
