@@ -165,6 +165,28 @@ def test_an_item_out_of_range_ends_the_upload_refused_and_the_mission_unchanged(
     assert vehicles.rejected["stray mission message"] == 1
 
 
+def test_a_survey_flown_from_its_sweeps_covers_its_targets_rectangle(tmp_path):
+    # Generated targets' widths are no multiples of their grid: the sweeps alone end the survey on
+    # the grid, and the payload would name no target (the scan counted as failed, planned again).
+    from patrol.agents.environment.mavlink import mission_items
+    from patrol.agents.environment.tracker import Command
+    from patrol.agents.mission import Kind
+    from patrol.agents.timing import survey_of
+    from patrol.bench.instances import generate
+    from patrol.sim.mavlink import shape_of
+
+    m = generate("MAV20-60", 0)
+    sim = Simulator(m, None, write_flight_plan(m, tmp_path / "fp.xml"))
+    scans = [t for t in m.targets if t.kind is Kind.SCAN]
+    assert any(abs(t.ne.x - t.sw.x - survey_of(t).grid * len(survey_of(t).sweeps)) > 5.0 for t in scans)  # the case
+    for t in scans:
+        lines = shape_of(mission_items(Command(1, Order.SCAN, m.wind, t), m, m.drone(1), None).items, sim, 1).lines
+        corners = [m.frame.to_xy(float(w[4]), float(w[5])) for w in (line.split() for line in lines)
+                   if w[1] == "MOVE_WAYPOINT"]
+        assert corners[0] == pytest.approx((t.sw.x, t.sw.y), abs=1.0), t.id
+        assert corners[1] == pytest.approx((t.ne.x, t.ne.y), abs=1.0), t.id
+
+
 # -- real processes: patrol run --link mavlink -------------------------------------------------------
 
 @pytest.mark.bus

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 from ..agents import protocol as P
 from ..agents.mavmission import (Ack, Count, Item, ItemMessage, Message, Peer, Receiver, Result, Sender, connect,
                                  datagram, from_wire, mavlink, parser, to_wire)
-from ..agents.mission import Point
+from ..agents.mission import Kind, Point
 from ..agents.protocol import BadMessage
-from .simulator import EPOCH, Simulator
+from .simulator import EPOCH, MATCH, Simulator
 
 log = logging.getLogger("patrol.sim")
 
@@ -473,7 +473,7 @@ def shape_of(items: list[Item], sim: Simulator, ac_id: int) -> Shape:
             xy = [sim.frame.to_xy(i.x / 1e7, i.y / 1e7) for i in nav]
             xs, ys = [p[0] for p in xy], [p[1] for p in xy]
             sw = Point(min(xs) - grid / 2, min(ys))
-            ne = Point(max(xs) + grid / 2, max(ys))
+            ne = _east_edge(sim, sw, Point(max(xs) + grid / 2, max(ys)), grid)
             lines = []
             for name, p in (("S1", sw), ("S2", ne)):
                 lat, lon = sim.frame.to_latlon(p.x, p.y)
@@ -483,6 +483,18 @@ def shape_of(items: list[Item], sim: Simulator, ac_id: int) -> Shape:
     except KeyError as e:
         raise ValueError(f"the flight plan has no {e.args[0]}") from None
     raise ValueError("not one of the patrol's missions")
+
+
+def _east_edge(sim: Simulator, sw: Point, ne: Point, grid: float) -> Point:
+    """The north-east corner of the survey target these sweeps cover: the sweeps put the east edge
+    on the grid, up to a grid beyond a rectangle whose width is no multiple of it (generated
+    missions), and the payload names the target by the rectangle. ``ne`` itself if none fits."""
+    for t in (*sim.mission.targets, *sim.added):
+        if t.kind is Kind.SCAN and t.sw is not None and t.ne is not None \
+                and math.dist((sw.x, sw.y), (t.sw.x, t.sw.y)) <= MATCH and abs(t.ne.y - ne.y) <= MATCH \
+                and ne.x - grid - MATCH < t.ne.x <= ne.x + MATCH:
+            return t.ne
+    return ne
 
 
 def _e7(degrees: float) -> int:
