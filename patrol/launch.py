@@ -46,9 +46,9 @@ from .outcome import Outcome
 from .sim.shell import AGENT_NAME as SERVER
 
 AGENTS = ("deliberative", "reactive", "environment", "sim")
+"""Started in this order: the listeners first, the simulator (which starts the clock) last."""
 LINKS = ("paparazzi", "mavlink")
 """How the environment reaches the simulated aircraft (docs/mavlink.md)."""
-"""Started in this order: the listeners first, the simulator (which starts the clock) last."""
 PLANNER_NICENESS = 10
 IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
 MONITOR = "patrol_run"
@@ -173,8 +173,8 @@ class Patrol:
             "environment": _command("environment", *common, "--speed", str(speed)),
             "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status", "0"),
         }
-        if link == "mavlink":
-            self.endpoints = endpoints or mavlink_pair()
+        self.endpoints = (endpoints or mavlink_pair()) if link == "mavlink" else None
+        if self.endpoints is not None:
             self.commands["sim"] += ["--link", "mavlink", "--endpoint", self.endpoints[0]]
             self.commands["environment"] += ["--link", "mavlink", "--endpoint", self.endpoints[1]]
         else:  # the MAVLink vehicles fly the patrol's own plan, and keep no state file
@@ -213,7 +213,7 @@ class Patrol:
         finally:
             journal.close()
         self.opened = True
-        over = f", aircraft over MAVLink {' -> '.join(self.endpoints)}" if self.link == "mavlink" else ""
+        over = f", aircraft over MAVLink {' -> '.join(self.endpoints)}" if self.endpoints else ""
         self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}{over}")
 
     def note(self, text: str) -> None:
@@ -340,7 +340,7 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with stopped_by_signals():
         try:
             patrol.start()
-            over = f", aircraft over MAVLink ({patrol.endpoints[1]})" if link == "mavlink" else ""
+            over = f", aircraft over MAVLink ({patrol.endpoints[1]})" if patrol.endpoints else ""
             print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
                   f"mode {mode}, scenario {scenario}, x{speed:g}{over}", file=out, flush=True)
             watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
