@@ -3,6 +3,8 @@ at both ends of the link -- the environment's adapter and the simulator's vehicl
 a few times, and never a crash."""
 
 import logging
+import os
+import signal
 import socket
 import threading
 
@@ -11,17 +13,23 @@ import pytest
 from patrol.agents import mavmission as mm
 from patrol.agents.bus import free_bus
 from patrol.agents.environment.core import Environment
-from patrol.agents.environment.mavlink import LINE, MavlinkLink
+from patrol.agents.environment.mavlink import LINE, MavlinkLink, mission_items
+from patrol.agents.environment.tracker import Command
 from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.mavmission import Count, Item, ItemMessage, Request, Result, mavlink
+from patrol.agents.mission import Kind
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import ENVIRONMENT, EVENT, ORDER
+from patrol.agents.timing import survey_of
 from patrol.agents.vocabulary import Event, Order
+from patrol.bench.instances import generate
+from patrol.bench.latency import Stamps, Tap
 from patrol.launch import DONE, exit_code, launch, mavlink_pair
 from patrol.runner import run_mission
-from patrol.sim.mavlink import Vehicles
+from patrol.sim.mavlink import Vehicles, shape_of
 from patrol.sim.scenario import load_scenario
 from patrol.sim.simulator import Simulator
+from tests.test_launcher import Launcher, _agent_pid, _processes_of, _successes
 
 GCS = mm.parser(255, 190)
 TOLERANCE = 0.05
@@ -168,13 +176,6 @@ def test_an_item_out_of_range_ends_the_upload_refused_and_the_mission_unchanged(
 def test_a_survey_flown_from_its_sweeps_covers_its_targets_rectangle(tmp_path):
     # Generated targets' widths are no multiples of their grid: the sweeps alone end the survey on
     # the grid, and the payload would name no target (the scan counted as failed, planned again).
-    from patrol.agents.environment.mavlink import mission_items
-    from patrol.agents.environment.tracker import Command
-    from patrol.agents.mission import Kind
-    from patrol.agents.timing import survey_of
-    from patrol.bench.instances import generate
-    from patrol.sim.mavlink import shape_of
-
     m = generate("MAV20-60", 0)
     sim = Simulator(m, None, write_flight_plan(m, tmp_path / "fp.xml"))
     scans = [t for t in m.targets if t.kind is Kind.SCAN]
@@ -235,8 +236,6 @@ def test_a_flood_of_bad_frames_at_the_environment_is_counted_and_the_patrol_flie
 # -- the latency bench's relay ---------------------------------------------------------------------
 
 def test_the_bench_relay_forwards_both_ways_and_stamps_each_vehicles_accepted_mission():
-    from patrol.bench.latency import Stamps, Tap
-
     stamps = Stamps()
     stamps.observe(EVENT.format(4, 2, Event.READY, "-", 1.0, sender=ENVIRONMENT), 0.0)
     with Tap(stamps) as tap, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle, \
@@ -254,3 +253,40 @@ def test_the_bench_relay_forwards_both_ways_and_stamps_each_vehicles_accepted_mi
         assert vehicle.recvfrom(65535)[0] == answer  # back to the vehicles, wherever they sent from
     assert list(stamps.accepted) == [2]  # drone 3's refusal is no mission accepted
     assert stamps.to_accepted(2, 4) is not None and stamps.to_accepted(2, 5) is None
+
+
+# -- patrol run --link mavlink as a process: restarts, exit codes, signals --------------------------
+
+@pytest.fixture
+def mavlink_run(tmp_path):
+    """``patrol run --link mavlink`` as a process; it and every process of its run stopped at the end."""
+    made = []
+
+    def start(*args: str):
+        made.append(Launcher(tmp_path / f"run{len(made)}", "--link", "mavlink", *args))
+        return made[-1]
+    yield start
+    for launched in made:
+        launched.kill()
+
+
+@pytest.mark.bus
+def test_over_mavlink_a_killed_agent_comes_back_and_the_run_exits_done(mavlink_run):
+    run = mavlink_run("--speed", "15")
+    run.wait_for("aircraft over MAVLink")
+    for n, agent in enumerate(("environment", "reactive", "deliberative"), 1):
+        run.wait_for(" SUCCESS ", count=2 * n)
+        os.kill(_agent_pid(run.run_dir, agent), signal.SIGKILL)
+        run.wait_for(f"the {agent} process stopped (exit code -9): started again (1/3)")
+    assert run.finish() == DONE, run.output
+    assert set(_successes(run.run_dir).values()) == {1} and len(_successes(run.run_dir)) == 10  # each once
+    assert _processes_of(run.run_dir) == {}
+
+
+@pytest.mark.bus
+def test_over_mavlink_sigterm_stops_every_process(mavlink_run):
+    run = mavlink_run("--speed", "20")
+    run.wait_for("FLYING")
+    run.proc.send_signal(signal.SIGTERM)
+    assert run.finish(timeout=30) == 128 + signal.SIGTERM, run.output
+    assert _processes_of(run.run_dir) == {}
