@@ -373,8 +373,8 @@ class MavlinkLink:
         if v.offset is None:
             return []  # not timed yet: its SYSTEM_TIME comes first
         unix = v.offset + msg.time_boot_ms / 1e3  # type: ignore[attr-defined]
-        if self.t0 is None:
-            self.t0 = unix
+        if self.t0 is None:  # the first fix is at first_fix_at (a restarted environment: the journal's clock)
+            self.t0 = unix - self.first_fix_at
         t = unix - self.t0
         if v.time is not None and v.landed == mavlink.MAV_LANDED_STATE_IN_AIR and t > v.time:
             v.flight_time += t - v.time
