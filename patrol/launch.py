@@ -8,6 +8,10 @@ most ``MAX_RESTARTS`` times each: the reactive agent from its journal, the simul
 file), and stops every process it started when the patrol is down -- also on SIGINT (Ctrl-C),
 SIGTERM or SIGHUP, at any moment.
 
+With ``link="mavlink"`` (``patrol run --link mavlink``) the simulator's aircraft are MAVLink vehicles
+sending to the environment on a free loopback UDP port (:func:`mavlink_pair`): the simulator is then
+not on the bus, and starts once the agents are there (docs/mavlink.md, "End to end").
+
 Exit codes of ``patrol run`` (:func:`exit_code`): 0 every target done (lost drones or not), 3 targets
 left, 4 targets left and every drone lost, 5 aborted (an agent kept failing or the patrol never came
 down), 6 the bus already carries a patrol, 128 + the signal's number when interrupted (130 SIGINT,
@@ -20,6 +24,7 @@ import heapq
 import os
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -42,6 +47,8 @@ from .sim.shell import AGENT_NAME as SERVER
 
 AGENTS = ("deliberative", "reactive", "environment", "sim")
 """Started in this order: the listeners first, the simulator (which starts the clock) last."""
+LINKS = ("paparazzi", "mavlink")
+"""How the environment reaches the simulated aircraft (docs/mavlink.md)."""
 PLANNER_NICENESS = 10
 IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
 MONITOR = "patrol_run"
@@ -143,9 +150,14 @@ class Patrol:
     """The four processes of one run, and a place on the bus to watch events and orders."""
 
     def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-                 planning: str = "optimistic"):
+                 planning: str = "optimistic", link: str = "paparazzi", endpoints: tuple[str, str] | None = None):
+        """``link``: how the environment reaches the aircraft, ``paparazzi`` (the simulator is Paparazzi's
+        server on the bus) or ``mavlink`` (the simulator's vehicles on UDP, ``endpoints`` the simulator's
+        and the environment's: default a free loopback port, the vehicles sending to the environment)."""
+        if link not in LINKS:
+            raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
         self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
-        self.bus, self.run_dir = bus, run_dir
+        self.bus, self.run_dir, self.link = bus, run_dir, link
         self.journal = run_dir / "journal.sqlite"
         if self.journal.exists():
             raise ValueError(f"{run_dir} already holds a run (its journal would be resumed): choose another folder")
@@ -159,9 +171,18 @@ class Patrol:
             "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
                                  "--speed", str(speed)),
             "environment": _command("environment", *common, "--speed", str(speed)),
-            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--flight-plan",
-                            str(plan_file), "--status", "0", "--state", str(self.sim_state)),
+            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status", "0"),
         }
+        self.endpoints = (endpoints or mavlink_pair()) if link == "mavlink" else None
+        self.mavlink_key_file = run_dir / "mavlink.key"
+        """The run's MAVLink signing key (a random one, written with the run folder): the vehicles and
+        the environment sign every frame with it."""
+        if self.endpoints is not None:
+            signing = ["--mavlink-key", str(self.mavlink_key_file)]
+            self.commands["sim"] += ["--link", "mavlink", "--endpoint", self.endpoints[0], *signing]
+            self.commands["environment"] += ["--link", "mavlink", "--endpoint", self.endpoints[1], *signing]
+        else:  # the MAVLink vehicles fly the patrol's own plan, and keep no state file
+            self.commands["sim"] += ["--flight-plan", str(plan_file), "--state", str(self.sim_state)]
         self.resume = {"sim": ("--resume", str(self.sim_state)), "environment": ("--journal", str(self.journal))}
         """What a restarted process adds to its first command line (the simulator: when its state file
         exists). The environment rebuilds the patrol from telemetry and the reactive agent's journal;
@@ -188,6 +209,8 @@ class Patrol:
                            "or leave it out for a bus of its own")
         self.run_dir.mkdir(parents=True, exist_ok=True)
         new_key(self.key_file, force=True, key=self.key)
+        if self.endpoints is not None:
+            new_key(self.mavlink_key_file, force=True)
         (self.run_dir / "mission.toml").write_text(dumps_mission(self.mission))
         write_flight_plan(self.mission, self.run_dir / "flight_plan.xml")
         journal = Journal(self.journal)  # there from the start: ``patrol report`` reads any run folder
@@ -196,7 +219,8 @@ class Patrol:
         finally:
             journal.close()
         self.opened = True
-        self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}")
+        over = f", aircraft over MAVLink {' -> '.join(self.endpoints)}" if self.endpoints else ""
+        self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}{over}")
 
     def note(self, text: str) -> None:
         """A line of the launcher's own log in the run folder (restarts, malformed lines, the end)."""
@@ -204,11 +228,20 @@ class Patrol:
             f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {text}\n")
 
     def start(self, agents: tuple[str, ...] | list[str] = AGENTS, timeout: float = 60.0) -> None:
-        """Start the agents and wait until each is on the bus."""
+        """Start the agents and wait until each is on the bus. Over MAVLink the simulator is not on the
+        bus: it starts once the agents are there (its clock starts at once, its vehicles' first
+        datagrams need the environment's socket)."""
         if not self.watching:
             self._open()
+        later = [a for a in agents if a == "sim" and self.link == "mavlink"]
+        agents = [a for a in agents if a not in later]
         for name in agents:
             self._spawn(name)
+        self._joined(agents, timeout)
+        for name in later:
+            self._spawn(name)
+
+    def _joined(self, agents: list[str], timeout: float) -> None:
         names = [IVY_NAMES[a] for a in agents]
         if not self.monitor.wait_for(*names, timeout=timeout):
             missing = set(names) - self.monitor.peers
@@ -277,6 +310,15 @@ def _command(*args: str) -> list[str]:
     return [sys.executable, "-m", "patrol", *args]
 
 
+def mavlink_pair(host: str = "127.0.0.1") -> tuple[str, str]:
+    """The simulator's and the environment's endpoints on a free UDP port: the vehicles send there
+    (``udpout``), the environment listens (``udpin``) and answers each vehicle where it heard it."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        port = s.getsockname()[1]
+    return f"udpout:{host}:{port}", f"udpin:{host}:{port}"
+
+
 def exit_code(outcome: Outcome) -> int:
     """``patrol run``'s exit code for a patrol that came down: DONE when every target is done (even if
     drones were lost on the way), DRONES_LOST when targets are left and no drone landed, TARGETS_LEFT
@@ -290,7 +332,8 @@ def exit_code(outcome: Outcome) -> int:
 
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
            out: TextIO = sys.stdout, timeout: float | None = None,
-           observer: Callable[[str, float], None] | None = None, planning: str = "optimistic") -> Outcome:
+           observer: Callable[[str, float], None] | None = None, planning: str = "optimistic",
+           link: str = "paparazzi", endpoints: tuple[str, str] | None = None) -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, received)`` sees every event and order with the ``time.monotonic()`` at which the
@@ -298,13 +341,14 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with a patrol, :class:`LaunchError` when the run is aborted, :class:`Interrupted` on a signal;
     every process started is stopped in each case.
     """
-    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning)
+    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning, link, endpoints)
     started = time.monotonic()
     with stopped_by_signals():
         try:
             patrol.start()
+            over = f", aircraft over MAVLink ({patrol.endpoints[1]})" if patrol.endpoints else ""
             print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
-                  f"mode {mode}, scenario {scenario}, x{speed:g}", file=out, flush=True)
+                  f"mode {mode}, scenario {scenario}, x{speed:g}{over}", file=out, flush=True)
             watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
         finally:
             patrol.stop()
