@@ -115,3 +115,14 @@ def test_a_ground_station_that_joins_again_is_sent_the_orders_under_way(env):
              if " JUMP_TO_BLOCK " in c or " MOVE_WAYPOINT " in c]
     assert env.joined("patrol_deliberative", 1.0) == []  # only the ground station lost them
     assert env.joined("Paparazzi server", 1.0) == first
+
+
+def test_a_ground_station_that_joins_before_the_flight_plans_are_read_is_sent_nothing_yet():
+    """A restarted environment resumes orders under way from the journal before the server has
+    named their flight plans: nothing can be sent again yet, and nothing fails (kill -9 showed it)."""
+    from patrol.agents.environment.tracker import Command
+
+    e = Environment(MISSION, request_prefix="43")
+    ac = e.tracker.aircraft[1]
+    ac.order, ac.command = Order.TOFF, Command(1, Order.TOFF, MISSION.wind)
+    assert e.joined("Paparazzi server", 0.0) == []

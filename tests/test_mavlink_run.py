@@ -228,7 +228,9 @@ def test_a_flood_of_bad_frames_at_the_environment_is_counted_and_the_patrol_flie
     launcher = (tmp_path / "run" / "launcher.log").read_text()
     assert "restarts deliberative 0, reactive 0, environment 0, sim 0" in launcher  # nobody crashed
     log = (tmp_path / "run" / "environment.log").read_text()
-    for reason in ("bad frame", "truncated", "unknown message", "unknown system"):
+    # The run signs its frames: a well-formed frame of an unknown system, unsigned, is refused as unsigned
+    # before its system is looked at (docs/mavlink.md, "Signing").
+    for reason in ("bad frame", "truncated", "unknown message", "unsigned"):
         assert f"rejected ({reason})" in log, reason
     assert log.count("rejected (bad frame)") <= 10 + 200 // 100  # the flood logged a few times only
 

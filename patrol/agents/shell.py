@@ -71,7 +71,10 @@ def run(core: AgentCore, bus: IvyBus, clock: MissionClock, stop: threading.Event
             if bus.peer_changes != changes:
                 changes, now_present = bus.peer_changes, bus.peers
                 for agent in sorted(now_present - present):
-                    _send(bus, core.joined(agent, clock.now()))
+                    try:
+                        _send(bus, core.joined(agent, clock.now()))
+                    except Exception:  # as for a line: a bug must not take the agent down
+                        log.exception("%s: hearing that %s joined failed", bus.name, agent)
                 present = now_present
             # A core without a tick has nothing to do until a line comes: wait the whole tick.
             wait = min(tick, next_tick - time.monotonic()) if core.ticks else tick

@@ -193,7 +193,8 @@ class Environment(AgentCore):
         the waypoints and blocks we set, so the command of every order under way is sent again."""
         if agent != GROUND_STATION:
             return []
-        again = [ac.command for ac in self.tracker.aircraft.values() if ac.command is not None and ac.order is not None]
+        again = [ac.command for ac in self.tracker.aircraft.values()
+                 if ac.command is not None and ac.order is not None and self.link.carries_out(ac.id)]
         if again:
             log.warning("%s joined the bus: the commands of %d order(s) under way sent again", agent, len(again))
         return self._lines(list(again))
