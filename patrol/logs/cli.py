@@ -8,6 +8,7 @@ import sys
 from collections import defaultdict
 
 from ..args import UsageError
+from .flight import extend_spans
 from .ground import FIXED_WING_MODES
 from .reader import Log
 from .tlog import Tlog, is_tlog
@@ -33,12 +34,7 @@ def modes(log: Log) -> dict[str, list[tuple[float, float, str]]]:
             i = r.get("ap_mode")
         except ValueError:
             continue  # counted by nothing else: a bad mode is just not a change
-        mode = FIXED_WING_MODES[i] if 0 <= i < len(FIXED_WING_MODES) else f"UNK({i})"
-        spans = out[r.ac_id]
-        if spans and spans[-1][2] == mode:
-            spans[-1] = (spans[-1][0], r.time, mode)
-        else:
-            spans.append((r.time, r.time, mode))
+        extend_spans(out[r.ac_id], r.time, FIXED_WING_MODES[i] if 0 <= i < len(FIXED_WING_MODES) else f"UNK({i})")
     return dict(out)
 
 

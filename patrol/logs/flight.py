@@ -44,6 +44,15 @@ class Series:
         return Series(self.t[keep], {k: v[keep] for k, v in self.values.items()})
 
 
+def extend_spans(spans: list[tuple[float, float, str]], t: float, value: str) -> None:
+    """A value seen at ``t``: the last span stretched to ``t`` if it holds the same value, else a new
+    one (modes over time, as ``patrol log info`` prints them for .data and .tlog alike)."""
+    if spans and spans[-1][2] == value:
+        spans[-1] = (spans[-1][0], t, value)
+    else:
+        spans.append((t, t, value))
+
+
 def _series(rows: list[tuple], names: tuple[str, ...]) -> Series:
     a = np.array(rows, float).reshape(-1, len(names) + 1)
     return Series(a[:, 0], {n: a[:, i + 1] for i, n in enumerate(names)})

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..agents.geo import LocalFrame, utm_zone
 from ..agents.mavmission import MAVLinkMessage, datagram, parser
-from .flight import Flight, Series, _series
+from .flight import Flight, Series, _series, extend_spans
 
 SUFFIX = ".tlog"
 MAGIC_V1, MAGIC_V2 = 0xFE, 0xFD
@@ -264,11 +264,7 @@ def modes(tlog: Tlog) -> dict[int, list[tuple[float, float, str]]]:
         m = f.message
         if m.get_type() != "HEARTBEAT" or m.autopilot == GCS_AUTOPILOT:
             continue
-        t, mode, spans = f.time - t0, mode_name(m), out[m.get_srcSystem()]
-        if spans and spans[-1][2] == mode:
-            spans[-1] = (spans[-1][0], t, mode)
-        else:
-            spans.append((t, t, mode))
+        extend_spans(out[m.get_srcSystem()], f.time - t0, mode_name(m))
     return dict(out)
 
 
