@@ -149,6 +149,9 @@ def _inject(intruder: Intruder, plan, run_dir: Path, notes: dict[str, object]) -
     second = threading.Thread(target=_second_launcher, args=(intruder.bus.bus, run_dir.parent / "second", notes))
     second.start()
     order = intruder.until(lambda l: l.split()[1] == "PATROL_ORDER", 120, "a first order")
+    # The second launcher joins as patrol_run too: refused, and gone, before the intruder speaks (two
+    # peers of one name at once made ivy-python deliver the intruder's lines to our monitor twice).
+    second.join(timeout=60)
     t = _mission_time(intruder)
     # An order heard, sent again as it was (replay), then with its seq changed (the MAC no longer fits).
     intruder.send(order)
@@ -177,7 +180,6 @@ def _inject(intruder: Intruder, plan, run_dir: Path, notes: dict[str, object]) -
     intruder.send("patrol_env PATROL_EVENT 1 2")  # malformed (and unsigned)
     notes["injected"] = True
     _tamper(intruder, plan, notes)
-    second.join(timeout=60)
 
 
 def _tamper(intruder: Intruder, plan, notes: dict[str, object]) -> None:
