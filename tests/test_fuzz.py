@@ -252,3 +252,13 @@ def test_a_running_patrol_fuzzed_over_the_bus_counts_every_line_and_finishes(tmp
     assert dict((r, int(n)) for r, n in (part.rsplit(" ", 1) for part in counted.split(", ")))["malformed"] == BUS_LINES
     [summary] = re.findall(r"patrol_reactive: lines of ours rejected: (.+)", reactive)
     assert sum(int(part.split()[1]) for part in summary.split(", ")) == BUS_LINES
+
+
+@pytest.mark.parametrize("ac_id", ["3", "٣"])
+def test_a_refused_fix_of_an_unlisted_aircraft_leaves_no_trace(plan_folder, ac_id):
+    """Found by the fuzzer: a fix refused for its position used to leave an empty aircraft behind, and an
+    Arabic-Indic 3 was read as aircraft 3."""
+    e = configured(plan_folder)
+    before = env_snapshot(e)
+    e.handle(f"ground FLIGHT_PARAM {ac_id} 1 1 1 1 1 1 1 1 1 1 1 1 1", 11.0)
+    assert env_snapshot(e) == before and 3 not in e.link.aircraft

@@ -165,3 +165,22 @@ def test_a_junk_line_is_a_bad_message(definition, line):
         return
     with pytest.raises(BadMessage):
         definition.parse(line)
+
+
+@pytest.mark.parametrize("text", ["٣", "1_000", "١٢.٥", "٣e2", " 7", "0x10", "1,5", "²"])
+def test_numbers_are_what_a_c_or_ocaml_agent_prints_and_no_other_script(text):
+    """Python's int() and float() read Arabic-Indic digits, underscores and blanks; no agent sends them."""
+    with pytest.raises(BadMessage):
+        Integer("n").decode(text)
+    with pytest.raises(BadMessage):
+        Real("x").decode(text)
+
+
+@pytest.mark.parametrize("text, value", [("12", 12), ("-3", -3), ("+4", 4), ("12.", 12), ("1e3", 1000)])
+def test_integers_read_as_printed_also_as_ocamls_integral_floats(text, value):
+    assert Integer("n").decode(text) == value
+
+
+@pytest.mark.parametrize("text, value", [("1.5", 1.5), ("-.5", -0.5), ("12.", 12.0), ("3e-2", 0.03), ("7", 7.0)])
+def test_reals_read_as_printed(text, value):
+    assert Real("x").decode(text) == value

@@ -24,10 +24,28 @@ if TYPE_CHECKING:
     from .problem import DroneState
 
 TOKEN = re.compile(r"^[^\s]+$")
+NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+"""A number as a C or OCaml program prints one: ASCII digits only (Python's own ``int`` and ``float``
+also read other scripts' digits, underscores and blanks, which no Paparazzi agent sends)."""
+INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
 class BadMessage(ValueError):
     """A line that does not fit its message definition."""
+
+
+def number(text: str) -> float:
+    """``text`` as a float, ValueError unless it is a number as a C or OCaml program prints one."""
+    if NUMBER.fullmatch(text) is None:
+        raise ValueError(f"not a number: {text!r}")
+    return float(text)
+
+
+def integer(text: str) -> int:
+    """``text`` as an int, ValueError unless it is ASCII digits with an optional sign."""
+    if INTEGER.fullmatch(text) is None:
+        raise ValueError(f"not an integer: {text!r}")
+    return int(text)
 
 
 class Field:
@@ -61,7 +79,7 @@ class Real(Field):
 
     def decode(self, text: str) -> float:
         try:
-            v = float(text)
+            v = number(text)
         except ValueError:
             raise BadMessage(f"{self.name}: {text!r} is not a number") from None
         if not math.isfinite(v):
@@ -83,10 +101,10 @@ class Integer(Field):
 
     def decode(self, text: str) -> int:
         try:
-            return int(text)
+            return integer(text)
         except ValueError:
             try:
-                v = float(text)  # OCaml prints some integers as floats ("12.")
+                v = number(text)  # OCaml prints some integers as floats ("12.")
             except ValueError:
                 raise BadMessage(f"{self.name}: {text!r} is not an integer") from None
             if not v.is_integer():
@@ -428,7 +446,7 @@ def decode_routes(text: str) -> dict[int, tuple[str, ...]]:
         if not sep:
             raise BadMessage(f"route {part!r} is not id:targets")
         try:
-            out[int(d)] = tuple(t for t in targets.split(",") if t)
+            out[integer(d)] = tuple(t for t in targets.split(",") if t)
         except ValueError:
             raise BadMessage(f"route {part!r}: {d!r} is not a drone id") from None
     return out
@@ -455,9 +473,9 @@ def decode_drones(text: str) -> list[dict]:
             raise BadMessage(f"drone state {part!r} needs 8 fields id:x:y:course:ready_in:balls:endurance:airborne")
         values: dict[str, Any]
         try:
-            values = dict(id=int(fields[0]), x=float(fields[1]), y=float(fields[2]),
-                          course=None if fields[3] == "-" else float(fields[3]), ready_in=float(fields[4]),
-                          balls=int(fields[5]), endurance=float(fields[6]), airborne=fields[7] == "1")
+            values = dict(id=integer(fields[0]), x=number(fields[1]), y=number(fields[2]),
+                          course=None if fields[3] == "-" else number(fields[3]), ready_in=number(fields[4]),
+                          balls=integer(fields[5]), endurance=number(fields[6]), airborne=fields[7] == "1")
         except ValueError:
             raise BadMessage(f"drone state {part!r}: not numbers where numbers belong") from None
         if not all(math.isfinite(v) for v in (values["x"], values["y"], values["ready_in"], values["endurance"])):
@@ -493,8 +511,8 @@ def decode_beliefs(text: str) -> tuple[dict[str, float], dict[int, float]]:
         for item in items.split(","):
             key, sep, value = item.rpartition(":")
             try:
-                v = float(value)
-                k: Any = key if name == "fail" else int(key)
+                v = number(value)
+                k: Any = key if name == "fail" else integer(key)
             except ValueError:
                 raise BadMessage(f"beliefs {item!r}: not {name}=key:number") from None
             top = MAX_FAIL if name == "fail" else MAX_LOSS_RATE

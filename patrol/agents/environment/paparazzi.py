@@ -34,7 +34,7 @@ from ..geo import LocalFrame
 from ..mission import Mission, Wind
 from ..protocol import (AIRCRAFT_DIE, AIRCRAFTS, AIRCRAFTS_REQ, AP_STATUS, CONFIG, CONFIG_REQ, ENGINE_STATUS,
                         ENVIRONMENT, FLIGHT_PARAM, JUMP_TO_BLOCK, MOVE_WAYPOINT, NAV_STATUS, NEW_AIRCRAFT,
-                        WAYPOINT_MOVED, WIND, BadMessage, Definition, format_request, parse_answer)
+                        WAYPOINT_MOVED, WIND, BadMessage, Definition, format_request, integer, parse_answer)
 from .orders import PATROL_NAMES, OrderNames, commands
 from .tracker import TAMPER_GRACE, AircraftState, Command, Dropped, Stage
 
@@ -60,7 +60,7 @@ Judge = Callable[[AircraftState], "tuple[str, str] | None"]
 def aircraft_id(text: str, known: set[int]) -> int | None:
     """The mission's aircraft named by a Paparazzi ``ac_id``; None for any other (e.g. "replay1")."""
     try:
-        n = int(text)
+        n = integer(text)
     except ValueError:
         return None
     return n if n in known else None
@@ -213,9 +213,10 @@ class PaparazziLink:
 
     def _flight_param(self, line: str) -> tuple[list[str], list[News]]:
         m = FLIGHT_PARAM.parse(line)
-        ac = self._ac(m.ac_id)
-        if ac is None:
+        n = aircraft_id(m.ac_id, self.known)
+        if n is None:
             return [], []
+        ac = self.aircraft.get(n) or LinkedAircraft(n)  # kept only once a fix of it is accepted
         t0 = self.t0 if self.t0 is not None else m.unix_time - self.first_fix_at
         fix = replace(ac, time=m.unix_time - t0, lat=m.lat, lon=m.long, alt=m.alt, course=m.course, speed=m.speed)
         ref = ac.flight_plan.frame if ac.flight_plan is not None else self.mission.frame
