@@ -63,7 +63,7 @@ def test_a_fix_far_from_the_plans_field_is_rejected_before_the_clock_starts(tmp_
     link = PaparazziLink(MISSION, request_prefix="42", flight_plans=(tmp_path,))
     far = FLIGHT_PARAM.format("1", 0, 0, 90, HOME[0] + 1.0, HOME[1], 14, 90, 225, 0, 0, EPOCH + 3600, 0, 15)
     assert link.handle(far) == ([], []) and link.rejected == {"position": 1}
-    assert link.t0 is None and link.aircraft[1].time is None
+    assert link.t0 is None and 1 not in link.aircraft  # nothing of a refused fix is kept
 
 
 def test_a_dropped_aircraft_still_talking_is_kept():
