@@ -35,10 +35,11 @@ class Part:
 
     def __init__(self, name: str, core: AgentCore) -> None:
         self.name, self.core = name, core
-        self.patterns = [re.compile(p) for p in core.subscriptions]
+        self.pattern = re.compile("|".join(f"(?:{p})" for p in core.subscriptions)) if core.subscriptions else None
+        """All its subscriptions as one alternation: one match per line instead of one per subscription."""
 
     def wants(self, line: str) -> bool:
-        return any(p.match(line) for p in self.patterns)
+        return self.pattern is not None and self.pattern.match(line) is not None
 
 
 class InProcessBus:

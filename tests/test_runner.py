@@ -1,5 +1,7 @@
 """The whole patrol in-process: simulator and the three agents' cores on a discrete-event clock."""
 
+from functools import cache
+
 import pytest
 
 from patrol.agents.missionfile import default_mission
@@ -12,10 +14,17 @@ MISSION = default_mission()
 ALL = sorted(t.id for t in MISSION.targets)
 
 
+@cache
+def flown(scenario: int, mode: str):
+    """The in-process run of a scenario in a mode, flown once for all the tests that read it (runs are
+    deterministic: a test below checks it)."""
+    return run_mission(MISSION, load_scenario(f"scenario{scenario}", MISSION), mode)
+
+
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("scenario", range(6))
 def test_every_target_is_done_in_every_scenario_and_mode(scenario, mode):
-    result = run_mission(MISSION, load_scenario(f"scenario{scenario}", MISSION), mode)
+    result = flown(scenario, mode)
     assert result.finished
     assert sorted(result.done) == ALL and result.left == []  # each target exactly once
     crashed = {3} if scenario >= 3 else set()
@@ -31,13 +40,13 @@ def test_every_target_is_done_in_every_scenario_and_mode(scenario, mode):
 
 
 def test_in_process_runs_are_deterministic():
-    a = run_mission(MISSION, load_scenario("scenario4", MISSION), "online")
+    a = flown(4, "online")
     b = run_mission(MISSION, load_scenario("scenario4", MISSION), "online")
     assert a.drone_times == b.drone_times and a.events == b.events
 
 
 def test_planning_beats_the_rules_when_nothing_goes_wrong():
-    times = {mode: run_mission(MISSION, load_scenario("scenario0", MISSION), mode).makespan for mode in MODES}
+    times = {mode: flown(0, mode).makespan for mode in MODES}
     assert times["online"] <= times["offline"] + 1e-6
     assert times["online"] < times["reactive"]
 

@@ -30,6 +30,7 @@ import os
 import re
 import stat
 import time
+from functools import cached_property
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -281,8 +282,9 @@ class FlightPlan:
     path: str = ""
     sectors: tuple[Sector, ...] = ()
 
-    @property
+    @cached_property
     def frame(self) -> LocalFrame:
+        """The plan's local frame, made once: the environment reads it for every waypoint report."""
         return LocalFrame(self.lat0, self.lon0)
 
     def waypoint(self, name: str) -> Waypoint:

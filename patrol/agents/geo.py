@@ -38,15 +38,15 @@ class LocalFrame:
         if not (_real(self.lon0) and -180.0 <= self.lon0 <= 180.0):
             raise ValueError(f"lon0 must be a longitude in [-180, 180], got {self.lon0}")
 
-    @property
+    @cached_property
     def _epsg(self) -> str:
         return f"EPSG:{(32600 if self.lat0 >= 0 else 32700) + utm_zone(self.lon0)}"
 
-    @property
+    @cached_property
     def _to_utm(self) -> Transformer:
         return _transformer("EPSG:4326", self._epsg)
 
-    @property
+    @cached_property
     def _from_utm(self) -> Transformer:
         return _transformer(self._epsg, "EPSG:4326")
 

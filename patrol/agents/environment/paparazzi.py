@@ -129,6 +129,9 @@ class PaparazziLink:
         self.stages = stages(names)
         self.known = {d.id for d in mission.drones}
         self.aircraft: dict[int, LinkedAircraft] = {}
+        self.echoes: set[str] = set()
+        """WAYPOINT_MOVED lines that confirmed our moves since the last one: the server repeats each every
+        500 ms, and the same line again needs no reading."""
         self.t0: float | None = None
         """The ``unix_time`` of the first fix: mission time 0."""
         self.prefix = request_prefix or str(os.getpid())
@@ -184,6 +187,7 @@ class PaparazziLink:
         ac.sent, ac.astray_since = lines, None
         for line in lines:
             if line.split()[1] == MOVE_WAYPOINT.name:
+                self.echoes.clear()
                 m = MOVE_WAYPOINT.parse(line)
                 ac.moves[m.wp_id] = (line, m.lat, m.long, m.alt)
                 ac.moved_astray.pop(m.wp_id, None)
@@ -264,6 +268,8 @@ class PaparazziLink:
 
     def _waypoint_moved(self, line: str) -> tuple[list[str], list[News]]:
         """A waypoint reported elsewhere than we moved it, after the grace: an alarm, our move again."""
+        if line in self.echoes:
+            return [], []
         m = WAYPOINT_MOVED.parse(line)
         ac = self._ac(m.ac_id)
         if ac is None or m.wp_id not in ac.moves or ac.flight_plan is None or ac.time is None:
@@ -274,6 +280,7 @@ class PaparazziLink:
         off = math.hypot(mx - x, my - y, m.alt - alt)
         if off <= WAYPOINT_TOLERANCE:
             ac.moved_astray.pop(m.wp_id, None)
+            self.echoes.add(line)
             return [], []
         since = ac.moved_astray.setdefault(m.wp_id, ac.time)
         if ac.time - since <= TAMPER_GRACE:
