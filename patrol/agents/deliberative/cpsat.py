@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import math
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from ortools.sat.python import cp_model
 
 from ..timing import TimeTable
+
+if TYPE_CHECKING:
+    from ortools.sat.python import cp_model
 
 SCALE = 1000.0
 """CP-SAT works on integers: times in milliseconds."""
@@ -49,6 +53,8 @@ def repair(table: TimeTable, routes: list[list[int]], drones: list[int], freed: 
     ``floor`` is the makespan of the drones left out: the objective is max(floor, their makespan),
     then their total time.
     """
+    from ortools.sat.python import cp_model  # here: OR-Tools (and pandas) take a quarter second to import
+
     model = cp_model.CpModel()
     visits: dict[int, list] = {t: [] for t in freed}
     costs, graphs = [], {}
