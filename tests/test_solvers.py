@@ -61,7 +61,7 @@ def test_exact_equals_brute_force_and_every_plan_is_valid(problem):
     assert exact.lower_bound == pytest.approx(truth, rel=1e-9, abs=1e-9)
     assert validate(problem, exact.plan) == []
     for method in ("greedy", "lns"):
-        r = solve(table, method, time_limit=0.2)
+        r = solve(table, method, time_limit=0.05)  # validity and bounds, not quality: a short budget
         if r.plan is not None:
             assert validate(problem, r.plan) == []
             assert r.makespan >= truth - 1e-6
