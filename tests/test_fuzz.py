@@ -19,10 +19,10 @@ from patrol.agents.deliberative.agent import Deliberative
 from patrol.agents.environment.core import Environment
 from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.missionfile import default_mission
-from patrol.agents.protocol import (AIRCRAFT_DIE, AP_STATUS, CONFIG, ENGINE_STATUS, EVENT, FLIGHT_PARAM, NAV_STATUS,
-                                    NEW_AIRCRAFT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, TASK_RESULT,
-                                    WAYPOINT_MOVED, WIND, WIND_CHANGE, BadMessage, Definition, format_answer,
-                                    parse_answer)
+from patrol.agents.protocol import (AIRCRAFT_DIE, AP_STATUS, CONFIG, ENGINE_STATUS, ENVIRONMENT, EVENT, FLIGHT_PARAM,
+                                    NAV_STATUS, NEW_AIRCRAFT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, REACTIVE, STATE,
+                                    TASK_RESULT, WAYPOINT_MOVED, WIND, WIND_CHANGE, BadMessage, Definition,
+                                    format_answer, parse_answer)
 from patrol.agents.reactive import Reactive
 from patrol.agents.reactive.journal import Journal, JournaledReactive
 from patrol.launch import Patrol, watch
@@ -235,6 +235,8 @@ def test_a_running_patrol_fuzzed_over_the_bus_counts_every_line_and_finishes(tmp
     with IvyBus("fuzzer", patrol.bus) as fuzzer:
         try:
             patrol.start()
+            # The launcher's own monitor has seen the agents; the fuzzer's link to them may come later.
+            assert fuzzer.wait_for(ENVIRONMENT, REACTIVE, timeout=60)
             sender = threading.Thread(target=fuzz, daemon=True)
             sender.start()
             finished = watch(patrol, io.StringIO(), timeout=120)
