@@ -87,6 +87,8 @@ def _add_real_flights(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
     p.add_argument("--since", type=float, default=float("-inf"), metavar="S", help="only stretches from this log time")
     p.add_argument("--until", type=float, default=float("inf"), metavar="S", help="only stretches up to this log time")
     p.add_argument("--messages", metavar="XML", help="for a .data without its .log: pprzlink's messages.xml")
+    p.add_argument("--split", action="store_true", help="also calibrate on each half of the flight (by time) and "
+                                                        "check on the other: the stand-in for another flight")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_real_flights)
 
@@ -94,7 +96,7 @@ def _add_real_flights(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
 def cmd_real_flights(args: argparse.Namespace) -> int:
     from ..agents.missionfile import load_mission
     from ..logs.flight import open_flight
-    from ..logs.realflights import compare, stretches, summary, table
+    from ..logs.realflights import compare, cross_check, exclusion_notes, stretches, summary, table
 
     drone = None
     if args.drone:
@@ -114,11 +116,34 @@ def cmd_real_flights(args: argparse.Namespace) -> int:
                             f"drone {drone.id} of {args.drone} at the true airspeed, in the wind triangle's wind"),
               file=out)
         print(table(rows), file=out)
-        figures.append({"log": str(log), **summary(rows),
-                        "rows": [{"kind": r.stretch.kind, "start": round(r.stretch.start, 3),
-                                  "real": round(r.stretch.duration, 3), "predicted": round(r.predicted, 3),
-                                  "error": round(r.error, 2)} for r in rows]})
+        for note in exclusion_notes(flight, rows):
+            print(f"  {note}", file=out)
+        entry = {"log": str(log), **summary(rows), "rows": _rows(rows)}
+        if args.split:
+            try:
+                middle, checks = cross_check(flight)
+            except ValueError as e:
+                raise UsageError(f"{log}: {e}") from None
+            split: list[dict] = []
+            entry["split"] = {"middle": round(middle, 1), "checks": split}
+            for what, calibration, checked in checks:
+                d = calibration.drone
+                print(f"\n{what} (middle {middle:.0f} s): airspeed {d.airspeed:.2f} m/s, circle factor "
+                      f"{d.circle_factor:.3f}, carrot {d.carrot:.2f} s", file=out)
+                print(table(checked), file=out)
+                split.append({"what": what, "airspeed": round(d.airspeed, 3),
+                                                 "circle_factor": round(d.circle_factor, 4),
+                                                 "carrot": round(d.carrot, 3), **summary(checked),
+                                                 "rows": _rows(checked)})
+        figures.append(entry)
     return _report({"real_flights": figures}, args.json)
+
+
+def _rows(rows: list) -> list[dict]:
+    """The real-flights rows as JSON: each stretch, its durations, error and exclusion."""
+    return [{"kind": r.stretch.kind, "start": round(r.stretch.start, 3), "real": round(r.stretch.duration, 3),
+             "predicted": round(r.predicted, 3), "error": round(r.error, 2), "excluded": r.stretch.excluded}
+            for r in rows]
 
 
 def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001

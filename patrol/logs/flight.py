@@ -24,6 +24,7 @@ from .ground import FIXED_WING_MODES, FIX_3D, HORIZ_MODES, ground_messages
 from .reader import Log, Record
 
 DUMP = re.compile(r"<dump>.*?</dump>", re.S | re.I)
+CARROT = re.compile(r"<define\b[^>]*\bname=\"CARROT\"[^>]*>", re.I)
 
 
 @dataclass
@@ -91,6 +92,10 @@ class Flight:
     """The aircraft's flight plan as the ``.log`` holds it (None without a ``.log`` or if unreadable)."""
     waypoints: dict[str, tuple[float, float]] = field(default_factory=dict)
     """The plan's waypoints by name, where they ended up (moved ones at their last WP_MOVED)."""
+    navigation: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The time of every NAVIGATION (about 1 Hz): a change in ``blocks`` happened after the one before it."""
+    carrot: float | None = None
+    """s: the airframe's ``CARROT`` (the default approaching time of a ``go``), None if the ``.log`` has none."""
     start: float = 0.0
     end: float = 0.0
 
@@ -118,17 +123,36 @@ class Flight:
         return f"block {block}"
 
 
-def flight_plan_of(log: Log, ac_id: str) -> FlightPlan | None:
-    """The flight plan the ``.log`` holds for the aircraft (the generator's dump inside its <aircraft>)."""
+def _aircraft_section(log: Log, ac_id: str) -> str | None:
+    """The ``<aircraft>`` of ``ac_id`` in the ``.log`` beside the data (None without one)."""
     path = log.data.with_suffix(".log")
     if not path.is_file():
         return None
     text = path.read_text(encoding="utf-8", errors="replace")
     for m in re.finditer(r"<aircraft\b[^>]*\bac_id=\"(\d+)\"", text, re.I):
-        if m.group(1) != ac_id:
-            continue
-        end = text.find("</aircraft>", m.end())
-        dump = DUMP.search(text, m.end(), end if end > 0 else len(text))
+        if m.group(1) == ac_id:
+            end = text.find("</aircraft>", m.end())
+            return text[m.end():end if end > 0 else len(text)]
+    return None
+
+
+def carrot_of(section: str) -> float | None:
+    """The airframe's ``CARROT`` define (s) in an aircraft's section of a ``.log``."""
+    for m in CARROT.finditer(section):
+        value = re.search(r"\bvalue=\"([^\"]*)\"", m.group(0), re.I)
+        try:
+            return float(value.group(1)) if value else None
+        except ValueError:
+            return None
+    return None
+
+
+def flight_plan_of(log: Log, ac_id: str) -> FlightPlan | None:
+    """The flight plan the ``.log`` holds for the aircraft (the generator's dump inside its <aircraft>)."""
+    section = _aircraft_section(log, ac_id)
+    if section is not None:
+        path = log.data.with_suffix(".log")
+        dump = DUMP.search(section)
         if dump is None:
             return None
         try:
@@ -165,6 +189,7 @@ def read_flight(log: Log, ac_id: str | None = None) -> Flight:
     circles_raw: list[tuple] = []
     segments_raw: list[tuple] = []
     moved: dict[int, tuple[float, float]] = {}
+    nav_times: list[float] = []
     refs: list[tuple[float, float, float, int, float | None]] = []
     takeoff = None
     for r in log.records():
@@ -174,7 +199,9 @@ def read_flight(log: Log, ac_id: str | None = None) -> Flight:
             _read(r, gps, est, air, power, modes, blocks, circles_raw, segments_raw, moved, refs)
         except ValueError:
             continue  # a value that does not convert: the reader counts malformed lines, a bad value is skipped
-        if r.name == "TAKEOFF" and takeoff is None:
+        if r.name == "NAVIGATION":
+            nav_times.append(r.time)
+        elif r.name == "TAKEOFF" and takeoff is None:
             takeoff = r.time
     counts = log.counts
     if refs:
@@ -201,6 +228,7 @@ def read_flight(log: Log, ac_id: str | None = None) -> Flight:
         dx, dy = ref_at(t)
         segments.append((t, x1 + dx, y1 + dy, x2 + dx, y2 + dy))
     plan = flight_plan_of(log, ac)
+    section = _aircraft_section(log, ac)
     waypoints = {w.name: (w.x, w.y) for w in plan.waypoints} if plan else {}
     if plan:
         for wp_id, (e, n) in moved.items():
@@ -214,7 +242,8 @@ def read_flight(log: Log, ac_id: str | None = None) -> Flight:
         estimator=_series(est, ("z", "z_dot")), airspeed=_series(air, ("airspeed", "airspeed_sp")),
         power=_series(power, ("voltage", "current", "energy")), modes=modes, blocks=blocks,
         circles=circles, segments=segments, takeoff=takeoff, ground_alt=ground_alt, plan=plan,
-        waypoints=waypoints, start=counts.first or 0.0, end=counts.last or 0.0)
+        waypoints=waypoints, start=counts.first or 0.0, end=counts.last or 0.0, navigation=np.array(nav_times),
+        carrot=carrot_of(section) if section is not None else None)
     flight.winds = _winds(log, ac)
     return flight
 

@@ -21,6 +21,7 @@ from ..agents.timing import Arc, Line
 from ..agents.timing.legs import cut_corner
 from ..agents.timing.paths import circle_time
 from .flight import Flight
+from .stages import COURSE_CLOSE, StageEnd, course_off, stage_end, window
 
 LAP, SEGMENT = "lap", "segment"
 CIRCLE_GAP = 5.0
@@ -29,6 +30,17 @@ NAV_LAG = 1.5
 """s: NAVIGATION (about 1 Hz) may report a stage change after the first SEGMENT of the new stage."""
 ON_CIRCLE = 0.25
 """Laps are counted from the first fix within this fraction of the radius from the circle."""
+ENTRY, CUT = "block entry", "ended by a block change"
+NOT_AUTO2 = "not all in AUTO2"
+MOVED = "a waypoint moved while it was flown"
+OFF_LEG = "arrived off the previous leg"
+EXCLUSIONS = {
+    NOT_AUTO2: "the autopilot mode changed during it, or it was not AUTO2",
+    MOVED: "the SEGMENT's waypoints changed during it: not one leg",
+    OFF_LEG: "at its start the aircraft's course was more than 10 degrees (NavCourseCloseTo) off the previous "
+             "leg's: it reached the corner on another course (from the block's entry), so it turned another corner",
+}
+"""Segments measured but left out of the means and the fit, and why (the bench prints them)."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,10 @@ class Stretch:
     true_airspeed: float = math.nan
     true_wind: Wind | None = None
     """The true airspeed and wind of the GPS wind triangle: a lap's own, a segment's nearest lap's."""
+    excluded: str = ""
+    """Why it is left out of the means and the fit ("" when it is in), a key of :data:`EXCLUSIONS`."""
+    bounds: tuple[float, float] | None = None
+    """A segment's shortest and longest durations the telemetry allows (its stage changes' windows)."""
 
     @property
     def duration(self) -> float:
@@ -101,25 +117,104 @@ def laps(flight: Flight) -> list[Stretch]:
 
 
 def segments(flight: Flight) -> list[Stretch]:
-    """Every route stage flown from its start waypoint to the next stage, in AUTO2, in time order."""
+    """Every route stage flown from one stage change to the next within its block, in time order, each
+    end timed by :func:`~patrol.logs.stages.stage_end`; those not comparable with a leg of the model
+    carry the reason in ``excluded`` (see :data:`EXCLUSIONS`). The block's first route stage (flown
+    from wherever the aircraft was) and a stage ended by a block change (not flown to its end) are
+    left out; :func:`route_counts` counts them."""
+    return _route(flight)[0]
+
+
+def route_counts(flight: Flight) -> dict[str, int]:
+    """Route stages of ``flight`` that give no segment: block entries, and those a block change ended."""
+    return _route(flight)[1]
+
+
+def _route(flight: Flight) -> tuple[list[Stretch], dict[str, int]]:
+    blocks = flight.blocks
+    nav = flight.navigation
+    coords = [_stage_segment(flight, i) for i in range(len(blocks))]
+    g = flight.gps
     out: list[Stretch] = []
-    spans = [(t, block, stage, flight.blocks[i + 1][0] if i + 1 < len(flight.blocks) else None)
-             for i, (t, block, stage) in enumerate(flight.blocks)]
-    previous_end: tuple[float, float] | None = None
-    for t, block, _stage, end in spans:
-        if end is None:
-            break
-        ends_by_stage = any(b == block for tt, b, _, _ in spans if tt == end)
-        seen = Counter(s[1:] for s in flight.segments if t - NAV_LAG < s[0] <= end)
-        if not seen:
-            previous_end = None
+    counts = {ENTRY: 0, CUT: 0}
+    ends: list[StageEnd | None] = []
+    for i in range(len(blocks)):  # the end of stage i: the change to stage i + 1, timed
+        if coords[i] is None or i + 1 == len(blocks) or blocks[i + 1][1] != blocks[i][1]:
+            ends.append(None)
             continue
-        (x1, y1, x2, y2), _n = seen.most_common(1)[0]
-        if previous_end == (x1, y1) and ends_by_stage and flight.mode_at(t)[0] == flight.mode_at(end)[0] == "AUTO2":
-            out.append(Stretch(SEGMENT, t, end, _mean_airspeed(flight, t, end), flight.wind_at(t), Point(x1, y1),
-                               Point(x2, y2), ground=_ground(flight, t, end)))
-        previous_end = (x2, y2) if ends_by_stage else None
-    return out
+        first_new = blocks[i + 1][0]
+        k = int(np.searchsorted(nav, first_new, side="left")) - 1
+        last_old = float(nav[k]) if k >= 0 else blocks[i][0]
+        old_seen = [t for t, *c in flight.segments if tuple(c) == coords[i]]
+        new_seen = [t for t, *c in flight.segments if tuple(c) == coords[i + 1]] if coords[i + 1] else []
+        lo, hi = window(old_seen, new_seen, last_old, first_new)
+        x1, y1, x2, y2 = coords[i]  # type: ignore[misc]
+        at = _approaching_time(flight, blocks[i][1], blocks[i][2])
+        if at is None or len(g) < 2:
+            ends.append(StageEnd((lo + hi) / 2, lo, hi, False))
+        else:
+            ends.append(stage_end(g.t, g["x"], g["y"], g["speed"], (x2, y2), (x1, y1), at, lo, hi))
+    for i, c in enumerate(coords):
+        if c is None:
+            continue
+        x1, y1, x2, y2 = c
+        before = coords[i - 1] if i > 0 and blocks[i - 1][1] == blocks[i][1] else None
+        if before is None or before[2:] != (x1, y1) or ends[i - 1] is None:
+            counts[ENTRY] += 1
+            continue
+        if ends[i] is None:
+            counts[CUT] += 1
+            continue
+        begin, finish = ends[i - 1], ends[i]
+        assert begin is not None and finish is not None
+        t0, t1 = begin.t, finish.t
+        excluded = ""
+        if any(t0 < t <= t1 for t, _, _ in flight.modes) or flight.mode_at(t0)[0] != "AUTO2":
+            excluded = NOT_AUTO2
+        elif len({tuple(k) for t, *k in flight.segments if begin.hi < t < finish.lo}) > 1:
+            excluded = MOVED
+        else:
+            course = _course_at(flight, t0)
+            if course is not None and course_off(course, before[:2], before[2:]) > COURSE_CLOSE:
+                excluded = OFF_LEG
+        out.append(Stretch(SEGMENT, t0, t1, _mean_airspeed(flight, t0, t1), flight.wind_at(t0), Point(x1, y1),
+                           Point(x2, y2), ground=_ground(flight, t0, t1), excluded=excluded,
+                           bounds=(finish.lo - begin.hi, finish.hi - begin.lo)))
+    return out, counts
+
+
+def _stage_segment(flight: Flight, i: int) -> tuple[float, float, float, float] | None:
+    """The SEGMENT (x1, y1, x2, y2) most sent while the i-th stage of ``flight.blocks`` ran (None if
+    none came after NAVIGATION first showed it: not a route stage)."""
+    t = flight.blocks[i][0]
+    end = flight.blocks[i + 1][0] if i + 1 < len(flight.blocks) else math.inf
+    if not any(t < s[0] <= end for s in flight.segments):
+        return None  # those before t are the previous stage's
+    seen = Counter(tuple(s[1:]) for s in flight.segments if t - NAV_LAG < s[0] <= end)
+    return seen.most_common(1)[0][0]  # type: ignore[return-value]
+
+
+def _approaching_time(flight: Flight, block: int, stage: int) -> float | None:
+    """s: the stage's ``approaching_time`` if it is a number, else the airframe's CARROT."""
+    if flight.plan is not None and 0 <= block < len(flight.plan.blocks):
+        from ..agents.flightplan import flat_stages
+
+        for s in flat_stages(flight.plan.blocks[block].stages):
+            if s.no == stage and s.kind == "go":
+                try:
+                    return float(s.attrs["approaching_time"])
+                except (KeyError, ValueError):
+                    break
+    return flight.carrot
+
+
+def _course_at(flight: Flight, t: float) -> float | None:
+    """The GPS course (rad clockwise from north) of the fix nearest ``t`` within a second."""
+    g = flight.gps
+    if not len(g):
+        return None
+    i = int(np.argmin(np.abs(g.t - t)))
+    return float(g["course"][i]) if abs(g.t[i] - t) <= 1.0 else None
 
 
 def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -> list[Stretch]:
@@ -199,7 +294,9 @@ def compare(found: Sequence[Stretch], drone: Drone | None = None) -> list[Row]:
 
 
 def summary(rows: Sequence[Row]) -> dict[str, float]:
-    """Mean and max absolute error (%) over all rows, and the mean signed error of laps and of segments."""
+    """Mean and max absolute error (%) over the rows not excluded, and the mean signed error of laps and
+    of segments."""
+    rows = [r for r in rows if not r.stretch.excluded]
     errors = [abs(r.error) for r in rows]
     out = {"n": len(rows), "mean_abs_error": float(np.mean(errors)) if errors else math.nan,
            "max_abs_error": max(errors) if errors else math.nan}
@@ -212,18 +309,57 @@ def summary(rows: Sequence[Row]) -> dict[str, float]:
 
 def table(rows: Sequence[Row]) -> str:
     """The bench's table: each lap and segment, its start, real and predicted durations and the error."""
-    lines = [f"{'kind':8} {'start s':>8} {'real s':>7} {'model s':>7} {'error %':>8}  what"]
+    lines = [f"{'kind':8} {'start s':>8} {'real s':>6} {'bounds s':>11} {'model s':>7} {'error %':>8}  what"]
     for r in rows:
         s = r.stretch
         what = (f"radius {s.radius:.0f} m round ({s.p.x:.0f}, {s.p.y:.0f})" if s.kind == LAP else
                 f"({s.p.x:.0f}, {s.p.y:.0f}) -> ({s.q.x:.0f}, {s.q.y:.0f})" if s.q else "")
-        lines.append(f"{s.kind:8} {s.start:8.1f} {s.duration:7.1f} {r.predicted:7.1f} {r.error:+8.1f}  {what}, "
-                     f"pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s")
+        bounds = f"{s.bounds[0]:5.1f}-{s.bounds[1]:<5.1f}" if s.bounds else ""
+        out = f"  (excluded: {s.excluded})" if s.excluded else ""
+        lines.append(f"{s.kind:8} {s.start:8.1f} {s.duration:6.2f} {bounds:>11} {r.predicted:7.1f} {r.error:+8.1f}  "
+                     f"{what}, pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s{out}")
     m = summary(rows)
     lines.append(f"{m['n']} stretches ({m['laps']} laps, {m['segments']} segments): mean |error| "
                  f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; laps {m['lap_mean_error']:+.1f} %, "
                  f"segments {m['segment_mean_error']:+.1f} % on average")
     return "\n".join(lines)
+
+
+def exclusion_notes(flight: Flight, rows: Sequence[Row]) -> list[str]:
+    """What the bench prints under its table: the route stages that gave no segment, each exclusion
+    rule with how many segments it left out, and the segments' mean error were none left out."""
+    counts = route_counts(flight)
+    out = [f"route stages not measured: {counts[ENTRY]} block entries (flown from wherever the aircraft was), "
+           f"{counts[CUT]} ended by a block change (not flown to their end)"]
+    for key, why in EXCLUSIONS.items():
+        n = sum(r.stretch.excluded == key for r in rows)
+        if n:
+            out.append(f"excluded, {key} ({n}): {why}")
+    segs = [abs(r.error) for r in rows if r.stretch.kind == SEGMENT]
+    if len(segs) > sum(not r.stretch.excluded for r in rows if r.stretch.kind == SEGMENT):
+        out.append(f"all {len(segs)} measured segments, exclusions ignored: mean |error| {np.mean(segs):.1f} %")
+    return out
+
+
+def cross_check(flight: Flight) -> tuple[float, list[tuple[str, Calibration, list[Row]]]]:
+    """Calibrated on one half of the flight (by time, the middle of its stretches) and checked on the
+    other, both ways: the honest stand-in for another flight of the airframe when the log holds one.
+    Each half's stretches take that half's own wind triangles. The middle (s of the log) and, each
+    way, what was done, the calibration and the rows checked. ValueError when a half has no lap."""
+    found = stretches(flight)
+    if not found:
+        raise ValueError("no lap or segment in the flight: nothing to split")
+    middle = (found[0].start + found[-1].end) / 2
+    halves = [("first half", -math.inf, middle), ("second half", middle, math.inf)]
+    out = []
+    for (name, a, b), (other, c, d) in zip(halves, halves[::-1]):
+        try:
+            calibration = calibrate(flight, stretches(flight, a, b))
+        except ValueError as e:
+            raise ValueError(f"calibrated on the {name}: {e}") from None
+        out.append((f"calibrated on the {name}, checked on the {other}", calibration,
+                    compare(stretches(flight, c, d), calibration.drone)))
+    return middle, out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -261,6 +397,7 @@ def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None
     circle factor (real laps / the model's at that airspeed), carrot (the model's segments - real
     ones), climb and descent rates, take-off and landing durations when the log shows them.
     ValueError when there is no lap (nothing gives the true airspeed)."""
+    found = [s for s in found if not s.excluded]
     lap_list = [s for s in found if s.kind == LAP and s.true_wind is not None]
     if not lap_list:
         raise ValueError("no whole circle lap in AUTO2 in the log: nothing to calibrate the airspeed on")
