@@ -23,17 +23,21 @@ import re
 import statistics
 import tempfile
 from bisect import bisect_right
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 from typing import TextIO
 
+import numpy as np
 from pyproj import Transformer
 
-from ..agents.flightplan import FlightPlan, read_flight_plan
+from ..agents.flightplan import FlightPlan, Stage, read_flight_plan
 from ..agents.mission import Drone, Point, Wind
 from ..agents.missionfile import default_mission
 from ..logs.reader import Log
+from ..logs.realflights import ENTRY, EXCLUSIONS, OFF_LEG, course_span, wind_triangle
+from ..logs.stages import COURSE_CLOSE, course_off, stage_end, window
 from ..sim.nav import Circle, read_airframe
 from ..sim.scenario import Scenario, WindChange
 from ..sim.simulator import Simulator
@@ -50,6 +54,9 @@ DATALINK_LOST = 10.0
 """s: ``datalink_time > 10``, when the plan's exception sends the aircraft to its comms-hold block."""
 AIRSPEED_WINDOW = 60.0
 """s: the true airspeed flown is the pitot's mean over this window round each moment, over its calibration."""
+SAME_PLACE = 1.0
+"""m: a SEGMENT's ends this close to a stage's waypoints name that stage (the waypoints the log
+reports, WP_MOVED, are rounded differently)."""
 SHARED_LOG = "data/paparazzi/logs/14_07_20__18_46_01.log"
 
 
@@ -92,6 +99,10 @@ class Flight:
     """The aircraft's WP_MOVED reports: (t, waypoint id, x, y, alt)."""
     winds: list[tuple[float, float, float]] = field(default_factory=list)
     """WIND_INFO uplinked: (t, east, north), the vector the air moves to."""
+    roll: list[tuple[float, float]] = field(default_factory=list)
+    """ATTITUDE: (t, phi in rad)."""
+    segments: list[tuple[float, tuple[float, float, float, float]]] = field(default_factory=list)
+    """(t, (x1, y1, x2, y2)) of each SEGMENT: the route the aircraft was on."""
     pitot: list[tuple[float, float]] = field(default_factory=list)
     """AIRSPEED: (t, the pitot's airspeed)."""
     auto2: tuple[float, float] = (0.0, 0.0)
@@ -182,7 +193,7 @@ def read_flight(path: str | Path, ac_id: str | None = None, workdir: str | Path 
 
 def _fill(f: Flight, log: Log) -> None:
     names = ("NAVIGATION_REF", "GPS", "NAVIGATION", "BLOCK", "MOVE_WP", "WP_MOVED", "WIND_INFO", "AIRSPEED",
-             "PPRZ_MODE")
+             "PPRZ_MODE", "SEGMENT", "ATTITUDE")
     auto2: list[float] = []
     for r in log.records(names):
         if r.ac_id != f.ac_id:
@@ -211,6 +222,11 @@ def _fill(f: Flight, log: Log) -> None:
             f.winds.append((r.time, r.get("east", "m/s"), r.get("north", "m/s")))
         elif n == "AIRSPEED":
             f.pitot.append((r.time, r.get("airspeed", "m/s")))
+        elif n == "ATTITUDE":
+            f.roll.append((r.time, r.get("phi", "rad")))
+        elif n == "SEGMENT":
+            f.segments.append((r.time, tuple(r.get(k, "m") for k in (  # type: ignore[misc]
+                "segment_east_1", "segment_north_1", "segment_east_2", "segment_north_2"))))
         elif n == "PPRZ_MODE":
             mode = r.get("ap_mode")
             if mode == AUTO2 and not auto2:
@@ -251,6 +267,8 @@ class Replay:
     """m/s: the true airspeed flown (the GPS wind triangle's mean during AUTO2)."""
     pitot_factor: float
     """The pitot's mean reading over the true airspeed's."""
+    roll_rate: float | None = None
+    """rad/s: the roll rate flown (:func:`roll_rate`; None: the simulator's own)."""
     samples: list[Sample] = field(default_factory=list)
     stages: list[tuple[float, int, int]] = field(default_factory=list)
     """(t, block, stage no) of each stage the simulated aircraft began (block entries included)."""
@@ -278,16 +296,34 @@ def _at(fixes: list[Fix], t: float) -> Fix:
 
 
 def _airspeeds(flight: Flight, factor: float) -> list[tuple[float, float]]:
-    """The true airspeed every AIRSPEED_WINDOW s of AUTO2: the pitot's mean round then over ``factor``."""
+    """The true airspeed every AIRSPEED_WINDOW s of AUTO2: the GPS wind triangle's of the fixes within
+    half a window when their courses span half a turn or more (a circle, the square route), else the
+    pitot's mean round then over ``factor``. The pitot's ratio to the true airspeed is not one number
+    (1.11-1.14 in the 2014 flight's circles and route, 1.07 over the whole flight in the uplinked wind)."""
     start, end = flight.auto2
     out = []
     t = start + AIRSPEED_WINDOW
     while t < end:
+        ground = [(f.speed * math.cos(f.course), f.speed * math.sin(f.course)) for f in flight.fixes
+                  if abs(f.t - t) <= AIRSPEED_WINDOW / 2 and f.speed > 3.0]
         near = [v for u, v in flight.pitot if abs(u - t) <= AIRSPEED_WINDOW / 2]
-        if near:
+        if course_span(ground) >= math.pi:
+            out.append((t, wind_triangle(ground)[1]))
+        elif near:
             out.append((t, statistics.fmean(near) / factor))
         t += AIRSPEED_WINDOW
     return out
+
+
+def roll_rate(flight: Flight) -> float | None:
+    """rad/s: the fastest roll the log's ATTITUDE shows during AUTO2 (between messages less than a
+    second apart), the simulated aircraft's roll rate: in its corners the 2014 aircraft was asked to
+    roll 40-50 degrees within a second and never rolled faster than about 30 degrees a second, where
+    the simulator assumes 90 (:data:`~patrol.sim.nav.ROLL_RATE`). None without ATTITUDE."""
+    start, end = flight.auto2
+    att = [(t, phi) for t, phi in flight.roll if start <= t <= end]
+    rates = [abs(b - a) / (u - t) for (t, a), (u, b) in zip(att, att[1:]) if 0 < u - t < 1.0]
+    return max(rates) if rates else None
 
 
 def fly_again(flight: Flight, airspeed: float | None = None, *, sample: float = SAMPLE) -> Replay:
@@ -307,9 +343,11 @@ def fly_again(flight: Flight, airspeed: float | None = None, *, sample: float = 
     sim.compiled.exceptions.clear()
     for exceptions in sim.compiled.block_exceptions:
         exceptions.clear()
-    replay = Replay(flight, speed, pitot / true)
+    replay = Replay(flight, speed, pitot / true, roll_rate(flight))
     ac_id = flight.ac_id
     a = sim.aircraft[ac_id].aircraft
+    if replay.roll_rate is not None:
+        a.nav_params = replace(a.nav_params, roll_rate=replay.roll_rate)
     for t, wp, x, y, alt in flight.moved:  # the waypoints where the aircraft had them
         if t <= start and wp in a.waypoints:
             a.waypoints[wp] = [x, y, alt]
@@ -372,8 +410,9 @@ class Row:
     start: float
     real: float
     simulated: float
-    entry: bool = False
-    """A segment begun at a block change: from wherever each aircraft was then (not in the means)."""
+    excluded: str = ""
+    """Why a segment is not in the means ("" when it is): a block entry, flown from wherever each
+    aircraft was, or one the real or simulated aircraft began off the previous leg."""
 
     @property
     def error(self) -> float:
@@ -390,8 +429,8 @@ class Comparison:
     """(real, simulated) laps and segments that found no twin."""
 
     def measured(self, kind: str | None = None) -> list[Row]:
-        """The rows in the means: whole laps and segments (no entry segment), of ``kind`` if given."""
-        return [r for r in self.rows if not r.entry and kind in (None, r.kind)]
+        """The rows in the means: whole laps and segments not excluded, of ``kind`` if given."""
+        return [r for r in self.rows if not r.excluded and kind in (None, r.kind)]
 
     def mean_error(self, kind: str | None = None) -> float:
         """%: the mean of the absolute errors of :meth:`measured`."""
@@ -465,7 +504,7 @@ def _waypoint_at(flight: Flight, replay: Replay, x: float, y: float) -> int:
     return min(places, key=lambda k: math.dist(places[k], (x, y)))
 
 
-def _pair(real: list[tuple[float, float]], sim: list[tuple[float, float]]):
+def _pair(real: list[tuple[float, float, str]], sim: list[tuple[float, float, str]]):
     """Real and simulated spans paired in order, each with the one starting within MATCH s of it."""
     pairs, used = [], set()
     for r in real:
@@ -506,28 +545,29 @@ def _real_stages(flight: Flight, replay: Replay) -> list[tuple[float, int, int]]
 
 
 def _approached(flight: Flight, replay: Replay, block: int, no: int, t0: float, t1: float) -> float:
+    """When the real aircraft ended stage ``no`` of ``block``, last seen in it at ``t0`` and first
+    seen past it at ``t1`` (NAVIGATION): :func:`~patrol.logs.stages.stage_end` on the GPS track
+    within the window the SEGMENT messages narrow; the window's middle for a stage that is no ``go``."""
     s = _stage(flight, block, no)
-    mid = (t0 + t1) / 2
     if s is None or s.kind != "go":
-        return mid
+        return (t0 + t1) / 2
     places = _places(flight, replay, t0)
     wp, frm = flight.plan.waypoint_id(s.attrs["wp"]), s.attrs.get("from")
     if frm is None or wp not in places:
-        return mid
-    (wx, wy), (fx, fy) = places[wp], places[flight.plan.waypoint_id(frm)]
+        return (t0 + t1) / 2
+    end, start = places[wp], places[flight.plan.waypoint_id(frm)]
+    on = [max(abs(a - b) for a, b in zip(c, (*start, *end))) <= SAME_PLACE for _, c in flight.segments]
+    lo, hi = window([u for (u, _), o in zip(flight.segments, on) if o],
+                    [u for (u, _), o in zip(flight.segments, on) if not o], t0, t1)
     at = float(s.attrs.get("approaching_time", flight.airframe.get("CARROT", 5.0)))
-    leg = max(math.hypot(wx - fx, wy - fy), 1.0)
+    t, x, y, speed = _track_arrays(flight)
+    return stage_end(t, x, y, speed, end, start, at, lo, hi).t
 
-    def margin(f: Fix) -> float:
-        px, py = wx - f.x, wy - f.y
-        return min(math.hypot(px, py) - at * f.speed, ((wx - fx) * px + (wy - fy) * py) / leg)
 
-    window = [f for f in flight.fixes if t0 - 1.0 <= f.t <= t1]
-    for a, b in zip(window, window[1:]):
-        ma, mb = margin(a), margin(b)
-        if ma >= 0 > mb:
-            return max(t0, min(t1, a.t + ma / (ma - mb) * (b.t - a.t)))
-    return mid
+def _track_arrays(flight: Flight) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The GPS fixes as arrays: times, x, y, ground speeds."""
+    a = np.array([(f.t, f.x, f.y, f.speed) for f in flight.fixes], float).reshape(-1, 4)
+    return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
 
 
 def _places(flight: Flight, replay: Replay, t: float) -> dict[int, tuple[float, float]]:
@@ -540,18 +580,22 @@ def _places(flight: Flight, replay: Replay, t: float) -> dict[int, tuple[float, 
 
 
 def _segments(flight: Flight, replay: Replay) -> tuple[list[Row], int, int]:
-    """Each route segment (``go from wp hmode=route``) flown to its end, real and simulated."""
+    """Each route segment (``go from wp hmode=route``) flown to its end, real and simulated; one that
+    is no leg of the route flown from its start (see :func:`_why_not`) says why, for both aircraft."""
 
-    def spans(stages: list[tuple[float, int, int]]) -> dict[tuple[int, int], list[tuple[float, float]]]:
-        out: dict[tuple[int, int], list[tuple[float, float]]] = {}
-        for (t, block, no), (t1, block1, _) in zip(stages, stages[1:]):
+    def spans(stages: list[tuple[float, int, int]],
+              course: Callable[[float], float | None]) -> dict[tuple[int, int], list[tuple[float, float, str]]]:
+        out: dict[tuple[int, int], list[tuple[float, float, str]]] = {}
+        for k, ((t, block, no), (t1, block1, _)) in enumerate(zip(stages, stages[1:])):
             s = _stage(flight, block, no)
-            if s is not None and s.kind == "go" and s.get("hmode") == "route" and block1 == block:
-                out.setdefault((block, no), []).append((t, t1))
+            if s is not None and _is_route(s) and block1 == block:
+                before = stages[k - 1] if k > 0 else None
+                why = _why_not(flight, replay, s, before if before and before[1] == block else None, t, course(t))
+                out.setdefault((block, no), []).append((t, t1, why))
         return out
 
-    entries = {t for t, _ in flight.block_changes()} | {flight.auto2[0]}
-    real, sim = spans(_real_stages(flight, replay)), spans(replay.stages)
+    real = spans(_real_stages(flight, replay), lambda t: _real_course(flight, t))
+    sim = spans(replay.stages, lambda t: _sim_course(replay, t))
     rows: list[Row] = []
     lone_real = lone_sim = 0
     for key in sorted(set(real) | set(sim)):
@@ -559,9 +603,44 @@ def _segments(flight: Flight, replay: Replay) -> tuple[list[Row], int, int]:
         lone_real, lone_sim = lone_real + lr, lone_sim + ls
         s = _stage(flight, *key)
         rows += [Row("segment", key[0], f"{s.attrs.get('from')} -> {s.attrs['wp']}", r0, r1 - r0, s1 - s0,
-                     entry=r0 in entries) for (r0, r1), (s0, s1) in pairs]
+                     excluded=why_real or why_sim) for (r0, r1, why_real), (s0, s1, why_sim) in pairs]
     rows.sort(key=lambda r: r.start)
     return rows, lone_real, lone_sim
+
+
+def _is_route(s: Stage) -> bool:
+    return s.kind == "go" and s.get("hmode") == "route"
+
+
+def _why_not(flight: Flight, replay: Replay, s: Stage, before: tuple[float, int, int] | None, t: float,
+             course: float | None) -> str:
+    """Why a route stage begun at ``t`` after stage ``before`` (None: a block change) is no leg of the
+    route: a block entry (the previous stage, if any, went to another waypoint: flown from wherever the
+    aircraft was), or the aircraft arrived off the previous leg (course more than NavCourseCloseTo's
+    10 degrees off it: it turned another corner); "" when it is one."""
+    previous = _stage(flight, before[1], before[2]) if before else None
+    if previous is None or not _is_route(previous) or previous.attrs["wp"] != s.attrs.get("from"):
+        return ENTRY
+    places = _places(flight, replay, t)
+    a, b = (places.get(flight.plan.waypoint_id(previous.attrs[k])) for k in ("from", "wp"))
+    if course is not None and a is not None and b is not None and course_off(course, a, b) > COURSE_CLOSE:
+        return OFF_LEG
+    return ""
+
+
+def _real_course(flight: Flight, t: float) -> float | None:
+    """The real aircraft's course at ``t`` (rad clockwise from north), from the fix nearest within 1 s."""
+    near = min(flight.fixes, key=lambda f: abs(f.t - t), default=None)
+    return math.pi / 2 - near.course if near is not None and abs(near.t - t) <= 1.0 else None
+
+
+def _sim_course(replay: Replay, t: float) -> float | None:
+    """The simulated aircraft's course at ``t`` (rad clockwise from north), from its track over a sample."""
+    i = bisect_right([s.t for s in replay.samples], t)
+    if i == 0 or i >= len(replay.samples):
+        return None
+    a, b = replay.samples[i - 1], replay.samples[i]
+    return math.atan2(b.x - a.x, b.y - a.y) if (a.x, a.y) != (b.x, b.y) else None
 
 
 def _track(flight: Flight, replay: Replay) -> dict[int, tuple[int, float]]:
@@ -595,12 +674,16 @@ def bench_flown_again(path: str | Path, out: TextIO) -> dict:
     names = {b.id: b.name for b in flight.plan.blocks}
     start, end = flight.auto2
     print(f"{Path(path).name}: aircraft {flight.ac_id}, AUTO2 {start:.1f}-{end:.1f} s; true airspeed "
-          f"{replay.airspeed:.2f} m/s (pitot / {replay.pitot_factor:.3f}), CARROT {flight.airframe.get('CARROT')} s, "
+          f"{replay.airspeed:.2f} m/s at first (then each {AIRSPEED_WINDOW:g} s: the GPS wind triangle's, else pitot / "
+          f"{replay.pitot_factor:.3f}), roll rate "
+          + (f"{math.degrees(replay.roll_rate):.0f} deg/s (the log's fastest)" if replay.roll_rate else
+             "the simulator's")
+          + f", CARROT {flight.airframe.get('CARROT')} s, "
           f"{len(flight.block_changes())} block changes, {sum(w == 'move' for _, w, _ in replay.applied)} moves",
           file=out)
     print(f"{'kind':8} {'block':24} {'what':24} {'start':>7} {'real s':>7} {'sim s':>7} {'error %':>8}", file=out)
     for r in c.rows:
-        note = "  (entry: not in the means)" if r.entry else ""
+        note = f"  (excluded: {r.excluded})" if r.excluded else ""
         print(f"{r.kind:8} {names[r.block][:24]:24} {r.what[:24]:24} {r.start:7.1f} {r.real:7.1f} {r.simulated:7.1f} "
               f"{r.error:+8.1f}{note}", file=out)
     figures: dict = {"log": Path(path).name, "aircraft": flight.ac_id, "airspeed": round(replay.airspeed, 3),
@@ -609,10 +692,21 @@ def bench_flown_again(path: str | Path, out: TextIO) -> dict:
         label = kind or "all"
         n = len(c.measured(kind))
         mean, top = c.mean_error(kind), c.max_error(kind)
-        verdict = "" if kind else f"  (target {TARGET:g} %: {'met' if mean < TARGET else 'NOT met'})"
+        verdict = f"  (target {TARGET:g} %: {'met' if mean < TARGET else 'NOT met'})" if kind else ""
         print(f"{label + 's' if kind else label:9} {n:3d}: mean |error| {mean:5.1f} %, max {top:5.1f} %{verdict}",
               file=out)
         figures[label] = {"count": n, "mean_error": round(mean, 2), "max_error": round(top, 2)}
+    for why in (ENTRY, OFF_LEG):
+        n = sum(r.excluded == why for r in c.rows)
+        if n:
+            print(f"excluded, {why} ({n}): " + ("flown from wherever each aircraft was when the block began"
+                                                if why == ENTRY else EXCLUSIONS[why]), file=out)
+    legs = [abs(r.error) for r in c.rows if r.kind == "segment" and r.excluded != ENTRY]
+    if len(legs) > len(c.measured("segment")):
+        print(f"all {len(legs)} segments but block entries, exclusions ignored: mean |error| "
+              f"{statistics.fmean(legs):.1f} %", file=out)
+    figures["excluded"] = [{"start": round(r.start, 2), "what": r.what, "why": r.excluded, "error": round(r.error, 2)}
+                           for r in c.rows if r.excluded]
     print(f"unmatched laps/segments: {c.unmatched[0]} real, {c.unmatched[1]} simulated", file=out)
     print("track distance (flown vs simulated, same times):", file=out)
     for b, (n, d) in c.track.items():

@@ -70,6 +70,8 @@ class Stretch:
     """Why it is left out of the means and the fit ("" when it is in), a key of :data:`EXCLUSIONS`."""
     bounds: tuple[float, float] | None = None
     """A segment's shortest and longest durations the telemetry allows (its stage changes' windows)."""
+    visit: tuple[float, float] | None = None
+    """A segment's block visit (s): from entering the block to leaving it, its route flown on every course."""
 
     @property
     def duration(self) -> float:
@@ -179,8 +181,19 @@ def _route(flight: Flight) -> tuple[list[Stretch], dict[str, int]]:
                 excluded = OFF_LEG
         out.append(Stretch(SEGMENT, t0, t1, _mean_airspeed(flight, t0, t1), flight.wind_at(t0), Point(x1, y1),
                            Point(x2, y2), ground=_ground(flight, t0, t1), excluded=excluded,
-                           bounds=(finish.lo - begin.hi, finish.hi - begin.lo)))
+                           bounds=(finish.lo - begin.hi, finish.hi - begin.lo), visit=_visit(flight, i)))
     return out, counts
+
+
+def _visit(flight: Flight, i: int) -> tuple[float, float]:
+    """From the first NAVIGATION in the block of ``flight.blocks[i]`` to the first in the next block."""
+    blocks, block = flight.blocks, flight.blocks[i][1]
+    k, m = i, i
+    while k > 0 and blocks[k - 1][1] == block:
+        k -= 1
+    while m < len(blocks) and blocks[m][1] == block:
+        m += 1
+    return blocks[k][0], blocks[m][0] if m < len(blocks) else flight.end
 
 
 def _stage_segment(flight: Flight, i: int) -> tuple[float, float, float, float] | None:
@@ -219,8 +232,9 @@ def _course_at(flight: Flight, t: float) -> float | None:
 
 def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -> list[Stretch]:
     """The laps and segments of ``flight`` lying within [start, end], in time order, each with its wind
-    triangle (a segment, flown on one course, takes the nearest lap's within [start, end]; none when
-    there is no lap)."""
+    triangle: a lap's own; a segment's, that of its block visit when the route was flown on courses
+    spanning half a turn or more (the wind and airspeed when and where it was flown), else the nearest
+    lap's within [start, end]; none when there is neither."""
     inside = [s for s in laps(flight) + segments(flight) if s.start >= start and s.end <= end]
     triangles = {}
     for s in inside:
@@ -229,8 +243,11 @@ def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -
             triangles[s.start] = (s.start + s.end) / 2, wind, tas
     out = []
     for s in inside:
+        visit = _ground(flight, *s.visit) if s.visit else ()
         if s.kind == LAP and s.start in triangles:
             _, wind, tas = triangles[s.start]
+        elif course_span(visit) >= math.pi:
+            wind, tas = wind_triangle(visit)
         elif triangles:
             mid = (s.start + s.end) / 2
             _, wind, tas = min(triangles.values(), key=lambda tr: abs(tr[0] - mid))
@@ -239,6 +256,16 @@ def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -
             continue
         out.append(replace(s, true_airspeed=tas, true_wind=wind))
     return sorted(out, key=lambda s: s.start)
+
+
+def course_span(ground: Sequence[tuple[float, float]]) -> float:
+    """rad: how much of the compass the ground velocities' courses cover (2 pi less the widest gap
+    between them); 0 for fewer than 3. A wind triangle wants courses spread over half a turn."""
+    if len(ground) < 3:
+        return 0.0
+    courses = np.sort(np.arctan2([g[0] for g in ground], [g[1] for g in ground]))
+    gaps = np.diff(np.append(courses, courses[0] + 2 * math.pi))
+    return float(2 * math.pi - gaps.max())
 
 
 def _mean_airspeed(flight: Flight, start: float, end: float) -> float:
@@ -294,8 +321,8 @@ def compare(found: Sequence[Stretch], drone: Drone | None = None) -> list[Row]:
 
 
 def summary(rows: Sequence[Row]) -> dict[str, float]:
-    """Mean and max absolute error (%) over the rows not excluded, and the mean signed error of laps and
-    of segments."""
+    """Mean and max absolute error (%) over the rows not excluded, and the mean absolute and signed
+    errors of laps and of segments."""
     rows = [r for r in rows if not r.stretch.excluded]
     errors = [abs(r.error) for r in rows]
     out = {"n": len(rows), "mean_abs_error": float(np.mean(errors)) if errors else math.nan,
@@ -304,6 +331,7 @@ def summary(rows: Sequence[Row]) -> dict[str, float]:
         e = [r.error for r in rows if r.stretch.kind == kind]
         out[f"{kind}s"] = len(e)
         out[f"{kind}_mean_error"] = float(np.mean(e)) if e else math.nan
+        out[f"{kind}_mean_abs_error"] = float(np.mean(np.abs(e))) if e else math.nan
     return out
 
 
@@ -320,8 +348,9 @@ def table(rows: Sequence[Row]) -> str:
                      f"{what}, pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s{out}")
     m = summary(rows)
     lines.append(f"{m['n']} stretches ({m['laps']} laps, {m['segments']} segments): mean |error| "
-                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; laps {m['lap_mean_error']:+.1f} %, "
-                 f"segments {m['segment_mean_error']:+.1f} % on average")
+                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; laps {m['lap_mean_abs_error']:.1f} % "
+                 f"({m['lap_mean_error']:+.1f} % signed), segments {m['segment_mean_abs_error']:.1f} % "
+                 f"({m['segment_mean_error']:+.1f} % signed)")
     return "\n".join(lines)
 
 
@@ -394,9 +423,9 @@ class Calibration:
 
 def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None) -> Calibration:
     """Fit a drone to ``flight``'s stretches ``found``: its true airspeed (the laps' wind triangles),
-    circle factor (real laps / the model's at that airspeed), carrot (the model's segments - real
-    ones), climb and descent rates, take-off and landing durations when the log shows them.
-    ValueError when there is no lap (nothing gives the true airspeed)."""
+    circle factor (real laps / the model's at that airspeed), carrot (:func:`_carrot`), climb and
+    descent rates, take-off and landing durations when the log shows them; excluded stretches are
+    left out. ValueError when there is no lap (nothing gives the true airspeed)."""
     found = [s for s in found if not s.excluded]
     lap_list = [s for s in found if s.kind == LAP and s.true_wind is not None]
     if not lap_list:
@@ -408,7 +437,7 @@ def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None
     base = Drone(ident, airspeed, 3600.0, name=flight.name)
     factor = float(np.mean([s.duration / predict(s, *as_logged(s, base)) for s in lap_list]))
     segs = [s for s in found if s.kind == SEGMENT and s.true_wind is not None]
-    carrot = float(np.mean([predict(s, *as_logged(s, base)) - s.duration for s in segs])) if segs else 0.0
+    carrot = _carrot(segs, base) if segs else 0.0
     notes = []
     if not segs:
         notes.append("no route segment: carrot left at 0")
@@ -419,6 +448,14 @@ def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None
                     endurance=endurance)
     return Calibration(drone, tas, float(np.mean(pitot)) / airspeed if pitot else math.nan, len(lap_list), len(segs),
                        height, tuple(notes))
+
+
+def _carrot(segs: Sequence[Stretch], base: Drone) -> float:
+    """s: the carrot that minimises the segments' squared relative errors (the bench's % errors, where
+    a second counts more on a short stage), ((model - carrot) - real) / real, in closed form."""
+    d = np.array([predict(s, *as_logged(s, base)) - s.duration for s in segs])
+    w = 1.0 / np.array([s.duration for s in segs]) ** 2
+    return float((w * d).sum() / w.sum())
 
 
 def _vertical(flight: Flight) -> tuple[float, float, float | None, float | None, float | None, float, list[str]]:
