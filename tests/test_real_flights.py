@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from patrol.agents.mission import Drone, MissionError, Point, Wind
@@ -14,8 +16,13 @@ from patrol.agents.timing.legs import cut_corner, leg_duration
 from patrol.agents.timing.paths import flown_duration
 from patrol.cli import main
 from patrol.logs.flight import open_flight
-from patrol.logs.realflights import LAP, SEGMENT, calibrate, compare, stretches, summary, wind_triangle
+from patrol.logs.reader import Log
+from patrol.logs.realflights import (EXCLUSIONS, LAP, SEGMENT, calibrate, compare, course_span,
+                                     ground_velocities, route_counts, stretches, summary, wind_triangle)
 from patrol.logs.report import make_log_report
+from patrol.logs.stages import stage_end, window
+
+LOG_DATA = "data/paparazzi/logs/14_07_20__18_46_01.data"
 
 
 @pytest.fixture(scope="module")
@@ -125,3 +132,108 @@ def test_bad_calibration_fields_are_mission_errors(field, value):
     with pytest.raises(MissionError) as e:
         Drone(1, 18.0, 1800.0, **{field: value})
     assert e.value.problems[0][0] == field
+
+
+# ------------------------------------------------------------------------------------------------
+# Route stages timed to a fraction of a second, the exclusions, the carrot's fit, the split.
+
+
+def _straight_track(step: float = 0.5, offset: float = 0.13):
+    """Fixes every ``step`` s of an aircraft flying east at 10 m/s from x = 0 at t = 0."""
+    t = np.arange(offset, 12.0, step)
+    return t, 10.0 * t, np.zeros_like(t), np.full_like(t, 10.0)
+
+
+def test_stage_end_is_where_the_track_crosses_paparazzis_approaching_test():
+    t, x, y, speed = _straight_track()
+    # towards (100, 0) from (0, 0), approaching time 5 s: within 5 x 10 m of it from t = 5 s on
+    end = stage_end(t, x, y, speed, (100.0, 0.0), (0.0, 0.0), 5.0, 4.6, 5.8)
+    assert end.timed and end.t == pytest.approx(5.0) and (end.lo, end.hi) == (4.6, 5.8)
+    late = stage_end(t, x, y, speed, (100.0, 0.0), (0.0, 0.0), 5.0, 5.2, 6.0)
+    assert late.timed and late.t == 5.2  # the firmware switched after the telemetry's window opened
+    elsewhere = stage_end(t, x, y, speed, (100.0, 0.0), (0.0, 0.0), 5.0, 1.0, 2.0)
+    assert not elsewhere.timed and elsewhere.t == 1.5  # no crossing near the window: its middle
+    past = stage_end(t, x, y, speed, (40.0, 0.0), (0.0, 0.0), 0.0, 3.0, 5.0)
+    assert past.timed and past.t == pytest.approx(4.0)  # approaching time 0: when it passes the waypoint
+
+
+def test_the_segment_messages_narrow_the_navigation_window():
+    assert window([9.1, 10.4], [11.6], 10.0, 11.9) == (10.4, 11.6)
+    assert window([], [], 10.0, 11.0) == (10.0, 11.0)
+    assert window([12.5], [9.0], 10.0, 11.0) == (10.0, 11.0)  # messages outside the change say nothing
+
+
+def test_course_span_tells_a_wind_triangle_it_has_enough_courses():
+    around = [(math.cos(a), math.sin(a)) for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)]
+    assert course_span(around) == pytest.approx(2 * math.pi - 2 * math.pi / 12)
+    assert course_span([(1.0, 0.0), (1.0, 0.1), (0.9, -0.1)]) < 0.3
+    assert course_span([(1.0, 0.0)]) == 0.0
+
+
+def test_route_segments_are_timed_within_their_telemetry_windows(flight, found):
+    segs = [s for s in found if s.kind == SEGMENT]
+    assert len(segs) >= 3
+    for s in segs:
+        assert s.bounds is not None and s.bounds[0] <= s.duration <= s.bounds[1] and s.bounds[1] - s.bounds[0] < 4.0
+    # NAVIGATION alone gives whole seconds; the GPS crossing does not
+    assert any(abs(s.duration - round(s.duration)) > 0.1 for s in segs)
+
+
+def test_stage_ends_agree_with_the_distance_the_firmware_reported(shared, flight, found):
+    """The first NAVIGATION of a new stage may still carry dist2_wp to the old waypoint, as the
+    approaching test computed it when it switched: the GPS track was that far from it at our time."""
+    nav = [(r.time, r.get("dist2_wp")) for r in Log.open(shared / LOG_DATA).records(("NAVIGATION",))]
+    g = flight.gps
+    checked = 0
+    for s in (s for s in found if s.kind == SEGMENT):
+        first = next(d for t, d in nav if t > s.end)
+        x, y = np.interp(s.end, g.t, g["x"]), np.interp(s.end, g.t, g["y"])
+        here = math.hypot(x - s.q.x, y - s.q.y)
+        if abs(math.sqrt(first) - here) < 30:  # the stale value (else it is already the new waypoint's)
+            assert abs(math.sqrt(first) - here) < 5.0
+            checked += 1
+    assert checked >= 2
+
+
+def test_exclusions_are_physical_stated_and_out_of_the_means(flight, found, capsys):
+    rows = compare(found)
+    excluded = [r for r in rows if r.stretch.excluded]
+    assert excluded and all(r.stretch.excluded in EXCLUSIONS for r in excluded)
+    assert summary(rows)["n"] == len(rows) - len(excluded)
+    counts = route_counts(flight)
+    assert counts["block entry"] >= 2 and counts["ended by a block change"] >= 1
+    assert main(["bench", "real-flights"]) == 0
+    out = capsys.readouterr().out
+    assert "route stages not measured" in out and "excluded, arrived off the previous leg" in out
+    assert "exclusions ignored" in out
+
+
+def test_the_carrot_fit_minimises_the_segments_relative_errors(flight, found):
+    drone = calibrate(flight, found).drone
+
+    def cost(carrot: float) -> float:
+        rows = compare([s for s in found if s.kind == SEGMENT and not s.excluded], replace(drone, carrot=carrot))
+        return sum(r.error ** 2 for r in rows)
+
+    assert drone.carrot > 0
+    assert cost(drone.carrot) < cost(drone.carrot - 0.2) and cost(drone.carrot) < cost(drone.carrot + 0.2)
+
+
+def test_segments_take_their_route_visits_wind_triangle(flight, found):
+    segs = [s for s in found if s.kind == SEGMENT]
+    laps = [s for s in found if s.kind == LAP]
+    own = [s for s in segs if s.visit and course_span(ground_velocities(flight, *s.visit)) >= math.pi]
+    assert own and all(s.true_wind is not None for s in segs)
+    for s in own:  # the route flown on every course gives its own triangle, no lap's
+        assert s.true_wind == wind_triangle(ground_velocities(flight, *s.visit))[0]
+        assert all(s.true_wind != lap.true_wind for lap in laps)
+
+
+def test_split_calibrates_on_each_half_and_checks_the_other(capsys):
+    assert main(["bench", "real-flights", "--split", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)["real_flights"][0]["split"]
+    whats = [c["what"] for c in figures["checks"]]
+    assert whats == ["calibrated on the first half, checked on the second half",
+                     "calibrated on the second half, checked on the first half"]
+    assert all(c["n"] > 0 and c["laps"] > 0 for c in figures["checks"])
+    assert all(c["start"] >= figures["middle"] for c in figures["checks"][0]["rows"])

@@ -114,7 +114,7 @@ def laps(flight: Flight) -> list[Stretch]:
             if flight.mode_at(start)[0] != "AUTO2" or flight.mode_at(end)[0] != "AUTO2":
                 continue
             out.append(Stretch(LAP, start, end, _mean_airspeed(flight, start, end), flight.wind_at(start),
-                               Point(cx, cy), None, radius, side * 2 * math.pi, _ground(flight, start, end)))
+                               Point(cx, cy), None, radius, side * 2 * math.pi, ground_velocities(flight, start, end)))
     return out
 
 
@@ -180,7 +180,7 @@ def _route(flight: Flight) -> tuple[list[Stretch], dict[str, int]]:
             if course is not None and course_off(course, before[:2], before[2:]) > COURSE_CLOSE:
                 excluded = OFF_LEG
         out.append(Stretch(SEGMENT, t0, t1, _mean_airspeed(flight, t0, t1), flight.wind_at(t0), Point(x1, y1),
-                           Point(x2, y2), ground=_ground(flight, t0, t1), excluded=excluded,
+                           Point(x2, y2), ground=ground_velocities(flight, t0, t1), excluded=excluded,
                            bounds=(finish.lo - begin.hi, finish.hi - begin.lo), visit=_visit(flight, i)))
     return out, counts
 
@@ -243,7 +243,7 @@ def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -
             triangles[s.start] = (s.start + s.end) / 2, wind, tas
     out = []
     for s in inside:
-        visit = _ground(flight, *s.visit) if s.visit else ()
+        visit = ground_velocities(flight, *s.visit) if s.visit else ()
         if s.kind == LAP and s.start in triangles:
             _, wind, tas = triangles[s.start]
         elif course_span(visit) >= math.pi:
@@ -273,7 +273,8 @@ def _mean_airspeed(flight: Flight, start: float, end: float) -> float:
     return float(np.mean(a["airspeed"])) if len(a) else math.nan
 
 
-def _ground(flight: Flight, start: float, end: float) -> tuple[tuple[float, float], ...]:
+def ground_velocities(flight: Flight, start: float, end: float) -> tuple[tuple[float, float], ...]:
+    """GPS ground velocities (m/s east, north) over [start, end]: what a wind triangle is fitted to."""
     g = flight.gps.between(start, end)
     return tuple(zip((g["speed"] * np.sin(g["course"])).tolist(), (g["speed"] * np.cos(g["course"])).tolist()))
 

@@ -61,8 +61,8 @@ def stage_end(t: np.ndarray, x: np.ndarray, y: np.ndarray, speed: np.ndarray, wp
               start: tuple[float, float], approaching_time: float, lo: float, hi: float) -> StageEnd:
     """When the stage going to ``wp`` from ``start`` ended, within the window (lo, hi]: where the
     GPS track (fix times ``t``, positions, ground speeds) first crossed into the approaching
-    condition between the last fix before ``lo`` and the first after ``hi``."""
-    i0 = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
+    condition between the second fix before ``lo`` and the first after ``hi``."""
+    i0 = max(int(np.searchsorted(t, lo, side="right")) - 2, 0)  # the firmware acts a fix late
     i1 = min(int(np.searchsorted(t, hi, side="left")) + 1, len(t))
     if i1 - i0 >= 2:
         m = approach_margin(x[i0:i1], y[i0:i1], speed[i0:i1], wp, start, approaching_time)
