@@ -8,7 +8,8 @@ import math
 import pytest
 
 from patrol.bench.flownagain import TARGET, bench_flown_again, compare, fly_again, read_flight
-from patrol.sim.nav import read_airframe
+from patrol.logs.realflights import ENTRY, OFF_LEG
+from patrol.sim.nav import ROLL_RATE, read_airframe
 
 LOG = "data/paparazzi/logs/14_07_20__18_46_01.log"
 
@@ -53,7 +54,7 @@ def test_laps_and_segments_are_matched_and_their_error_computed(flown):
     assert len(laps) > 0 and len(segments) > 0
     assert all(r.real > 0 and r.simulated > 0 for r in c.rows)
     assert all(40 < r.real < 60 for r in laps)  # a 110 m circle at 17 m/s in 8 m/s of wind
-    assert c.mean_error("lap") < TARGET  # met for the laps (segments: see docs/simulator.md)
+    assert c.mean_error("lap") < TARGET
     assert math.isfinite(c.mean_error()) and c.max_error() >= c.mean_error()
     assert 1.03 < replay.pitot_factor < 1.10  # the pitot reads ~7 % above the GPS wind triangle
     assert set(c.track) >= {6, 12} and all(d > 0 for _, d in c.track.values())
@@ -72,3 +73,34 @@ def test_a_log_without_auto2_or_plan_is_a_clear_error(tmp_path, shared):
     data.write_text("1.0 5 ALIVE 1\n")
     with pytest.raises(ValueError, match="no such log|no .*beside it|message definitions"):
         read_flight(data)
+
+
+def test_block_entries_and_stages_begun_off_the_leg_are_excluded_and_printed(shared, flown):
+    flight, _, c = flown
+    segments = [r for r in c.rows if r.kind == "segment"]
+    entries = [r for r in segments if r.excluded == ENTRY]
+    # the square's first stage each time, also where a set stage came between the block change and it
+    assert [r.what for r in entries] == ["1 -> 2", "1 -> 2"] and all(r.block == 12 for r in entries)
+    assert all(r.excluded in ("", ENTRY, OFF_LEG) for r in segments)
+    assert c.measured("segment") == [r for r in segments if not r.excluded]
+    out = io.StringIO()
+    bench_flown_again(shared / LOG, out)
+    text = out.getvalue()
+    assert "excluded, block entry" in text and "exclusions ignored" in text
+
+
+def test_real_stage_ends_lie_in_the_telemetry_windows(flown):
+    flight, replay, c = flown
+    nav = [t for t, _, _ in flight.navigation]
+    for r in (r for r in c.rows if r.kind == "segment" and not r.excluded):
+        for t in (r.start, r.start + r.real):  # after the last NAVIGATION of the old stage, by the first of the new
+            before = max(u for u in nav if u < t + 1e-9)
+            assert t - before < 1.5 and min(u for u in nav if u >= t) - t < 1.5
+
+
+def test_the_replay_flies_the_logs_roll_rate_and_true_airspeeds(flown):
+    flight, replay, c = flown
+    assert replay.roll_rate is not None and math.radians(15) < replay.roll_rate < ROLL_RATE
+    speeds = [d[0] for _, what, d in replay.applied if what == "airspeed"]
+    assert speeds and all(14.0 < v < 20.0 for v in speeds)
+    assert c.mean_error("lap") < TARGET and c.mean_error("segment") < TARGET
