@@ -38,7 +38,8 @@ EXCLUSIONS = {
     NOT_AUTO2: "the autopilot mode changed during it, or it was not AUTO2",
     MOVED: "the SEGMENT's waypoints changed during it: not one leg",
     OFF_LEG: "at its start the aircraft's course was more than 10 degrees (NavCourseCloseTo) off the previous "
-             "leg's: it reached the corner on another course (from the block's entry), so it turned another corner",
+             "leg's: it reached the corner on another course (still converging after the block's entry), so it "
+             "turned another corner",
 }
 """Segments measured but left out of the means and the fit, and why (the bench prints them)."""
 
@@ -349,9 +350,9 @@ def table(rows: Sequence[Row]) -> str:
                      f"{what}, pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s{out}")
     m = summary(rows)
     lines.append(f"{m['n']} stretches ({m['laps']} laps, {m['segments']} segments): mean |error| "
-                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; laps {m['lap_mean_abs_error']:.1f} % "
-                 f"({m['lap_mean_error']:+.1f} % signed), segments {m['segment_mean_abs_error']:.1f} % "
-                 f"({m['segment_mean_error']:+.1f} % signed)")
+                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; "
+                 + "; ".join(f"{kind}s {m[kind + '_mean_abs_error']:.1f} % ({m[kind + '_mean_error']:+.1f} % signed)"
+                             if m[kind + "s"] else f"no {kind}" for kind in (LAP, SEGMENT)))
     return "\n".join(lines)
 
 
