@@ -4,13 +4,15 @@ The ``.log`` of a flight holds the aircraft's flight plan (the generator's dump)
 the ``.data`` holds what it did. :func:`read_flight` takes both; :func:`fly_again` flies the plan in
 the simulator (``nav="paparazzi"``, the airframe's defines) from where the aircraft was when it
 entered AUTO2, with the log's wind (the server's estimate the ground uplinked, WIND_INFO), its true
-airspeed (the pitot's, corrected by its calibration against the GPS wind triangle), the same blocks
-at the same times (the aircraft's block changes, uplinked or its own exceptions, seen in NAVIGATION
-and in the uplinked BLOCK lines; a datalink loss the log shows is a link loss of the simulated
-aircraft) and the uplinked MOVE_WP. :func:`compare` then sets what the aircraft really did beside
-what the simulated one did: each circle lap (a turn round the circle's centre, from one crossing of
-the bearing it started on to the next), each route segment (stage start to stage end), and the
-ground track (the mean distance between the two at the GPS fixes' times, per block).
+airspeed (the GPS wind triangle's where the track turns, else the pitot's corrected by its ratio to
+it), its fastest roll (ATTITUDE), the same blocks at the same times (the aircraft's block changes,
+uplinked or its own exceptions, seen in NAVIGATION and in the uplinked BLOCK lines; a datalink loss
+the log shows is a link loss of the simulated aircraft) and the uplinked MOVE_WP. :func:`compare`
+then sets what the aircraft really did beside what the simulated one did: each circle lap (a turn
+round the circle's centre, from one crossing of the bearing it started on to the next), each route
+segment (stage start to stage end, timed as :mod:`patrol.logs.stages` does; block entries and
+stages begun off the previous leg listed but not in the means), and the ground track (the mean
+distance between the two at the GPS fixes' times, per block).
 
 Positions are the flight plan's x/y: metres east and north of the navigation reference in its UTM
 zone (NAVIGATION_REF), as the firmware navigates.
@@ -687,7 +689,8 @@ def bench_flown_again(path: str | Path, out: TextIO) -> dict:
         print(f"{r.kind:8} {names[r.block][:24]:24} {r.what[:24]:24} {r.start:7.1f} {r.real:7.1f} {r.simulated:7.1f} "
               f"{r.error:+8.1f}{note}", file=out)
     figures: dict = {"log": Path(path).name, "aircraft": flight.ac_id, "airspeed": round(replay.airspeed, 3),
-                     "pitot_factor": round(replay.pitot_factor, 4), "unmatched": list(c.unmatched)}
+                     "pitot_factor": round(replay.pitot_factor, 4), "unmatched": list(c.unmatched),
+                     "roll_rate_deg_s": round(math.degrees(replay.roll_rate), 1) if replay.roll_rate else None}
     for kind in (None, "lap", "segment"):
         label = kind or "all"
         n = len(c.measured(kind))
