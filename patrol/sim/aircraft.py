@@ -41,6 +41,7 @@ from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
 from .nav import Circle, Goto, NavParams, Navigator
 from .nav import Eight as EightNav
+from .nav import Oval as OvalNav
 from .nav import Survey as SurveyNav
 
 log = logging.getLogger("patrol.sim")
@@ -607,6 +608,11 @@ class Aircraft:
         p1, p2 = self._point(s.attrs["p1"]), self._point(s.attrs["p2"])
         r = self._number(cs, "radius", self.circle_radius)
         radius = max(abs(r), self.drone.turn_radius(self.wind))
+        inputs = {self.wp_ids[s.attrs["p1"]], self.wp_ids[s.attrs["p2"]], s.attrs["radius"]}
+        if self.nav == "paparazzi":
+            return self._vertical(cs, Motion(OvalNav(self.nav_params, p1, p2, radius if r > 0 else -radius),
+                                             horizontal="ROUTE", target=p2, inputs=frozenset(inputs)),
+                                  self.waypoints[self.wp_ids[s.attrs["p1"]]][2])
         d = math.atan2(p2.y - p1.y, p2.x - p1.x) if (p1.x, p1.y) != (p2.x, p2.y) else 0.0
         side = -1.0 if r > 0 else 1.0  # clockwise: the lines are on the left of p1 -> p2
         nx, ny = -math.sin(d) * -side, math.cos(d) * -side
@@ -616,7 +622,6 @@ class Aircraft:
         start = math.atan2(ny, nx)
         pattern = (Line(a0, a1), Arc(p2, radius, start, sweep), Line(b1, b0), Arc(p1, radius, start + math.pi, sweep))
         lead = leg_path(self.drone, self.wind, here, course, a0, d)
-        inputs = {self.wp_ids[s.attrs["p1"]], self.wp_ids[s.attrs["p2"]], s.attrs["radius"]}
         return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="ROUTE", target=p2,
                                          inputs=frozenset(inputs)), self.waypoints[self.wp_ids[s.attrs["p1"]]][2])
 

@@ -479,3 +479,91 @@ def read_airframe(path: str | Path) -> dict[str, float]:
             number = math.radians(number)
         out[name] = number
     return out
+
+
+OVAL_EARLY = math.radians(15.0)
+"""The oval leaves each half circle 15 degrees before its exit bearing (``qdr_anticipation``)."""
+
+
+class Oval(Navigator):
+    """``oval p1 p2 radius`` as ``nav_oval``: the route p1 -> p2 is one side; the half circles turn
+    round centres a radius to the side of p2 and of p1 (clockwise iff radius > 0, on the side the turn
+    goes), joined by the opposite side two radii off. Four states, from the half circle next to p1
+    (``OC2``, Paparazzi's initial state): each half circle left when the bearing from its centre is
+    within 10 degrees of 15 degrees before its exit, each side flown with the carrot until
+    approaching its end (``CARROT``). ``laps`` is ``nav_oval_count``, one more at the end of each
+    opposite side; the figure's entry is the first start of the p1 -> p2 side."""
+
+    OR12, OC2, OR21, OC1 = range(4)
+
+    def __init__(self, params: NavParams, p1: Point, p2: Point, radius: float):
+        super().__init__(params)
+        # The generator calls Oval(p1, p2) = nav_oval(p2, p1): Paparazzi's "p1" is the plan's p2.
+        ux, uy = p2.x - p1.x, p2.y - p1.y
+        d = math.hypot(ux, uy)
+        ux, uy = (ux / d, uy / d) if d > 1e-6 else (1.0, 0.0)
+        r = -radius  # nav_oval's own sign: the centres are r to the left of p1 -> p2
+        self.p1, self.p2 = p1, p2
+        self.radius = abs(radius)
+        self.clockwise = radius > 0
+        self.c2 = Point(p2.x - r * uy, p2.y + r * ux)
+        self.out2 = Point(p2.x - 2 * r * uy, p2.y + 2 * r * ux)
+        self.in1 = Point(p1.x - 2 * r * uy, p1.y + 2 * r * ux)
+        self.c1 = Point(p1.x - r * uy, p1.y + r * ux)
+        early = OVAL_EARLY if self.clockwise else -OVAL_EARLY
+        self.exit1 = math.atan2(p1.y - self.c1.y, p1.x - self.c1.x) + early
+        self.exit2 = math.atan2(self.out2.y - self.c2.y, self.out2.x - self.c2.x) + early
+        self.state = self.OC2
+        self.entered = False
+        self._turning = _Turning(self.c1, self.clockwise)
+
+    @property
+    def segment(self) -> Segment:
+        if self.state in (self.OC1, self.OC2):
+            c = self._turning.center
+            return Arc(c, self.radius, self._turning.angle or 0.0, -math.pi if self.clockwise else math.pi)
+        return Line(*self._route())
+
+    def _route(self) -> tuple[Point, Point]:
+        return (self.p1, self.p2) if self.state == self.OR21 else (self.out2, self.in1)
+
+    @property
+    def circles(self) -> float:
+        """``NavCircleCount()``: the turns of the current half circle (each state starts a stage)."""
+        return self._turning.turned / TWO_PI
+
+    def _steer(self, x: float, y: float) -> None:
+        if self.state in (self.OC1, self.OC2):
+            self.carrot, self.pre_bank = circle_carrot(self.p, x, y, self._turning.center, self.radius,
+                                                       self.clockwise, self._gs)
+            return
+        self.pre_bank = 0.0
+        a, b = self._route()
+        lx, ly = b.x - a.x, b.y - a.y
+        leg2 = max(lx * lx + ly * ly, 1.0)
+        ahead = ((x - a.x) * lx + (y - a.y) * ly) / leg2 + self.p.carrot_distance / math.sqrt(leg2)
+        self.carrot = Point(a.x + ahead * lx, a.y + ahead * ly)
+
+    def _to(self, state: int) -> None:
+        """Next state (``InitStage``: the half circle's count starts again)."""
+        self.state = state
+        self._turning = _Turning(self.c1 if state == self.OC2 else self.c2, self.clockwise)
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        s = self.state
+        events: list[tuple[str, float]] = []
+        if s in (self.OC1, self.OC2):
+            angle = self._turning.count(x, y)
+            exit_ = self.exit1 if s == self.OC2 else self.exit2
+            if abs(wrap(angle - exit_)) < CLOSE:
+                self._to(self.OR21 if s == self.OC2 else self.OR12)
+                if s == self.OC2 and not self.entered:
+                    self.entered = True
+                    events.append(("entry", 1.0))
+        elif s == self.OR21 and approaching(x, y, self.p2, self.p1, self.p.carrot, self._gs):
+            self._to(self.OC1)
+        elif s == self.OR12 and approaching(x, y, self.in1, self.out2, self.p.carrot, self._gs):
+            self._to(self.OC2)
+            self.laps += 1
+            events.append(("lap", 1.0))
+        return events
