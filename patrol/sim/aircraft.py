@@ -39,7 +39,7 @@ from ..agents.mission import Drone, Point, Wind
 from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
-from .nav import Circle, Goto, NavParams, Navigator
+from .nav import AutoThrottle, Circle, Goto, NavParams, Navigator
 from .nav import Eight as EightNav
 from .nav import Oval as OvalNav
 from .nav import Survey as SurveyNav
@@ -194,6 +194,7 @@ class Aircraft:
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt
         self.nav = nav
         self.nav_params = NavParams.of(drone, airframe)
+        self.auto_throttle = AutoThrottle.of(drone, airframe)
         self.circle_radius = (airframe or {}).get("DEFAULT_CIRCLE_RADIUS", DEFAULT_CIRCLE_RADIUS)
         """m: ``nav_radius``'s start value and the default radius (the airframe's, as the firmware's)."""
         self.last_wp: Point | None = None
@@ -718,6 +719,9 @@ class Aircraft:
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))
             air.climb = (air.alt - alt0) / dt
+        if self.nav == "paparazzi":  # the airspeed varies with climb as Paparazzi's auto-throttle flies it
+            air.airspeed = self.auto_throttle.airspeed(air.airspeed, air.climb,
+                                                       m.throttle if m.vmode == "throttle" else None, dt)
         if air.alt <= self.ground_alt + 1e-6 and air.climb <= 0:
             gentle = m.vmode == "glide" or (m.vmode == "throttle" and not thrust)
             air.alt, air.airspeed, air.bank, air.climb = self.ground_alt, 0.0, 0.0, 0.0

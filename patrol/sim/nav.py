@@ -567,3 +567,76 @@ class Oval(Navigator):
             self.laps += 1
             events.append(("lap", 1.0))
         return events
+
+
+CRUISE_THROTTLE = 0.45
+"""``AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE``'s default: the throttle of level flight at the nominal airspeed."""
+CLIMB_THROTTLE_INCREMENT = 0.15
+"""``AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT``'s default: throttle added per m/s of climb setpoint."""
+PITCH_OF_VZ_PGAIN = 0.05
+"""``AUTO_THROTTLE_PITCH_OF_VZ_PGAIN``'s default: rad of pitch per m/s of climb setpoint."""
+DRAG_SLOPE = 0.375
+"""m/s of specific excess power lost per m/s of airspeed above the nominal: 3 / (L/D), drag power
+growing as the cube of the airspeed at constant propeller power, L/D = 8 (an assumption); it brings
+the airspeed back to the nominal in level flight in about 4 s."""
+AIRSPEED_BOUNDS = (0.7, 1.5)
+"""The airspeed stays within these fractions of the nominal unless the airframe gives
+``MINIMUM_AIRSPEED`` / ``MAXIMUM_AIRSPEED``."""
+AIRSPEED_LOOPS = ("AIRSPEED_PGAIN", "AUTO_AIRSPEED_PGAIN", "AUTO_THROTTLE_OF_AIRSPEED_PGAIN",
+                  "AUTO_PITCH_OF_AIRSPEED_PGAIN")
+"""Gains of an airspeed loop (energy control, guidance_v with ``USE_AIRSPEED``): an airframe with one
+of them non-zero holds its airspeed in climbs and descents."""
+
+
+@dataclass
+class AutoThrottle:
+    """Paparazzi's auto-throttle (``v_ctl_climb_auto_throttle_loop``, no airspeed sensor) and what it
+    does to the airspeed. The throttle is the cruise throttle plus the climb increment times the climb
+    setpoint, the pitch the climb setpoint times ``PITCH_OF_VZ_PGAIN``; the climb itself is held (the
+    loop's error terms vanish). The airspeed follows the energy balance: full throttle climbs at the
+    drone's climb rate at the nominal airspeed, so a climb the increment does not pay for is paid
+    from the airspeed (below the nominal in a climb, above it in a descent), and drag brings it back
+    to the nominal in level flight."""
+
+    nominal: float
+    """m/s: the drone's airspeed, flown level at the cruise throttle."""
+    climb_rate: float
+    """m/s: the drone's climb at full throttle and nominal airspeed."""
+    cruise_throttle: float = CRUISE_THROTTLE
+    climb_throttle_increment: float = CLIMB_THROTTLE_INCREMENT
+    pitch_of_vz: float = PITCH_OF_VZ_PGAIN
+    minimum: float = 0.0
+    maximum: float = math.inf
+    held: bool = False
+    """The airframe has an airspeed loop: the airspeed stays as it is."""
+    throttle: float = 0.0
+    """The last throttle (0..1)."""
+    pitch: float = 0.0
+    """The last pitch command (rad)."""
+
+    @classmethod
+    def of(cls, drone: Drone, airframe: dict[str, float] | None = None) -> AutoThrottle:
+        """From the drone (airspeed, climb rate) and an airframe file's defines, where it gives them."""
+        a = airframe or {}
+        nominal = drone.airspeed
+        cruise = min(0.95, max(0.05, a.get("AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE", CRUISE_THROTTLE)))
+        return cls(nominal, drone.climb_rate, cruise,
+                   a.get("AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT", CLIMB_THROTTLE_INCREMENT),
+                   a.get("AUTO_THROTTLE_PITCH_OF_VZ_PGAIN", PITCH_OF_VZ_PGAIN),
+                   a.get("MINIMUM_AIRSPEED", AIRSPEED_BOUNDS[0] * nominal),
+                   a.get("MAXIMUM_AIRSPEED", AIRSPEED_BOUNDS[1] * nominal),
+                   held=any(a.get(k, 0.0) > 0 for k in AIRSPEED_LOOPS))
+
+    def airspeed(self, speed: float, climb: float, throttle: float | None, dt: float) -> float:
+        """The airspeed after ``dt`` s at ``climb`` m/s from ``speed``, at the given throttle
+        (``vmode=throttle``) or the auto-throttle's (None)."""
+        if throttle is None:
+            throttle = self.cruise_throttle + self.climb_throttle_increment * climb
+            self.pitch = self.pitch_of_vz * climb
+        self.throttle = min(1.0, max(0.0, throttle))
+        if self.held:
+            return speed
+        power = self.climb_rate / (1.0 - self.cruise_throttle) * (self.throttle - self.cruise_throttle)
+        excess = power - climb - DRAG_SLOPE * (speed - self.nominal)
+        speed += G / max(speed, 1.0) * excess * dt
+        return min(self.maximum, max(self.minimum, speed))
