@@ -88,3 +88,157 @@ def test_nav_must_be_known(tmp_path):
 
     with pytest.raises(ValueError, match="nav must be one of model, paparazzi"):
         Simulator(default_mission(), nav="autopilot")
+
+
+def _fly_oval(radius, wind, seconds=500.0, dt=0.1):
+    """An oval (p1 (0, 0), p2 (300, 0)) flown from (-100, 100): the navigator, its lap times and the track."""
+    from patrol.agents.mission import Wind
+    from patrol.sim.flight import Airframe
+    from patrol.sim.nav import Oval
+
+    oval = Oval(P, Point(0, 0), Point(300, 0), radius)
+    air = Airframe(-100.0, 100.0, 100.0, heading=0.0, airspeed=DRONE.airspeed)
+    w = Wind(*wind)
+    t, laps, track = 0.0, [], []
+    while t < seconds:
+        course, speed = air.course_and_speed(w)
+        air.bank = oval.bank(air.x, air.y, course, speed, air.bank, dt)
+        air.step(dt, w)
+        t += dt
+        laps += [t for what, _ in oval.update(air.x, air.y) if what == "lap"]
+        track.append((t, air.x, air.y))
+    return oval, laps, track
+
+
+def _off_oval(oval, x, y):
+    """Distance (m) of (x, y) from the oval's figure: the two half circles and the two sides round the centres."""
+    a, b = oval.c1, oval.c2
+    lx, ly = b.x - a.x, b.y - a.y
+    u = max(0.0, min(1.0, ((x - a.x) * lx + (y - a.y) * ly) / (lx * lx + ly * ly)))
+    return abs(math.hypot(x - a.x - u * lx, y - a.y - u * ly) - oval.radius)
+
+
+@pytest.mark.parametrize("radius", [60.0, -60.0, 100.0])
+def test_oval_is_two_half_circles_and_two_sides_with_p1_p2_one_side(radius):
+    oval, laps, track = _fly_oval(radius, (0.0, 0.0))
+    # nav_oval's centres are a radius beside p1 and p2, on the side the turn goes (right when clockwise).
+    side = -1.0 if radius > 0 else 1.0
+    assert (oval.c1, oval.c2) == (Point(0, side * abs(radius)), Point(300, side * abs(radius)))
+    assert len(laps) >= 4 and oval.laps == len(laps)
+    after = [(x, y) for t, x, y in track if t > laps[0]]
+    assert max(_off_oval(oval, x, y) for x, y in after) < 4.0
+    assert min(math.hypot(x, y) for x, y in after) < 4.0 and min(math.hypot(x - 300, y) for x, y in after) < 4.0
+    perimeter = 2 * 300 + 2 * math.pi * abs(radius)
+    lap = laps[2] - laps[1]
+    assert lap == pytest.approx(perimeter / DRONE.airspeed, rel=0.02)
+
+
+def test_oval_laps_in_wind_take_the_same_time_and_longer_than_in_calm():
+    _, calm, _ = _fly_oval(60.0, (0.0, 0.0))
+    oval, laps, track = _fly_oval(60.0, (5.0, 3.0), seconds=700.0)
+    times = [b - a for a, b in zip(laps, laps[1:])]
+    assert len(times) >= 4 and max(times) - min(times) < 0.01 * min(times)
+    assert min(times) > calm[2] - calm[1]
+    assert max(_off_oval(oval, x, y) for t, x, y in track if t > laps[0]) < 6.0
+
+
+def test_real_plan_oval_flies_paparazzis_oval(shared):
+    from dataclasses import replace
+
+    from patrol.agents.flightplan import read_flight_plan
+    from patrol.agents.missionfile import default_mission
+    from patrol.sim.nav import Oval
+
+    path = shared / "data/paparazzi/flight_plans/recent/basic.xml"
+    fp = read_flight_plan(path)
+    home = fp.waypoint("HOME")
+    mission = replace(default_mission(), lat0=fp.lat0, lon0=fp.lon0, ground_alt=fp.ground_alt,
+                      home=Point(home.x, home.y))
+    sim = Simulator(mission, None, path, nav="paparazzi")
+    sim.advance(11.0)
+    assert sim.handle(f"gcs JUMP_TO_BLOCK 1 {fp.block_id('Takeoff')}") == []
+    sim.advance(sim.now + 150.0)
+    assert sim.handle(f"gcs JUMP_TO_BLOCK 1 {fp.block_id('Oval 1-2')}") == []
+    a = sim.aircraft["1"].aircraft
+    laps: list[float] = []
+    track = []
+    t0 = sim.now
+    while sim.now < t0 + 500.0:
+        sim.advance(sim.now + 0.5)
+        oval = a.motion.follower
+        assert isinstance(oval, Oval)
+        if oval.laps > len(laps):
+            laps.append(sim.now)
+        if laps:
+            track.append((a.air.x, a.air.y))
+    assert len(laps) >= 3
+    times = [b - a for a, b in zip(laps, laps[1:])]
+    assert max(times) - min(times) < 0.03 * min(times)
+    assert max(_off_oval(oval, x, y) for x, y in track) < 8.0  # in the mission's wind
+
+
+def test_auto_throttle_airspeed_drops_in_a_climb_rises_in_a_descent_and_comes_back_level(tmp_path):
+    from patrol.sim.nav import AutoThrottle
+
+    at = AutoThrottle.of(DRONE)
+    speed = DRONE.airspeed
+    for _ in range(300):
+        speed = at.airspeed(speed, DRONE.climb_rate, None, 0.1)
+    assert speed < DRONE.airspeed - 1.0
+    assert at.throttle == pytest.approx(0.45 + 0.15 * DRONE.climb_rate)
+    assert at.pitch == pytest.approx(0.05 * DRONE.climb_rate)
+    for _ in range(300):
+        speed = at.airspeed(speed, -DRONE.descent_rate, None, 0.1)
+    assert speed > DRONE.airspeed + 1.0
+    for _ in range(300):
+        speed = at.airspeed(speed, 0.0, None, 0.1)
+    assert speed == pytest.approx(DRONE.airspeed, abs=0.05) and at.throttle == pytest.approx(0.45)
+    # Full throttle pays for the drone's climb rate: the airspeed holds.
+    assert at.airspeed(DRONE.airspeed, DRONE.climb_rate, 1.0, 0.1) == pytest.approx(DRONE.airspeed)
+    f = tmp_path / "a.xml"
+    f.write_text('<airframe name="x"><section name="VERTICAL CONTROL" prefix="V_CTL_">'
+                 '<define name="AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE" value="0.6"/>'
+                 '<define name="AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT" value="0.1"/>'
+                 '<define name="AUTO_THROTTLE_PITCH_OF_VZ_PGAIN" value="0.08"/></section></airframe>')
+    tuned = AutoThrottle.of(DRONE, read_airframe(f))
+    assert (tuned.cruise_throttle, tuned.climb_throttle_increment, tuned.pitch_of_vz) == (0.6, 0.1, 0.08)
+    f.write_text('<airframe name="x"><section name="VERTICAL CONTROL" prefix="V_CTL_">'
+                 '<define name="AIRSPEED_PGAIN" value="0.15"/></section></airframe>')
+    held = AutoThrottle.of(DRONE, read_airframe(f))
+    assert held.held and held.airspeed(13.0, DRONE.climb_rate, None, 0.1) == 13.0
+
+
+def test_flight_param_airspeed_varies_with_climb_under_paparazzi_only(shared):
+    from dataclasses import replace
+
+    from patrol.agents.flightplan import read_flight_plan
+    from patrol.agents.missionfile import default_mission
+
+    path = shared / "data/paparazzi/flight_plans/recent/basic.xml"
+    fp = read_flight_plan(path)
+    home = fp.waypoint("HOME")
+    mission = replace(default_mission(), lat0=fp.lat0, lon0=fp.lon0, ground_alt=fp.ground_alt,
+                      home=Point(home.x, home.y))
+    nominal = mission.drones[0].airspeed
+    for nav in ("paparazzi", "model"):
+        sim = Simulator(mission, None, path, nav=nav)
+        sim.advance(11.0)
+        sim.handle(f"gcs JUMP_TO_BLOCK 1 {fp.block_id('Takeoff')}")
+        lines = sim.advance(sim.now + 150.0)
+        last = [line.split() for _, line in lines if " FLIGHT_PARAM 1 " in line][-1]
+        stdby = fp.waypoint("STDBY").id  # Standby is circled 25 m lower: a descent
+        assert sim.handle(f"gcs MOVE_WAYPOINT 1 {stdby} {last[6]} {last[7]} {fp.ground_alt + 25}")[0].split()[1] \
+            == "WAYPOINT_MOVED"
+        lines += sim.advance(sim.now + 200.0)
+        params = [line.split() for _, line in lines if " FLIGHT_PARAM 1 " in line]
+        flown = [(float(p[11]), float(p[15])) for p in params if float(p[15]) > 0]  # (climb, airspeed) aloft
+        climbs = [v for c, v in flown if c > 0.5]
+        descents = [v for c, v in flown if c < -0.5]
+        assert climbs and descents
+        if nav == "model":
+            assert {v for _, v in flown} == {nominal}
+            continue
+        assert max(climbs[len(climbs) // 2:]) < nominal - 0.5
+        assert min(descents[len(descents) // 2:]) > nominal + 0.5
+        level = [v for c, v in flown if c == 0.0]
+        assert level and abs(level[len(level) // 2] - nominal) < 0.1
