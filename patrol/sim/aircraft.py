@@ -39,8 +39,9 @@ from ..agents.mission import Drone, Point, Wind
 from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
-from .nav import Circle, Goto, NavParams, Navigator
+from .nav import AutoThrottle, Circle, Goto, NavParams, Navigator
 from .nav import Eight as EightNav
+from .nav import Oval as OvalNav
 from .nav import Survey as SurveyNav
 
 log = logging.getLogger("patrol.sim")
@@ -193,6 +194,7 @@ class Aircraft:
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt
         self.nav = nav
         self.nav_params = NavParams.of(drone, airframe)
+        self.auto_throttle = AutoThrottle.of(drone, airframe)
         self.circle_radius = (airframe or {}).get("DEFAULT_CIRCLE_RADIUS", DEFAULT_CIRCLE_RADIUS)
         """m: ``nav_radius``'s start value and the default radius (the airframe's, as the firmware's)."""
         self.last_wp: Point | None = None
@@ -607,6 +609,11 @@ class Aircraft:
         p1, p2 = self._point(s.attrs["p1"]), self._point(s.attrs["p2"])
         r = self._number(cs, "radius", self.circle_radius)
         radius = max(abs(r), self.drone.turn_radius(self.wind))
+        inputs = {self.wp_ids[s.attrs["p1"]], self.wp_ids[s.attrs["p2"]], s.attrs["radius"]}
+        if self.nav == "paparazzi":
+            return self._vertical(cs, Motion(OvalNav(self.nav_params, p1, p2, radius if r > 0 else -radius),
+                                             horizontal="ROUTE", target=p2, inputs=frozenset(inputs)),
+                                  self.waypoints[self.wp_ids[s.attrs["p1"]]][2])
         d = math.atan2(p2.y - p1.y, p2.x - p1.x) if (p1.x, p1.y) != (p2.x, p2.y) else 0.0
         side = -1.0 if r > 0 else 1.0  # clockwise: the lines are on the left of p1 -> p2
         nx, ny = -math.sin(d) * -side, math.cos(d) * -side
@@ -616,7 +623,6 @@ class Aircraft:
         start = math.atan2(ny, nx)
         pattern = (Line(a0, a1), Arc(p2, radius, start, sweep), Line(b1, b0), Arc(p1, radius, start + math.pi, sweep))
         lead = leg_path(self.drone, self.wind, here, course, a0, d)
-        inputs = {self.wp_ids[s.attrs["p1"]], self.wp_ids[s.attrs["p2"]], s.attrs["radius"]}
         return self._vertical(cs, Motion(Follower(lead, pattern, repeat=True), horizontal="ROUTE", target=p2,
                                          inputs=frozenset(inputs)), self.waypoints[self.wp_ids[s.attrs["p1"]]][2])
 
@@ -713,6 +719,9 @@ class Aircraft:
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))
             air.climb = (air.alt - alt0) / dt
+        if self.nav == "paparazzi":  # the airspeed varies with climb as Paparazzi's auto-throttle flies it
+            air.airspeed = self.auto_throttle.airspeed(air.airspeed, air.climb,
+                                                       m.throttle if m.vmode == "throttle" else None, dt)
         if air.alt <= self.ground_alt + 1e-6 and air.climb <= 0:
             gentle = m.vmode == "glide" or (m.vmode == "throttle" and not thrust)
             air.alt, air.airspeed, air.bank, air.climb = self.ground_alt, 0.0, 0.0, 0.0

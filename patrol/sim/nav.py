@@ -479,3 +479,164 @@ def read_airframe(path: str | Path) -> dict[str, float]:
             number = math.radians(number)
         out[name] = number
     return out
+
+
+OVAL_EARLY = math.radians(15.0)
+"""The oval leaves each half circle 15 degrees before its exit bearing (``qdr_anticipation``)."""
+
+
+class Oval(Navigator):
+    """``oval p1 p2 radius`` as ``nav_oval``: the route p1 -> p2 is one side; the half circles turn
+    round centres a radius to the side of p2 and of p1 (clockwise iff radius > 0, on the side the turn
+    goes), joined by the opposite side two radii off. Four states, from the half circle next to p1
+    (``OC2``, Paparazzi's initial state): each half circle left when the bearing from its centre is
+    within 10 degrees of 15 degrees before its exit, each side flown with the carrot until
+    approaching its end (``CARROT``). ``laps`` is ``nav_oval_count``, one more at the end of each
+    opposite side; the figure's entry is the first start of the p1 -> p2 side."""
+
+    OR12, OC2, OR21, OC1 = range(4)
+
+    def __init__(self, params: NavParams, p1: Point, p2: Point, radius: float):
+        super().__init__(params)
+        # The generator calls Oval(p1, p2) = nav_oval(p2, p1): Paparazzi's "p1" is the plan's p2.
+        ux, uy = p2.x - p1.x, p2.y - p1.y
+        d = math.hypot(ux, uy)
+        ux, uy = (ux / d, uy / d) if d > 1e-6 else (1.0, 0.0)
+        r = -radius  # nav_oval's own sign: the centres are r to the left of p1 -> p2
+        self.p1, self.p2 = p1, p2
+        self.radius = abs(radius)
+        self.clockwise = radius > 0
+        self.c2 = Point(p2.x - r * uy, p2.y + r * ux)
+        self.out2 = Point(p2.x - 2 * r * uy, p2.y + 2 * r * ux)
+        self.in1 = Point(p1.x - 2 * r * uy, p1.y + 2 * r * ux)
+        self.c1 = Point(p1.x - r * uy, p1.y + r * ux)
+        early = OVAL_EARLY if self.clockwise else -OVAL_EARLY
+        self.exit1 = math.atan2(p1.y - self.c1.y, p1.x - self.c1.x) + early
+        self.exit2 = math.atan2(self.out2.y - self.c2.y, self.out2.x - self.c2.x) + early
+        self.state = self.OC2
+        self.entered = False
+        self._turning = _Turning(self.c1, self.clockwise)
+
+    @property
+    def segment(self) -> Segment:
+        if self.state in (self.OC1, self.OC2):
+            c = self._turning.center
+            return Arc(c, self.radius, self._turning.angle or 0.0, -math.pi if self.clockwise else math.pi)
+        return Line(*self._route())
+
+    def _route(self) -> tuple[Point, Point]:
+        return (self.p1, self.p2) if self.state == self.OR21 else (self.out2, self.in1)
+
+    @property
+    def circles(self) -> float:
+        """``NavCircleCount()``: the turns of the current half circle (each state starts a stage)."""
+        return self._turning.turned / TWO_PI
+
+    def _steer(self, x: float, y: float) -> None:
+        if self.state in (self.OC1, self.OC2):
+            self.carrot, self.pre_bank = circle_carrot(self.p, x, y, self._turning.center, self.radius,
+                                                       self.clockwise, self._gs)
+            return
+        self.pre_bank = 0.0
+        a, b = self._route()
+        lx, ly = b.x - a.x, b.y - a.y
+        leg2 = max(lx * lx + ly * ly, 1.0)
+        ahead = ((x - a.x) * lx + (y - a.y) * ly) / leg2 + self.p.carrot_distance / math.sqrt(leg2)
+        self.carrot = Point(a.x + ahead * lx, a.y + ahead * ly)
+
+    def _to(self, state: int) -> None:
+        """Next state (``InitStage``: the half circle's count starts again)."""
+        self.state = state
+        self._turning = _Turning(self.c1 if state == self.OC2 else self.c2, self.clockwise)
+
+    def _advance(self, x: float, y: float) -> list[tuple[str, float]]:
+        s = self.state
+        events: list[tuple[str, float]] = []
+        if s in (self.OC1, self.OC2):
+            angle = self._turning.count(x, y)
+            exit_ = self.exit1 if s == self.OC2 else self.exit2
+            if abs(wrap(angle - exit_)) < CLOSE:
+                self._to(self.OR21 if s == self.OC2 else self.OR12)
+                if s == self.OC2 and not self.entered:
+                    self.entered = True
+                    events.append(("entry", 1.0))
+        elif s == self.OR21 and approaching(x, y, self.p2, self.p1, self.p.carrot, self._gs):
+            self._to(self.OC1)
+        elif s == self.OR12 and approaching(x, y, self.in1, self.out2, self.p.carrot, self._gs):
+            self._to(self.OC2)
+            self.laps += 1
+            events.append(("lap", 1.0))
+        return events
+
+
+CRUISE_THROTTLE = 0.45
+"""``AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE``'s default: the throttle of level flight at the nominal airspeed."""
+CLIMB_THROTTLE_INCREMENT = 0.15
+"""``AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT``'s default: throttle added per m/s of climb setpoint."""
+PITCH_OF_VZ_PGAIN = 0.05
+"""``AUTO_THROTTLE_PITCH_OF_VZ_PGAIN``'s default: rad of pitch per m/s of climb setpoint."""
+DRAG_SLOPE = 0.375
+"""m/s of specific excess power lost per m/s of airspeed above the nominal: 3 / (L/D), drag power
+growing as the cube of the airspeed at constant propeller power, L/D = 8 (an assumption); it brings
+the airspeed back to the nominal in level flight in about 4 s."""
+AIRSPEED_BOUNDS = (0.7, 1.5)
+"""The airspeed stays within these fractions of the nominal unless the airframe gives
+``MINIMUM_AIRSPEED`` / ``MAXIMUM_AIRSPEED``."""
+AIRSPEED_LOOPS = ("AIRSPEED_PGAIN", "AUTO_AIRSPEED_PGAIN", "AUTO_THROTTLE_OF_AIRSPEED_PGAIN",
+                  "AUTO_PITCH_OF_AIRSPEED_PGAIN")
+"""Gains of an airspeed loop (energy control, guidance_v with ``USE_AIRSPEED``): an airframe with one
+of them non-zero holds its airspeed in climbs and descents."""
+
+
+@dataclass
+class AutoThrottle:
+    """Paparazzi's auto-throttle (``v_ctl_climb_auto_throttle_loop``, no airspeed sensor) and what it
+    does to the airspeed. The throttle is the cruise throttle plus the climb increment times the climb
+    setpoint, the pitch the climb setpoint times ``PITCH_OF_VZ_PGAIN``; the climb itself is held (the
+    loop's error terms vanish). The airspeed follows the energy balance: full throttle climbs at the
+    drone's climb rate at the nominal airspeed, so a climb the increment does not pay for is paid
+    from the airspeed (below the nominal in a climb, above it in a descent), and drag brings it back
+    to the nominal in level flight."""
+
+    nominal: float
+    """m/s: the drone's airspeed, flown level at the cruise throttle."""
+    climb_rate: float
+    """m/s: the drone's climb at full throttle and nominal airspeed."""
+    cruise_throttle: float = CRUISE_THROTTLE
+    climb_throttle_increment: float = CLIMB_THROTTLE_INCREMENT
+    pitch_of_vz: float = PITCH_OF_VZ_PGAIN
+    minimum: float = 0.0
+    maximum: float = math.inf
+    held: bool = False
+    """The airframe has an airspeed loop: the airspeed stays as it is."""
+    throttle: float = 0.0
+    """The last throttle (0..1)."""
+    pitch: float = 0.0
+    """The last pitch command (rad)."""
+
+    @classmethod
+    def of(cls, drone: Drone, airframe: dict[str, float] | None = None) -> AutoThrottle:
+        """From the drone (airspeed, climb rate) and an airframe file's defines, where it gives them."""
+        a = airframe or {}
+        nominal = drone.airspeed
+        cruise = min(0.95, max(0.05, a.get("AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE", CRUISE_THROTTLE)))
+        return cls(nominal, drone.climb_rate, cruise,
+                   a.get("AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT", CLIMB_THROTTLE_INCREMENT),
+                   a.get("AUTO_THROTTLE_PITCH_OF_VZ_PGAIN", PITCH_OF_VZ_PGAIN),
+                   a.get("MINIMUM_AIRSPEED", AIRSPEED_BOUNDS[0] * nominal),
+                   a.get("MAXIMUM_AIRSPEED", AIRSPEED_BOUNDS[1] * nominal),
+                   held=any(a.get(k, 0.0) > 0 for k in AIRSPEED_LOOPS))
+
+    def airspeed(self, speed: float, climb: float, throttle: float | None, dt: float) -> float:
+        """The airspeed after ``dt`` s at ``climb`` m/s from ``speed``, at the given throttle
+        (``vmode=throttle``) or the auto-throttle's (None)."""
+        if throttle is None:
+            throttle = self.cruise_throttle + self.climb_throttle_increment * climb
+            self.pitch = self.pitch_of_vz * climb
+        self.throttle = min(1.0, max(0.0, throttle))
+        if self.held:
+            return speed
+        power = self.climb_rate / (1.0 - self.cruise_throttle) * (self.throttle - self.cruise_throttle)
+        excess = power - climb - DRAG_SLOPE * (speed - self.nominal)
+        speed += G / max(speed, 1.0) * excess * dt
+        return min(self.maximum, max(self.minimum, speed))
