@@ -181,11 +181,12 @@ class Patrol:
             signing = ["--mavlink-key", str(self.mavlink_key_file)]
             self.commands["sim"] += ["--link", "mavlink", "--endpoint", self.endpoints[0], *signing]
             self.commands["environment"] += ["--link", "mavlink", "--endpoint", self.endpoints[1], *signing]
-        else:  # the MAVLink vehicles fly the patrol's own plan, and keep no state file
-            self.commands["sim"] += ["--flight-plan", str(plan_file), "--state", str(self.sim_state)]
+        else:  # the MAVLink vehicles fly the patrol's own plan
+            self.commands["sim"] += ["--flight-plan", str(plan_file)]
+        self.commands["sim"] += ["--state", str(self.sim_state)]
         self.resume = {"sim": ("--resume", str(self.sim_state)), "environment": ("--journal", str(self.journal))}
-        """What a restarted process adds to its first command line (the simulator: when its state file
-        exists). The environment rebuilds the patrol from telemetry and the reactive agent's journal;
+        """What a restarted process adds to its first command line (the simulator, on either link: when
+        its state file exists). The environment rebuilds the patrol from telemetry and the reactive agent's journal;
         the reactive agent resumes from its journal with the same command line."""
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts = dict.fromkeys(AGENTS, 0)

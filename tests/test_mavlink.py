@@ -19,7 +19,9 @@ from patrol.agents.mavmission import Ack, Count, Item, ItemMessage, Request, Res
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER
 from patrol.agents.vocabulary import Event, Order
+from patrol.bench.instances import generate
 from patrol.sim.mavlink import Vehicles, shape_of
+from patrol.sim.shell import save_state
 from patrol.sim.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -226,6 +228,47 @@ def test_bad_frames_unknown_systems_and_items_out_of_range_are_counted_not_raise
     stranger = mavlink.MAVLink_heartbeat_message(1, 3, 0, 10, 4, 3).pack(mm.parser(99, 1))
     assert link.handle(f"{LINE} 1.2.3.4:5 {stranger.hex()}") == ([], [])
     assert link.rejected["bad frame"] == 1 and link.rejected["unknown system"] == 1
+
+
+def _heard(frames: list[bytes]) -> list[dict]:
+    """What the frames say (their fields: a new codec numbers its frames from 0 again)."""
+    return [m.to_dict() for f in frames for m in mm.datagram(mm.parser(0, 0), f)[0]]
+
+
+def test_vehicles_resumed_from_the_state_file_are_where_they_were_and_fly_on_as_the_first_would(tmp_path):
+    p = Patrol(tmp_path)
+    p.fly_until(lambda: p.saw(2, Event.READY), 5.0)
+    p.order(2, Order.TOFF)
+    p.fly_until(lambda: p.saw(2, Event.FLYING), 120.0)
+    p.order(2, Order.DROP, "D1")
+    p.fly_until(lambda: p.saw(2, Event.SUCCESS), 400.0)
+    p.order(2, Order.EIGHT, "T1")  # under way when the simulator dies
+    p.fly_until(lambda: False, p.t + 20.0)
+    p.vehicles.save(tmp_path / "state")
+    (tmp_path / "again").mkdir()  # a restarted simulator writes its flight plan elsewhere
+    sim = Simulator(p.mission, None, write_flight_plan(p.mission, tmp_path / "again" / "fp.xml"))
+    second = Vehicles(sim, clock=lambda: p.wall)
+    second.resume(tmp_path / "state")
+    first, again = p.vehicles.vehicles[2], second.vehicles[2]
+    assert (again.mode, again.mission, again.seq, again.shape) == (first.mode, first.mission, first.seq, first.shape)
+    assert again.shape is not None and again.shape.name == "eight" and again.mode == 10  # AUTO, flying the order
+    flown, resumed = p.sim.aircraft["2"].aircraft, sim.aircraft["2"].aircraft
+    assert (resumed.air.x, resumed.air.y, resumed.air.alt) == (flown.air.x, flown.air.y, flown.air.alt)
+    assert resumed.balls == flown.balls == p.mission.drone(2).balls - 1  # the ball dropped stays dropped
+    later = p.t + 60.0
+    assert _heard([f for _, f in second.advance(later)]) == _heard([f for _, f in p.vehicles.advance(later)])
+    assert sim.journal == p.sim.journal
+
+
+def test_a_state_file_of_another_simulator_is_refused_with_a_clear_error(tmp_path):
+    p = Patrol(tmp_path)
+    save_state(p.sim, tmp_path / "ivy")  # the Ivy simulator's: no vehicles in it
+    with pytest.raises(ValueError, match="the simulator on Ivy, not of MAVLink vehicles"):
+        Vehicles(Simulator(p.mission, None, tmp_path / "fp.xml")).resume(tmp_path / "ivy")
+    p.vehicles.save(tmp_path / "state")
+    other = generate("MAV3-5", 0)
+    with pytest.raises(ValueError, match="not the state of this simulator"):
+        Vehicles(Simulator(other, None, write_flight_plan(other, tmp_path / "other.xml"))).resume(tmp_path / "state")
 
 
 # -- over loopback UDP, with the simulator in its own process ----------------------------------------

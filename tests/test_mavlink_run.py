@@ -4,9 +4,11 @@ a few times, and never a crash."""
 
 import logging
 import os
+import re
 import signal
 import socket
 import threading
+from collections import Counter
 
 import pytest
 
@@ -20,6 +22,7 @@ from patrol.agents.mavmission import Count, Item, ItemMessage, Request, Result, 
 from patrol.agents.mission import Kind
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import ENVIRONMENT, EVENT, ORDER
+from patrol.agents.reactive.journal import Journal
 from patrol.agents.timing import survey_of
 from patrol.agents.vocabulary import Event, Order
 from patrol.bench.instances import generate
@@ -283,6 +286,31 @@ def test_over_mavlink_a_killed_agent_comes_back_and_the_run_exits_done(mavlink_r
     assert run.finish() == DONE, run.output
     assert set(_successes(run.run_dir).values()) == {1} and len(_successes(run.run_dir)) == 10  # each once
     assert _processes_of(run.run_dir) == {}
+
+
+@pytest.mark.bus
+def test_over_mavlink_a_killed_simulator_resumes_its_vehicles_from_its_state_file(mavlink_run):
+    run = mavlink_run("--speed", "15")
+    run.wait_for(" SUCCESS ", count=2)  # the vehicles in the air, missions of ours flying
+    os.kill(_agent_pid(run.run_dir, "sim"), signal.SIGKILL)
+    run.wait_for("the sim process stopped (exit code -9): started again (1/3)")
+    assert run.finish() == DONE, run.output
+    log = (run.run_dir / "sim.log").read_text()
+    resumed = float(re.search(r"resumed from \S+ at t=([0-9.]+) s", log).group(1))
+    assert resumed > 0  # not started over: on the ground, every vehicle would have said READY again
+    assert _events(run.run_dir, Event.READY) == {d.id: 1 for d in default_mission().drones}
+    assert set(_successes(run.run_dir).values()) == {1} and len(_successes(run.run_dir)) == 10  # each once
+    assert _processes_of(run.run_dir) == {}
+
+
+def _events(run_dir, event: Event) -> Counter[int]:
+    """How many times the journal says each drone had ``event`` (each once: repeats share their seq)."""
+    journal = Journal(run_dir / "journal.sqlite")
+    try:
+        said = [EVENT.parse(row["line"]) for row in journal.rows(direction="in", name=EVENT.name)]
+    finally:
+        journal.close()
+    return Counter(ac for ac, _ in {(e.ac_id, e.seq) for e in said if e.event == event})
 
 
 @pytest.mark.bus

@@ -493,6 +493,24 @@ def datagram(codec: Codec, data: bytes) -> tuple[list[MAVLinkMessage], list[str]
     return good, bad
 
 
+TRANSFER_IDS = frozenset({mavlink.MAVLINK_MSG_ID_MISSION_COUNT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST,
+                          mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT,
+                          mavlink.MAVLINK_MSG_ID_MISSION_ACK, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST})
+"""The messages of a mission transfer (one end's count, requests, items, ack; a download's request)."""
+SIGNED = 0x01
+"""MAVLINK_IFLAG_SIGNED: the frame ends with a 13-byte signature."""
+
+
+def is_transfer(data: bytes) -> bool:
+    """Whether a datagram is one MAVLink 2 frame of a mission transfer, read off its header (nothing
+    parsed, nothing checked: the codec does that when the frame is handled). Lets both ends serve
+    a transfer before the telemetry that came with it."""
+    if len(data) < mavlink.HEADER_LEN_V2 or data[0] != mavlink.PROTOCOL_MARKER_V2:
+        return False
+    size = mavlink.HEADER_LEN_V2 + data[1] + 2 + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] & SIGNED else 0)
+    return len(data) == size and int.from_bytes(data[7:10], "little") in TRANSFER_IDS
+
+
 def connect(endpoint: str, me: Peer) -> Any:
     """A pymavlink UDP connection (``udpin:HOST:PORT`` listens, ``udpout:HOST:PORT`` speaks first);
     ValueError for anything else."""

@@ -156,12 +156,16 @@ class Tap:
 
     def _relay(self) -> None:
         while self.running:
-            if not select.select([self.sock], [], [], 0.2)[0]:
-                continue
+            if select.select([self.sock], [], [], 0.2)[0]:
+                self._forward()
+
+    def _forward(self) -> None:
+        """Every datagram waiting, in the order they came (one wake-up per burst of telemetry)."""
+        while True:
             try:
-                data, source = self.sock.recvfrom(65535)
-            except OSError:
-                continue
+                data, source = self.sock.recvfrom(65535, socket.MSG_DONTWAIT)
+            except OSError:  # BlockingIOError: nothing more waits
+                return
             received = time.monotonic()
             to = self.vehicles if source == self.ground else self.ground
             if source != self.ground:

@@ -113,9 +113,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
             raise UsageError(f"bad flight plan: {e}") from None
         if args.resume:
             try:
-                load_state(sim, Path(args.resume))
+                kept = load_state(sim, Path(args.resume))
             except ValueError as e:
                 raise UsageError(str(e)) from None
+            if kept is not None:
+                raise UsageError(f"{args.resume} is the state of MAVLink vehicles: resume it with --link mavlink")
             print(f"patrol sim: resumed from {args.resume} at t={sim.now:.1f} s", flush=True)
         print(f"patrol sim: {len(mission.drones)} aircraft ({', '.join(str(d.id) for d in mission.drones)}) on {bus}, "
               f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}, task results "
@@ -140,7 +142,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 def _sim_mavlink(args: argparse.Namespace) -> int:
     """``patrol sim --link mavlink``: the aircraft as MAVLink vehicles on one UDP endpoint."""
-    from .mavlink import run
+    from .mavlink import Vehicles, run
     from .shell import status_line
     from .simulator import Simulator
 
@@ -154,6 +156,13 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
     scenario = _scenario(args.scenario, mission)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
         sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
+        vehicles = Vehicles(sim, key=mavlink_key)
+        if args.resume:
+            try:
+                vehicles.resume(Path(args.resume))
+            except ValueError as e:
+                raise UsageError(str(e)) from None
+            print(f"patrol sim: resumed from {args.resume} at t={sim.now:.1f} s", flush=True)
         print(f"patrol sim: {len(mission.drones)} MAVLink vehicle(s) (system ids "
               f"{', '.join(str(d.id) for d in mission.drones)}) on {args.endpoint}, x{args.speed:g}, "
               f"scenario {scenario.name}, {'signed' if mavlink_key else 'UNSIGNED (--insecure)'}", flush=True)
@@ -166,8 +175,8 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
                 print(status_line(sim), flush=True)
 
         try:
-            vehicles = run(sim, args.endpoint, args.speed, key=mavlink_key, duration=args.duration,
-                           should_stop=stopped.is_set, status=status)
+            run(vehicles, args.endpoint, args.speed, duration=args.duration, should_stop=stopped.is_set,
+                status=status, state=Path(args.state) if args.state else None)
         except ValueError as e:
             raise UsageError(str(e)) from None
         except KeyboardInterrupt:

@@ -24,6 +24,9 @@ whichever link the agents use. Around it, each aircraft is a vehicle of its own:
 - With a key, MAVLink 2 signing: every frame a vehicle sends is signed, and frames unsigned,
   wrongly signed, replayed or out of the time window are refused and counted (docs/mavlink.md).
   The vehicles' key is their file's, not a ground station's: SETUP_SIGNING is refused.
+- With a state file, the vehicles (mode, mission, progress) are kept in the simulator's own state
+  file (:func:`patrol.sim.shell.save_state`), so that a restarted simulator flies on where it was
+  (:meth:`Vehicles.resume`, ``patrol sim --link mavlink --resume``).
 """
 
 from __future__ import annotations
@@ -34,13 +37,16 @@ import select
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
 
 from ..agents import protocol as P
 from ..agents.mavmission import (Ack, Count, Item, ItemMessage, Message, Peer, Receiver, Result, Sender, connect,
-                                 datagram, from_wire, mavlink, parser, to_wire)
+                                 datagram, from_wire, is_transfer, mavlink, parser, to_wire)
 from ..agents.mission import Kind, Point
 from ..agents.protocol import BadMessage
+from .shell import STATE_EVERY, load_state, save_state
 from .simulator import EPOCH, MATCH, Simulator
 
 log = logging.getLogger("patrol.sim")
@@ -92,6 +98,13 @@ class Vehicle:
     reported: list[int] = field(default_factory=list)
 
 
+TRANSIENT = ("codec", "payload", "upload", "download")
+"""What a vehicle does not keep in the state file: its codecs (built again with the key) and the
+transfers under way (wall-timed; the ground station's time-outs ask again)."""
+LINK = "mavlink"
+"""The shell's part of a state file written by these vehicles."""
+
+
 class Vehicles:
     """The simulator's aircraft as MAVLink vehicles: datagrams in, frames out (no socket)."""
 
@@ -109,6 +122,30 @@ class Vehicles:
                          z=self.plan.ground_alt)
         self.vehicles = {int(k): Vehicle(int(k), parser(int(k), 1, key, wall), parser(int(k), PAYLOAD, key, wall),
                                          [self.home]) for k in sim.aircraft}
+        self.changed = False
+        """A vehicle's kept state changed since the last :meth:`save` (a mission, a command)."""
+
+    # -- the state file -------------------------------------------------------------------------
+
+    def save(self, path: Path) -> None:
+        """The simulator's state and the vehicles' in ``path``, at once (the Ivy simulator's file, its
+        shell part the vehicles')."""
+        kept = {k: {f.name: getattr(v, f.name) for f in fields(Vehicle) if f.name not in TRANSIENT}
+                for k, v in self.vehicles.items()}
+        save_state(self.sim, path, {"link": LINK, "vehicles": kept})
+        self.changed = False
+
+    def resume(self, path: Path) -> None:
+        """Put the simulator and the vehicles where the state in ``path`` left them; ValueError if it
+        is not the state of these vehicles (another mission, scenario, or the Ivy simulator's)."""
+        shell = load_state(self.sim, path)
+        if not isinstance(shell, dict) or shell.get("link") != LINK:
+            raise ValueError(f"{path} is the state of the simulator on Ivy, not of MAVLink vehicles "
+                             "(resume it without --link mavlink)")
+        if set(shell["vehicles"]) != set(self.vehicles):
+            raise ValueError(f"{path} holds vehicles {sorted(shell['vehicles'])}, the mission {sorted(self.vehicles)}")
+        for k, kept in shell["vehicles"].items():
+            vars(self.vehicles[k]).update(kept)
 
     def _home_xy(self) -> tuple[float, float]:
         home = self.plan.waypoint("HOME")
@@ -154,8 +191,10 @@ class Vehicles:
             return []
         if kind == "MISSION_CLEAR_ALL":
             v.mission, v.seq, v.shape, v.flying = [self.home], 0, None, False
+            self.changed = True
             return self._frames(v, [to_wire(Ack(Result.ACCEPTED), source)])
         if kind == "MISSION_SET_CURRENT":
+            self.changed = True
             result = self._set_current(v, msg.seq)  # type: ignore[attr-defined]
             return self._frames(v, [self._mission_current(v)]) if result == mavlink.MAV_RESULT_ACCEPTED else []
         if kind == "MISSION_REQUEST_LIST":
@@ -193,6 +232,7 @@ class Vehicles:
         assert u is not None  # answering an upload
         if u.over:
             if u.result is Result.ACCEPTED:
+                self.changed = True
                 v.mission = [self.home, *u.items[1:]]
                 v.seq, v.shape = min(v.seq, len(v.mission) - 1), None
                 log.info("aircraft %s: mission of %d items", v.id, len(v.mission))
@@ -222,6 +262,7 @@ class Vehicles:
     # -- commands -------------------------------------------------------------------------------
 
     def _command(self, v: Vehicle, msg: object, kind: str) -> list[bytes]:
+        self.changed = True
         cmd = msg.command  # type: ignore[attr-defined]
         p = [msg.param1, msg.param2, msg.param3, msg.param4]  # type: ignore[attr-defined]
         texts: list[str] = []
@@ -510,35 +551,62 @@ def _e7(degrees: float) -> int:
     return int(round(degrees * 1e7))
 
 
-def run(sim: Simulator, endpoint: str, speed: float = 1.0, *, key: bytes | None = None,
-        duration: float | None = None, should_stop: Callable[[], bool] = lambda: False,
-        status: Callable[[float], None] | None = None) -> Vehicles:
-    """Fly ``sim``'s aircraft as MAVLink vehicles on ``endpoint`` until ``duration`` sim s have passed
-    (None: until stopped), signing with ``key`` (None: unsigned); ``status`` is called about every
-    wall second."""
+def _waiting(conn: Any) -> list[bytes]:
+    """Every datagram waiting on the connection."""
+    out: list[bytes] = []
+    while True:
+        try:
+            data = conn.recv()
+        except OSError:
+            data = b""
+        if not data:
+            return out
+        out.append(bytes(data))
+
+
+def _readable(conn: Any) -> bool:
+    return bool(select.select([conn.port], [], [], 0)[0])
+
+
+def _write(conn: Any, frames: list[bytes]) -> None:
+    for frame in frames:
+        conn.write(frame)
+
+
+def run(vehicles: Vehicles, endpoint: str, speed: float = 1.0, *, duration: float | None = None,
+        should_stop: Callable[[], bool] = lambda: False, status: Callable[[float], None] | None = None,
+        state: Path | None = None) -> Vehicles:
+    """Fly the vehicles' simulator on ``endpoint`` until ``duration`` sim s have passed (None: until
+    stopped), keeping its state and theirs in ``state`` (if given: after a vehicle's change or
+    anything the core journals as soon as no datagram waits -- a burst of 20 uploads is saved once,
+    at its end, not 40 times on its way -- and every ``STATE_EVERY`` wall s at least, as the Ivy
+    shell does); ``status`` is called about every wall second."""
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be a positive number, got {speed!r}")
-    vehicles = Vehicles(sim, key=key)
+    sim = vehicles.sim
     conn = connect(endpoint, (0, 0))
     try:
         wall0, sim0 = time.monotonic(), sim.now
         end = math.inf if duration is None else sim0 + duration
         next_status = wall0 + 1.0
+        saved, next_save = len(sim.journal), wall0
         while sim.now < end and not should_stop():
             due = wall0 + (min(sim.next_output, end) - sim0) / speed
             select.select([conn.port], [], [], max(0.0, min(TICK, due - time.monotonic())))
-            out = [f for _, f in vehicles.advance(min(end, sim0 + (time.monotonic() - wall0) * speed))]
-            while True:
-                try:
-                    data = conn.recv()
-                except OSError:
-                    data = b""
-                if not data:
-                    break
-                out += vehicles.receive(bytes(data))
-            out += vehicles.tick()
-            for frame in out:
-                conn.write(frame)
+            later: list[bytes] = []
+            for data in _waiting(conn):
+                if later or not is_transfer(data):
+                    later.append(data)  # from the first that is no transfer's on, in the order they came
+                else:  # a transfer touches no aircraft: answered before the sim's step and its telemetry
+                    _write(conn, vehicles.receive(data))
+            telemetry = [f for _, f in vehicles.advance(min(end, sim0 + (time.monotonic() - wall0) * speed))]
+            for data in later:  # commands reach the aircraft at the sim time they came
+                _write(conn, vehicles.receive(data))
+            _write(conn, vehicles.tick() + telemetry)
+            changed = vehicles.changed or len(sim.journal) != saved
+            if state is not None and (changed and not _readable(conn) or time.monotonic() >= next_save):
+                vehicles.save(state)
+                saved, next_save = len(sim.journal), time.monotonic() + STATE_EVERY
             if status is not None and time.monotonic() >= next_status:
                 next_status += 1.0
                 status(sim.now)

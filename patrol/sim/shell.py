@@ -12,6 +12,7 @@ is started again where it was (:func:`load_state`, ``patrol sim --resume``).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import pickle
@@ -69,38 +70,49 @@ def status_line(sim: Simulator) -> str:
     return "  ".join(parts)
 
 
+def _built(sim: Simulator) -> dict:
+    """What names the simulator a state belongs to: its mission, scenario and flight plan (the file's
+    digest: a plan written again elsewhere, as a restarted ``patrol sim`` does, is the same plan)."""
+    return {"mission": sim.mission.name, "scenario": sim.scenario.name,
+            "flight_plan": hashlib.sha256(sim.flight_plan_path.read_bytes()).hexdigest()}
+
+
 def _state(sim: Simulator) -> dict:
     """What the simulator flew: everything but what it is built from (pickled; lambdas are not)."""
-    return {"mission": sim.mission.name, "scenario": sim.scenario.name, "flight_plan": str(sim.flight_plan_path),
+    return {**_built(sim),
             "simulator": {k: v for k, v in vars(sim).items() if k not in BUILT},
             "aircraft": {k: ({a: v for a, v in vars(ac).items() if a != "aircraft"},
                              {a: v for a, v in vars(ac.aircraft).items() if a not in AIRCRAFT_BUILT})
                          for k, ac in sim.aircraft.items()}}
 
 
-def save_state(sim: Simulator, path: Path) -> None:
-    """Write the simulator's state to ``path`` at once (a file beside it, then renamed: never half a state)."""
+def save_state(sim: Simulator, path: Path, shell: dict | None = None) -> None:
+    """Write the simulator's state to ``path`` at once (a file beside it, then renamed: never half a
+    state); ``shell``: what the shell around the core keeps too (the MAVLink vehicles')."""
     part = path.with_name(path.name + ".part")
-    part.write_bytes(pickle.dumps(_state(sim)))
+    part.write_bytes(pickle.dumps({**_state(sim), "shell": shell}))
     os.replace(part, path)
 
 
-def load_state(sim: Simulator, path: Path) -> None:
+def load_state(sim: Simulator, path: Path) -> dict | None:
     """Put ``sim`` (just built from the same mission, scenario and flight plan) where the state in
-    ``path`` left it. A pickle: read only the state files this shell wrote (the run folder's)."""
+    ``path`` left it; returns what the shell kept with it (None: the Ivy shell's). A pickle: read
+    only the state files this shell wrote (the run folder's)."""
     try:
         state = pickle.loads(path.read_bytes())
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as e:
         raise ValueError(f"cannot read the simulator state {path}: {e}") from None
-    built = {"mission": sim.mission.name, "scenario": sim.scenario.name, "flight_plan": str(sim.flight_plan_path)}
+    built = _built(sim)
     if not isinstance(state, dict) or {k: state.get(k) for k in built} != built:
-        raise ValueError(f"{path} is not the state of this simulator (mission, scenario, flight plan: {built})")
+        raise ValueError(f"{path} is not the state of this simulator (mission {built['mission']}, scenario "
+                         f"{built['scenario']}, flight plan {sim.flight_plan_path})")
     if set(state["aircraft"]) != set(sim.aircraft):
         raise ValueError(f"{path} holds aircraft {sorted(state['aircraft'])}, the mission {sorted(sim.aircraft)}")
     vars(sim).update(state["simulator"])
     for k, (server, flying) in state["aircraft"].items():
         vars(sim.aircraft[k]).update(server)
         vars(sim.aircraft[k].aircraft).update(flying)
+    return state.get("shell")
 
 
 def run(sim: Simulator, bus: str, speed: float = 1.0, *, duration: float | None = None,

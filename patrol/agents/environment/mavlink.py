@@ -33,16 +33,17 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import select
-import threading
+import socket
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..bus import IvyBus
 from ..mavmission import (Count, Item, Message, Peer, Receiver, Sender, State,
-                          connect, datagram, from_wire, mavlink, parser, to_wire)
+                          connect, datagram, from_wire, is_transfer, mavlink, parser, to_wire)
 from ..mission import Drone, Mission, Point, Wind
 from ..protocol import BadMessage
 from ..timing import drop_of, eight_of, landing_path, survey_of, takeoff_path
@@ -531,36 +532,93 @@ def _position(mission: Mission, item: Item) -> Point:
 
 # -- the imperative half ----------------------------------------------------------------------------
 
+class Inbox(queue.Queue):
+    """The environment's inbox over MAVLink: what calls for an answer first -- our Ivy lines (orders,
+    verdicts) and the datagrams of mission transfers -- then the telemetry, each kind in the order
+    it came. The vehicles send their telemetry in bursts (every vehicle's frames at each of the
+    simulator's ticks: a few hundred datagrams); a transfer's request waiting behind them would
+    add the whole burst to every round trip of an upload."""
+
+    def _init(self, maxsize: int) -> None:
+        self.queue: deque[tuple[float, str]] = deque()
+        self.first: deque[tuple[float, str]] = deque()
+
+    def _qsize(self) -> int:
+        return len(self.first) + len(self.queue)
+
+    def _put(self, item: tuple[float, str]) -> None:
+        (self.first if _calls_for_an_answer(item[1]) else self.queue).append(item)
+
+    def _get(self) -> tuple[float, str]:
+        return (self.first or self.queue).popleft()
+
+
+def _calls_for_an_answer(line: str) -> bool:
+    """An Ivy line, or the line of a datagram of a mission transfer."""
+    if not line.startswith(LINE + " "):
+        return True
+    try:
+        return is_transfer(bytes.fromhex(line.rpartition(" ")[2]))
+    except ValueError:
+        return False  # the core refuses it, in its turn
+
+
 class MavlinkBus(IvyBus):
     """The Ivy bus for our messages, and one MAVLink UDP endpoint for the vehicles' datagrams.
 
-    Received datagrams join the Ivy inbox as ``MAVLINK <host:port> <hex>`` lines; lines of that form
-    that the core sends go to the socket (``*``: to every address heard, or the udpout peer)."""
+    The agent's own thread reads the socket (no reader thread: no hand-over between threads on a
+    transfer's round trip), every datagram waiting at each wake-up, into the inbox as ``MAVLINK
+    <host:port> <hex>`` lines (a transfer's before the telemetry: :class:`Inbox`); the Ivy
+    threads' lines wake it through a pipe. Lines of that form that the core sends go to the
+    socket (``*``: to every address heard, or the udpout peer)."""
 
     def __init__(self, name: str, bus: str | None, endpoint: str, key: bytes | None = None) -> None:
         super().__init__(name, bus, key=key)
+        self.inbox = Inbox()
         self.endpoint = endpoint
         self.connection = connect(endpoint, GCS)
         self.heard: set[tuple[str, int]] = set()
-        self._running = threading.Event()
-        self._reader = threading.Thread(target=self._read, name="mavlink-reader", daemon=True)
+        self._woken, self._wake = socket.socketpair()
+        self._woken.setblocking(False)
+        self._wake.setblocking(False)
 
-    def start(self) -> MavlinkBus:
-        super().start()
-        self._running.set()
-        self._reader.start()
-        return self
+    def receive(self, line: str) -> None:
+        super().receive(line)
+        try:
+            self._wake.send(b"!")
+        except OSError:  # BlockingIOError: woken already (bytes are waiting); else stopped
+            pass
 
-    def _read(self) -> None:
-        sock = self.connection.port
-        while self._running.is_set():
-            ready, _, _ = select.select([sock], [], [], 0.2)
-            if not ready:
-                continue
+    def waiting(self) -> int:
+        self._drain()
+        return super().waiting()
+
+    def get_stamped(self, timeout: float | None = None) -> tuple[float, str] | None:
+        deadline = math.inf if timeout is None else time.monotonic() + timeout
+        while True:
+            self._drain()
             try:
-                data, address = sock.recvfrom(65535)
-            except OSError:
-                continue
+                return self.inbox.get_nowait()
+            except queue.Empty:
+                pass
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            ready, _, _ = select.select([self.connection.port, self._woken], [], [], min(left, 1.0))
+            if self._woken in ready:
+                try:
+                    self._woken.recv(4096)
+                except BlockingIOError:
+                    pass
+
+    def _drain(self) -> None:
+        """Every datagram waiting on the socket into the inbox."""
+        sock = self.connection.port
+        while True:
+            try:
+                data, address = sock.recvfrom(65535, socket.MSG_DONTWAIT)
+            except OSError:  # BlockingIOError: nothing more waits
+                return
             self.heard.add(address)
             self.inbox.put((time.monotonic(), f"{LINE} {address[0]}:{address[1]} {data.hex()}"))
 
@@ -585,10 +643,9 @@ class MavlinkBus(IvyBus):
         return len(targets)
 
     def stop(self) -> None:
-        self._running.clear()
-        if self._reader.is_alive():
-            self._reader.join(timeout=1.0)
-        self.connection.close()
         super().stop()
+        self.connection.close()
+        self._woken.close()
+        self._wake.close()
 
 
