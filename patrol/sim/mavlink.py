@@ -352,11 +352,13 @@ class Vehicles:
         codec = v.payload if payload else v.codec
         return [m.pack(codec) for m in messages]  # type: ignore[attr-defined]
 
-    def advance(self, until: float) -> list[tuple[float, bytes]]:
-        """Fly to sim time ``until``: every frame the vehicles send on the way, with its sim time."""
+    def advance(self, until: float, between: Callable[[], object] = lambda: None) -> list[tuple[float, bytes]]:
+        """Fly to sim time ``until``: every frame the vehicles send on the way, with its sim time;
+        ``between`` is called after each of the core's lines (the shell serves transfers there)."""
         out: list[tuple[float, bytes]] = []
         for t, line in self.sim.advance(until):
             out += [(t, f) for f in self._line(t, line)]
+            between()
         return out
 
     def _line(self, t: float, line: str) -> list[bytes]:
@@ -551,17 +553,35 @@ def _e7(degrees: float) -> int:
     return int(round(degrees * 1e7))
 
 
-def _waiting(conn: Any) -> list[bytes]:
-    """Every datagram waiting on the connection."""
-    out: list[bytes] = []
-    while True:
-        try:
-            data = conn.recv()
-        except OSError:
-            data = b""
-        if not data:
-            return out
-        out.append(bytes(data))
+class _Inbound:
+    """The ground's datagrams as the run loop reads them: a transfer's answered at once (it touches
+    no aircraft), unless another kind came before it; that one and all after it wait, in the order
+    they came, for :meth:`rest` after the sim's step (commands reach the aircraft at the sim time
+    they came). Read at each wake-up and between pieces of the telemetry: a transfer never waits
+    for a whole tick of 20 vehicles' frames."""
+
+    def __init__(self, conn: Any, vehicles: Vehicles) -> None:
+        self.conn, self.vehicles = conn, vehicles
+        self.later: list[bytes] = []
+
+    def read(self) -> None:
+        while True:
+            try:
+                received = self.conn.recv()  # "" when nothing waits (pymavlink's)
+            except OSError:
+                return
+            if not received:
+                return
+            data = bytes(received)
+            if self.later or not is_transfer(data):
+                self.later.append(data)
+            else:
+                _write(self.conn, self.vehicles.receive(data))
+
+    def rest(self) -> list[bytes]:
+        """The answers to what waited."""
+        waited, self.later = self.later, []
+        return [f for data in waited for f in self.vehicles.receive(data)]
 
 
 def _readable(conn: Any) -> bool:
@@ -571,6 +591,10 @@ def _readable(conn: Any) -> bool:
 def _write(conn: Any, frames: list[bytes]) -> None:
     for frame in frames:
         conn.write(frame)
+
+
+PIECE = 20
+"""Telemetry frames sent between two reads of the ground's datagrams."""
 
 
 def run(vehicles: Vehicles, endpoint: str, speed: float = 1.0, *, duration: float | None = None,
@@ -590,19 +614,18 @@ def run(vehicles: Vehicles, endpoint: str, speed: float = 1.0, *, duration: floa
         end = math.inf if duration is None else sim0 + duration
         next_status = wall0 + 1.0
         saved, next_save = len(sim.journal), wall0
+        inbound = _Inbound(conn, vehicles)
         while sim.now < end and not should_stop():
             due = wall0 + (min(sim.next_output, end) - sim0) / speed
-            select.select([conn.port], [], [], max(0.0, min(TICK, due - time.monotonic())))
-            later: list[bytes] = []
-            for data in _waiting(conn):
-                if later or not is_transfer(data):
-                    later.append(data)  # from the first that is no transfer's on, in the order they came
-                else:  # a transfer touches no aircraft: answered before the sim's step and its telemetry
-                    _write(conn, vehicles.receive(data))
-            telemetry = [f for _, f in vehicles.advance(min(end, sim0 + (time.monotonic() - wall0) * speed))]
-            for data in later:  # commands reach the aircraft at the sim time they came
-                _write(conn, vehicles.receive(data))
-            _write(conn, vehicles.tick() + telemetry)
+            if not inbound.later:  # else a command read with the telemetry waits for its step
+                select.select([conn.port], [], [], max(0.0, min(TICK, due - time.monotonic())))
+            inbound.read()
+            telemetry = [f for _, f in vehicles.advance(min(end, sim0 + (time.monotonic() - wall0) * speed),
+                                                        between=inbound.read)]
+            _write(conn, inbound.rest() + vehicles.tick())
+            for i in range(0, len(telemetry), PIECE):
+                _write(conn, telemetry[i:i + PIECE])
+                inbound.read()
             changed = vehicles.changed or len(sim.journal) != saved
             if state is not None and (changed and not _readable(conn) or time.monotonic() >= next_save):
                 vehicles.save(state)
