@@ -4,6 +4,7 @@ environment's adapter, in-process and over loopback UDP (docs/mavlink.md)."""
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -269,6 +270,85 @@ def test_a_state_file_of_another_simulator_is_refused_with_a_clear_error(tmp_pat
     other = generate("MAV3-5", 0)
     with pytest.raises(ValueError, match="not the state of this simulator"):
         Vehicles(Simulator(other, None, write_flight_plan(other, tmp_path / "other.xml"))).resume(tmp_path / "state")
+
+
+# -- serving transfers before telemetry (the FLYING burst of the latency bench) -----------------------
+
+def test_a_datagrams_header_tells_a_transfers_frame_from_the_rest():
+    for key in (None, bytes(range(32))):
+        gcs = mm.parser(255, 190, key)
+        request = mm.to_wire(Request(3), VEHICLE).pack(gcs)
+        assert mm.is_transfer(request) and mm.is_transfer(mm.to_wire(ItemMessage(items(1)[0]), VEHICLE).pack(gcs))
+        assert not mm.is_transfer(request[:-1]) and not mm.is_transfer(request + request)  # cut, or two frames
+        beat = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(gcs)
+        assert not mm.is_transfer(beat) and not mm.is_transfer(b"") and not mm.is_transfer(b"\xfe" + request[1:])
+
+
+def test_the_environments_inbox_serves_ivy_lines_and_transfers_before_telemetry_each_in_order():
+    from patrol.agents.environment.mavlink import Inbox
+
+    vehicle = mm.parser(1, 1)
+    fix = mavlink.MAVLink_global_position_int_message(0, 0, 0, 0, 0, 0, 0, 0, 0).pack(vehicle)
+    request = mm.to_wire(Request(0), GCS).pack(vehicle)
+    lines = [f"{LINE} 10.0.0.1:5000 {fix.hex()}", f"{LINE} 10.0.0.1:5000 {request.hex()}",
+             "patrol_reactive PATROL_ORDER 1 1 EIGHT", f"{LINE} 10.0.0.1:5000 {fix[:-3].hex()}",
+             f"{LINE} 10.0.0.1:5000 zz"]
+    inbox = Inbox()
+    for n, line in enumerate(lines):
+        inbox.put((float(n), line))
+    assert inbox.qsize() == 5
+    assert [inbox.get_nowait()[0] for _ in range(5)] == [1.0, 2.0, 0.0, 3.0, 4.0]
+
+
+def test_the_environments_thread_reads_datagrams_itself_and_is_woken_by_ivy_lines():
+    from patrol.agents.bus import free_bus
+    from patrol.agents.environment.mavlink import MavlinkBus
+
+    port = free_udp_port()
+    bus = MavlinkBus("patrol_env", free_bus(), f"udpin:127.0.0.1:{port}")  # Ivy not started: the socket only
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
+            vehicle.sendto(b"\x01\x02", ("127.0.0.1", port))
+            received, line = bus.get_stamped(timeout=5.0)
+            assert line == f"{LINE} 127.0.0.1:{vehicle.getsockname()[1]} 0102" and bus.waiting() == 0
+        timer = threading.Timer(0.2, bus.receive, ("patrol_reactive PATROL_ORDER 1",))
+        timer.start()
+        started = time.monotonic()
+        assert bus.get(timeout=10.0) == "patrol_reactive PATROL_ORDER 1"
+        assert time.monotonic() - started < 5.0  # woken by the line, not by the time-out
+        timer.join()
+    finally:
+        bus.stop()
+
+
+class Port:
+    """A pymavlink UDP connection's two calls, on lists."""
+
+    def __init__(self, waiting: list[bytes]) -> None:
+        self.waiting, self.written = waiting, []
+
+    def recv(self):
+        return self.waiting.pop(0) if self.waiting else ""
+
+    def write(self, frame: bytes) -> None:
+        self.written.append(frame)
+
+
+def test_the_vehicles_answer_transfers_at_once_and_keep_commands_for_the_sims_step(tmp_path):
+    from patrol.sim.mavlink import _Inbound
+
+    p = Patrol(tmp_path)
+    gcs = mm.parser(255, 190)
+    count = mm.to_wire(Count(2), VEHICLE).pack(gcs)
+    start = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_MISSION_START, 0, 1, 1, 0, 0, 0, 0, 0).pack(gcs)
+    port = Port([count, start, mm.to_wire(Count(2), OTHER).pack(gcs)])
+    inbound = _Inbound(port, p.vehicles)
+    inbound.read()
+    [request] = [m for f in port.written for m in mm.datagram(mm.parser(0, 0), f)[0]]
+    assert request.get_type() == "MISSION_REQUEST_INT" and request.get_srcSystem() == 1  # answered at once
+    assert len(inbound.later) == 2  # the command, and the count after it: in the order they came
+    kinds = [m.get_type() for f in inbound.rest() for m in mm.datagram(mm.parser(0, 0), f)[0]]
+    assert kinds[-1] == "MISSION_REQUEST_INT" and "COMMAND_ACK" in kinds and inbound.later == []
 
 
 # -- over loopback UDP, with the simulator in its own process ----------------------------------------
