@@ -175,7 +175,7 @@ class Tap:
                     self.sock.sendto(data, to)
                 except OSError:
                     pass
-            # One frame a datagram, MAVLink 2: the message id is bytes 7-9 (parse only the acks).
+            # A transfer's frame travels alone (MAVLink 2: its message id is bytes 7-9): parse only the acks.
             if source != self.ground and data[:1] == b"\xfd" and int.from_bytes(data[7:10], "little") == MISSION_ACK_ID:
                 for msg in datagram(self.codec, data)[0]:
                     if msg.get_type() == "MISSION_ACK" and msg.type == mavlink.MAV_MISSION_ACCEPTED:

@@ -353,11 +353,18 @@ class Vehicles:
         return [m.pack(codec) for m in messages]  # type: ignore[attr-defined]
 
     def advance(self, until: float, between: Callable[[], object] = lambda: None) -> list[tuple[float, bytes]]:
-        """Fly to sim time ``until``: every frame the vehicles send on the way, with its sim time;
-        ``between`` is called after each of the core's lines (the shell serves transfers there)."""
+        """Fly to sim time ``until``: every datagram the vehicles send on the way, with its sim time;
+        ``between`` is called after each of the core's lines (the shell serves transfers there).
+
+        The frames a vehicle sends for one of the core's lines (a fix: SYSTEM_TIME,
+        GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, and each second five more) travel in one datagram,
+        as an autopilot's UDP link packs what it has to send: a quarter of the datagrams to read,
+        relay and wake up for, at both ends."""
         out: list[tuple[float, bytes]] = []
         for t, line in self.sim.advance(until):
-            out += [(t, f) for f in self._line(t, line)]
+            frames = self._line(t, line)
+            if frames:
+                out.append((t, b"".join(frames)))
             between()
         return out
 
@@ -593,8 +600,8 @@ def _write(conn: Any, frames: list[bytes]) -> None:
         conn.write(frame)
 
 
-PIECE = 20
-"""Telemetry frames sent between two reads of the ground's datagrams."""
+PIECE = 10
+"""Telemetry datagrams sent between two reads of the ground's datagrams."""
 
 
 def run(vehicles: Vehicles, endpoint: str, speed: float = 1.0, *, duration: float | None = None,
