@@ -272,6 +272,19 @@ def test_a_state_file_of_another_simulator_is_refused_with_a_clear_error(tmp_pat
         Vehicles(Simulator(other, None, write_flight_plan(other, tmp_path / "other.xml"))).resume(tmp_path / "state")
 
 
+def test_patrol_sim_resumes_a_state_file_on_its_own_link_only(tmp_path):
+    m = default_mission()
+    sim = Simulator(m, None, write_flight_plan(m, tmp_path / "fp.xml"))
+    Vehicles(sim).save(tmp_path / "vehicles")
+    save_state(sim, tmp_path / "ivy")
+    for args, said in ((["--resume", str(tmp_path / "vehicles")], "is the state of MAVLink vehicles"),
+                       (["--link", "mavlink", "--insecure", "--resume", str(tmp_path / "ivy")],
+                        "is the state of the simulator on Ivy")):
+        done = subprocess.run([sys.executable, "-m", "patrol", "sim", "--duration", "1", *args], cwd=ROOT,
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and said in done.stderr and "Traceback" not in done.stderr
+
+
 # -- serving transfers before telemetry (the FLYING burst of the latency bench) -----------------------
 
 def test_a_datagrams_header_tells_a_transfers_frame_from_the_rest():
