@@ -4,6 +4,7 @@ environment's adapter, in-process and over loopback UDP (docs/mavlink.md)."""
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,7 +20,9 @@ from patrol.agents.mavmission import Ack, Count, Item, ItemMessage, Request, Res
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER
 from patrol.agents.vocabulary import Event, Order
+from patrol.bench.instances import generate
 from patrol.sim.mavlink import Vehicles, shape_of
+from patrol.sim.shell import save_state
 from patrol.sim.simulator import Simulator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -226,6 +229,139 @@ def test_bad_frames_unknown_systems_and_items_out_of_range_are_counted_not_raise
     stranger = mavlink.MAVLink_heartbeat_message(1, 3, 0, 10, 4, 3).pack(mm.parser(99, 1))
     assert link.handle(f"{LINE} 1.2.3.4:5 {stranger.hex()}") == ([], [])
     assert link.rejected["bad frame"] == 1 and link.rejected["unknown system"] == 1
+
+
+def _heard(frames: list[bytes]) -> list[dict]:
+    """What the frames say (their fields: a new codec numbers its frames from 0 again)."""
+    return [m.to_dict() for f in frames for m in mm.datagram(mm.parser(0, 0), f)[0]]
+
+
+def test_vehicles_resumed_from_the_state_file_are_where_they_were_and_fly_on_as_the_first_would(tmp_path):
+    p = Patrol(tmp_path)
+    p.fly_until(lambda: p.saw(2, Event.READY), 5.0)
+    p.order(2, Order.TOFF)
+    p.fly_until(lambda: p.saw(2, Event.FLYING), 120.0)
+    p.order(2, Order.DROP, "D1")
+    p.fly_until(lambda: p.saw(2, Event.SUCCESS), 400.0)
+    p.order(2, Order.EIGHT, "T1")  # under way when the simulator dies
+    p.fly_until(lambda: False, p.t + 20.0)
+    p.vehicles.save(tmp_path / "state")
+    (tmp_path / "again").mkdir()  # a restarted simulator writes its flight plan elsewhere
+    sim = Simulator(p.mission, None, write_flight_plan(p.mission, tmp_path / "again" / "fp.xml"))
+    second = Vehicles(sim, clock=lambda: p.wall)
+    second.resume(tmp_path / "state")
+    first, again = p.vehicles.vehicles[2], second.vehicles[2]
+    assert (again.mode, again.mission, again.seq, again.shape) == (first.mode, first.mission, first.seq, first.shape)
+    assert again.shape is not None and again.shape.name == "eight" and again.mode == 10  # AUTO, flying the order
+    flown, resumed = p.sim.aircraft["2"].aircraft, sim.aircraft["2"].aircraft
+    assert (resumed.air.x, resumed.air.y, resumed.air.alt) == (flown.air.x, flown.air.y, flown.air.alt)
+    assert resumed.balls == flown.balls == p.mission.drone(2).balls - 1  # the ball dropped stays dropped
+    later = p.t + 60.0
+    assert _heard([f for _, f in second.advance(later)]) == _heard([f for _, f in p.vehicles.advance(later)])
+    assert sim.journal == p.sim.journal
+
+
+def test_a_state_file_of_another_simulator_is_refused_with_a_clear_error(tmp_path):
+    p = Patrol(tmp_path)
+    save_state(p.sim, tmp_path / "ivy")  # the Ivy simulator's: no vehicles in it
+    with pytest.raises(ValueError, match="the simulator on Ivy, not of MAVLink vehicles"):
+        Vehicles(Simulator(p.mission, None, tmp_path / "fp.xml")).resume(tmp_path / "ivy")
+    p.vehicles.save(tmp_path / "state")
+    other = generate("MAV3-5", 0)
+    with pytest.raises(ValueError, match="not the state of this simulator"):
+        Vehicles(Simulator(other, None, write_flight_plan(other, tmp_path / "other.xml"))).resume(tmp_path / "state")
+
+
+def test_patrol_sim_resumes_a_state_file_on_its_own_link_only(tmp_path):
+    m = default_mission()
+    sim = Simulator(m, None, write_flight_plan(m, tmp_path / "fp.xml"))
+    Vehicles(sim).save(tmp_path / "vehicles")
+    save_state(sim, tmp_path / "ivy")
+    for args, said in ((["--resume", str(tmp_path / "vehicles")], "is the state of MAVLink vehicles"),
+                       (["--link", "mavlink", "--insecure", "--resume", str(tmp_path / "ivy")],
+                        "is the state of the simulator on Ivy")):
+        done = subprocess.run([sys.executable, "-m", "patrol", "sim", "--duration", "1", *args], cwd=ROOT,
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and said in done.stderr and "Traceback" not in done.stderr
+
+
+# -- serving transfers before telemetry (the FLYING burst of the latency bench) -----------------------
+
+def test_a_datagrams_header_tells_a_transfers_frame_from_the_rest():
+    for key in (None, bytes(range(32))):
+        gcs = mm.parser(255, 190, key)
+        request = mm.to_wire(Request(3), VEHICLE).pack(gcs)
+        assert mm.is_transfer(request) and mm.is_transfer(mm.to_wire(ItemMessage(items(1)[0]), VEHICLE).pack(gcs))
+        assert not mm.is_transfer(request[:-1]) and not mm.is_transfer(request + request)  # cut, or two frames
+        beat = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(gcs)
+        assert not mm.is_transfer(beat) and not mm.is_transfer(b"") and not mm.is_transfer(b"\xfe" + request[1:])
+
+
+def test_the_environments_inbox_serves_ivy_lines_and_transfers_before_telemetry_each_in_order():
+    from patrol.agents.environment.mavlink import Inbox
+
+    vehicle = mm.parser(1, 1)
+    fix = mavlink.MAVLink_global_position_int_message(0, 0, 0, 0, 0, 0, 0, 0, 0).pack(vehicle)
+    request = mm.to_wire(Request(0), GCS).pack(vehicle)
+    lines = [f"{LINE} 10.0.0.1:5000 {fix.hex()}", f"{LINE} 10.0.0.1:5000 {request.hex()}",
+             "patrol_reactive PATROL_ORDER 1 1 EIGHT", f"{LINE} 10.0.0.1:5000 {fix[:-3].hex()}",
+             f"{LINE} 10.0.0.1:5000 zz"]
+    inbox = Inbox()
+    for n, line in enumerate(lines):
+        inbox.put((float(n), line))
+    assert inbox.qsize() == 5
+    assert [inbox.get_nowait()[0] for _ in range(5)] == [1.0, 2.0, 0.0, 3.0, 4.0]
+
+
+def test_the_environments_thread_reads_datagrams_itself_and_is_woken_by_ivy_lines():
+    from patrol.agents.bus import free_bus
+    from patrol.agents.environment.mavlink import MavlinkBus
+
+    port = free_udp_port()
+    bus = MavlinkBus("patrol_env", free_bus(), f"udpin:127.0.0.1:{port}")  # Ivy not started: the socket only
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
+            vehicle.sendto(b"\x01\x02", ("127.0.0.1", port))
+            received, line = bus.get_stamped(timeout=5.0)
+            assert line == f"{LINE} 127.0.0.1:{vehicle.getsockname()[1]} 0102" and bus.waiting() == 0
+        timer = threading.Timer(0.2, bus.receive, ("patrol_reactive PATROL_ORDER 1",))
+        timer.start()
+        started = time.monotonic()
+        assert bus.get(timeout=10.0) == "patrol_reactive PATROL_ORDER 1"
+        assert time.monotonic() - started < 5.0  # woken by the line, not by the time-out
+        timer.join()
+    finally:
+        bus.stop()
+
+
+class Port:
+    """A pymavlink UDP connection's two calls, on lists."""
+
+    def __init__(self, waiting: list[bytes]) -> None:
+        self.waiting, self.written = waiting, []
+
+    def recv(self):
+        return self.waiting.pop(0) if self.waiting else ""
+
+    def write(self, frame: bytes) -> None:
+        self.written.append(frame)
+
+
+def test_the_vehicles_answer_transfers_at_once_and_keep_commands_for_the_sims_step(tmp_path):
+    from patrol.sim.mavlink import _Inbound
+
+    p = Patrol(tmp_path)
+    gcs = mm.parser(255, 190)
+    count = mm.to_wire(Count(2), VEHICLE).pack(gcs)
+    start = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_MISSION_START, 0, 1, 1, 0, 0, 0, 0, 0).pack(gcs)
+    port = Port([count, start, mm.to_wire(Count(2), OTHER).pack(gcs)])
+    inbound = _Inbound(port, p.vehicles)
+    inbound.read()
+    [request] = [m for f in port.written for m in mm.datagram(mm.parser(0, 0), f)[0]]
+    assert request.get_type() == "MISSION_REQUEST_INT" and request.get_srcSystem() == 1  # answered at once
+    assert len(inbound.later) == 2  # the command, and the count after it: in the order they came
+    kinds = [m.get_type() for f in inbound.rest() for m in mm.datagram(mm.parser(0, 0), f)[0]]
+    assert kinds[-1] == "MISSION_REQUEST_INT" and "COMMAND_ACK" in kinds and inbound.later == []
 
 
 # -- over loopback UDP, with the simulator in its own process ----------------------------------------

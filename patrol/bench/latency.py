@@ -156,12 +156,16 @@ class Tap:
 
     def _relay(self) -> None:
         while self.running:
-            if not select.select([self.sock], [], [], 0.2)[0]:
-                continue
+            if select.select([self.sock], [], [], 0.2)[0]:
+                self._forward()
+
+    def _forward(self) -> None:
+        """Every datagram waiting, in the order they came (one wake-up per burst of telemetry)."""
+        while True:
             try:
-                data, source = self.sock.recvfrom(65535)
-            except OSError:
-                continue
+                data, source = self.sock.recvfrom(65535, socket.MSG_DONTWAIT)
+            except OSError:  # BlockingIOError: nothing more waits
+                return
             received = time.monotonic()
             to = self.vehicles if source == self.ground else self.ground
             if source != self.ground:
@@ -171,7 +175,7 @@ class Tap:
                     self.sock.sendto(data, to)
                 except OSError:
                     pass
-            # One frame a datagram, MAVLink 2: the message id is bytes 7-9 (parse only the acks).
+            # A transfer's frame travels alone (MAVLink 2: its message id is bytes 7-9): parse only the acks.
             if source != self.ground and data[:1] == b"\xfd" and int.from_bytes(data[7:10], "little") == MISSION_ACK_ID:
                 for msg in datagram(self.codec, data)[0]:
                     if msg.get_type() == "MISSION_ACK" and msg.type == mavlink.MAV_MISSION_ACCEPTED:
