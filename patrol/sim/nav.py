@@ -68,12 +68,14 @@ class NavParams:
 
     @classmethod
     def of(cls, drone: Drone, airframe: dict[str, float] | None = None) -> NavParams:
-        """From the mission's drone (airspeed, max_bank); an airframe file's defines win
-        (``CARROT``, ``ROLL_MAX_SETPOINT``, ``NOMINAL_AIRSPEED``, ``COURSE_PGAIN``)."""
+        """From the mission's drone (airspeed, max_bank, carrot: Paparazzi's ``CARROT`` when it has
+        none); an airframe file's defines win (``CARROT``, ``ROLL_MAX_SETPOINT``, ``NOMINAL_AIRSPEED``,
+        ``COURSE_PGAIN``)."""
         a = airframe or {}
         return cls(airspeed=a.get("NOMINAL_AIRSPEED", drone.airspeed),
                    roll_max=a.get("ROLL_MAX_SETPOINT", math.radians(drone.max_bank)),
-                   carrot=a.get("CARROT", CARROT), course_pgain=abs(a.get("COURSE_PGAIN", COURSE_PGAIN)))
+                   carrot=a.get("CARROT", drone.carrot or CARROT),
+                   course_pgain=abs(a.get("COURSE_PGAIN", COURSE_PGAIN)))
 
     @property
     def carrot_distance(self) -> float:

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..decision import soonest
 from ..problem import Problem
-from ..timing import TimeTable, dubins, task_ends, turn_radius
+from ..timing import TimeTable, leg_times, task_ends
 
 PLANNINGS = ("optimistic", "robust")
 FUTURES = 32
@@ -102,9 +102,8 @@ class Recourse:
         again = np.empty((table.n_drones, table.n_targets))
         for k, state in enumerate(problem.drones):
             drone = problem.mission.drone(state.id)
-            legs, _ = dubins(drone.airspeed, problem.wind, turn_radius(drone, problem.wind), ends.exit_x, ends.exit_y,
-                             ends.exit_course, ends.entry_x, ends.entry_y, ends.entry_course)
-            again[k] = legs + ends.durations[k]
+            again[k] = leg_times(ends, k, drone, problem.wind, ends.exit_x[k], ends.exit_y[k],
+                                 ends.exit_course[k]) + ends.durations[k]
         return cls(table, again)
 
 

@@ -128,32 +128,38 @@ def _turn_one(angle: float) -> float:
 
 
 def dubins(airspeed: float, wind: Wind, radius: float, px: ArrayLike, py: ArrayLike, h0: ArrayLike,
-           qx: ArrayLike, qy: ArrayLike, h1: ArrayLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+           qx: ArrayLike, qy: ArrayLike, h1: ArrayLike,
+           end_turn: ArrayLike = math.nan) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Shortest turn-straight-turn path from (p, course h0) to (q, course h1) and its time in wind,
     broadcasting arrays.
 
-    A course that is NaN is free: no turn at that end. Returns (time, geometry) where geometry holds
-    the signed radii ``r0``, ``r1`` (> 0: a left turn), the straight course ``gamma``, its length
-    ``line`` and the two turns ``sweep0``, ``sweep1`` (rad).
+    A course that is NaN is free: no turn at that end. ``end_turn`` (signed radius, > 0 left; NaN:
+    the drone's ``radius`` either way) fixes the last turn: the leg ends round that very circle (the
+    eight's first loop, which Paparazzi joins before crossing the centre). Returns (time, geometry)
+    where geometry holds the signed radii ``r0``, ``r1`` (> 0: a left turn), the straight course
+    ``gamma``, its length ``line`` and the two turns ``sweep0``, ``sweep1`` (rad).
     """
-    px, py, h0, qx, qy, h1 = np.broadcast_arrays(*(np.asarray(a, float) for a in (px, py, h0, qx, qy, h1)))
-    free0, free1 = np.isnan(h0), np.isnan(h1)
+    px, py, h0, qx, qy, h1, et = np.broadcast_arrays(*(np.asarray(a, float)
+                                                       for a in (px, py, h0, qx, qy, h1, end_turn)))
+    fixed1 = ~np.isnan(et)
+    free0, free1 = np.isnan(h0), np.isnan(h1) & ~fixed1
     h0z, h1z = np.where(free0, 0.0, h0), np.where(free1, 0.0, h1)
     l0x, l0y = _left(h0z)
     l1x, l1y = _left(h1z)
     best = np.full(px.shape, np.inf)
     geo = {k: np.zeros(px.shape) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")}
-    words = [(1.0, 1.0)] if radius == 0.0 else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)]
+    words = [(1.0, 1.0)] if radius == 0.0 and not fixed1.any() else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0),
+                                                                     (-1.0, 1.0)]
     for s0, s1 in words:
         r0 = np.where(free0, 0.0, s0 * radius)
-        r1 = np.where(free1, 0.0, s1 * radius)
+        r1 = np.where(free1, 0.0, np.where(fixed1, et, s1 * radius))
         dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
         dist = np.hypot(dx, dy)
         beta = np.arctan2(dy, dx)
         same = dist < 1e-9
         with np.errstate(divide="ignore", invalid="ignore"):
             x = np.where(same, 0.0, (r1 - r0) / np.where(same, 1.0, dist))
-        ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9))
+        ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9)) & (~fixed1 | (np.sign(et) == s1))
         xc = np.clip(x, -1.0, 1.0)
         gamma = np.where(same, h1z, beta - np.arcsin(xc))
         gamma = np.where(free0 & free1, beta, gamma)
@@ -174,17 +180,21 @@ def dubins(airspeed: float, wind: Wind, radius: float, px: ArrayLike, py: ArrayL
 
 
 def dubins_one(airspeed: float, wind: Wind, radius: float, px: float, py: float, h0: float, qx: float, qy: float,
-               h1: float) -> tuple[float, tuple[float, float, float, float, float, float]]:
+               h1: float, end_turn: float = math.nan) -> tuple[float, tuple[float, float, float, float, float, float]]:
     """:func:`dubins` for a single leg, in plain floats (the agents time one leg per order).
     Returns (time, (r0, r1, gamma, line, sweep0, sweep1)); the two agree to rounding."""
-    free0, free1 = math.isnan(h0), math.isnan(h1)
+    fixed1 = not math.isnan(end_turn)
+    free0, free1 = math.isnan(h0), math.isnan(h1) and not fixed1
     h0z, h1z = (0.0 if free0 else h0), (0.0 if free1 else h1)
     l0x, l0y = -math.sin(h0z), math.cos(h0z)
     l1x, l1y = -math.sin(h1z), math.cos(h1z)
     best, geo = math.inf, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for s0, s1 in ((1.0, 1.0),) if radius == 0.0 else ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)):
+    for s0, s1 in ((1.0, 1.0),) if radius == 0.0 and not fixed1 else ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0),
+                                                                       (-1.0, 1.0)):
+        if fixed1 and math.copysign(1.0, end_turn) != s1:
+            continue
         r0 = 0.0 if free0 else s0 * radius
-        r1 = 0.0 if free1 else s1 * radius
+        r1 = 0.0 if free1 else (end_turn if fixed1 else s1 * radius)
         dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
         dist = math.hypot(dx, dy)
         if dist < 1e-9:

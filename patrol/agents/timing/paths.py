@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
-from .legs import arc_time_one, dubins_course, dubins_one, ground_speed_one, leg_time, turn_radius
+from .legs import arc_time_one, cut_corner, dubins_course, dubins_one, ground_speed_one, leg_time, turn_radius
 
 DROP_APPROACH = 120.0
 """Straight approach into the wind before the release point, m."""
@@ -71,6 +71,18 @@ Segment = Line | Arc
 
 
 @dataclass(frozen=True)
+class Approach:
+    """How a leg ends when it does not end on a free turn at the task's entry: round the circle of
+    signed radius ``turn`` (> 0 left) to ``point`` on ``course``, then ``segments`` to the entry (the
+    eight: Paparazzi joins its first loop and leaves it for the crossing at the centre)."""
+
+    point: Point
+    course: float
+    turn: float
+    segments: tuple[Segment, ...]
+
+
+@dataclass(frozen=True)
 class TaskPath:
     """Where a task starts and ends, and what is flown in between.
 
@@ -84,6 +96,11 @@ class TaskPath:
     entry_course: float | None = None
     """Course (rad, counter-clockwise from east) the task must be entered on; None: any."""
     exit_course: float | None = None
+    approach: Approach | None = None
+    entry_go: bool = False
+    """The leg into it is a ``go`` to its entry: Paparazzi ends it a carrot early (:func:`~.legs.cut_corner`)."""
+    exit_go: bool = False
+    """It ends on a ``go`` to its exit: Paparazzi leaves it a carrot before the exit (:func:`flown_exit`)."""
 
     def duration(self, airspeed: float, wind: Wind) -> float:
         if self.fixed is not None:
@@ -93,12 +110,28 @@ class TaskPath:
 
 def flown_duration(drone: Drone, wind: Wind, path: TaskPath) -> float:
     """A task's duration as the drone flies it: its arcs (loops, turns) take ``drone.circle_factor``
-    times their geometric time (a real aircraft circles wider than the radius asked). The default
-    factor, 1, gives :meth:`TaskPath.duration` itself."""
+    times their geometric time (a real aircraft circles wider than the radius asked), and it begins
+    a carrot early when the leg into it ends a carrot early (``entry_go``), ends a carrot early when
+    it ends on a go (``exit_go``). At the defaults (factor 1, carrot 0), :meth:`TaskPath.duration`."""
     if drone.circle_factor == 1.0 or path.fixed is not None:
-        return path.duration(drone.airspeed, wind)
-    return sum(circle_time(drone, wind, s) if isinstance(s, Arc) else s.duration(drone.airspeed, wind)
-               for s in path.segments)
+        time = path.duration(drone.airspeed, wind)
+    else:
+        time = sum(circle_time(drone, wind, s) if isinstance(s, Arc) else s.duration(drone.airspeed, wind)
+                   for s in path.segments)
+    if path.fixed is None and drone.carrot:
+        time = max(0.0, time + drone.carrot * (path.entry_go - path.exit_go))
+    return time
+
+
+def flown_exit(drone: Drone, wind: Wind, path: TaskPath) -> tuple[Point, float | None]:
+    """Where, and on which course, the drone leaves the task: its exit, or a carrot before it on its
+    exit course when the task ends on a go (``exit_go``: Paparazzi's stage ends when approaching)."""
+    if not (path.exit_go and drone.carrot and path.exit_course is not None):
+        return path.exit, path.exit_course
+    c = path.exit_course
+    ux, uy = math.cos(c), math.sin(c)
+    back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
+    return Point(path.exit.x - back * ux, path.exit.y - back * uy), c
 
 
 def circle_time(drone: Drone, wind: Wind, arc: Arc) -> float:
@@ -153,7 +186,19 @@ class Eight:
         return Point(self.center.x - 2 * self.radius * ax, self.center.y - 2 * self.radius * ay)
 
     def path(self) -> tuple[Segment, ...]:
-        """One whole figure, from the crossing point back to it with the same heading."""
+        """One whole figure, from the crossing point (heading for the second loop, as Paparazzi's
+        eight crosses it once its first loop is flown) back to it with the same heading."""
+        a, c1, b, c2, d = self._parts()
+        return Line(self.center, b.end), c2, Line(d.start, a.end), c1, Line(b.start, self.center)
+
+    def approach(self) -> Approach:
+        """The end of a leg into the eight: round its first loop to where the crossing line leaves it."""
+        _, c1, b, _, _ = self._parts()
+        return Approach(b.start, _course(b), c1.radius * math.copysign(1.0, c1.sweep), (Line(b.start, self.center),))
+
+    def _parts(self) -> tuple[Line, Arc, Line, Arc, Line]:
+        """From the crossing point heading for the first loop: line, first loop, line across, second
+        loop, line back."""
         r, (ax, ay) = self.radius, self.axis
         d = 2.0 * r
         alpha = math.asin(r / d)
@@ -178,6 +223,10 @@ class Eight:
             Arc(c2, r, a2, sweep),
             Line(q_out, t),
         )
+
+
+def _course(line: Line) -> float:
+    return math.atan2(line.end.y - line.start.y, line.end.x - line.start.x)
 
 
 def eight_of(target: Target, wind: Wind) -> Eight:
@@ -266,12 +315,12 @@ def task_path(target: Target, wind: Wind) -> TaskPath:
     if target.kind is Kind.IDENTIFY:
         eight = eight_of(target, wind)
         path = eight.path()
-        course = math.atan2(path[0].end.y - path[0].start.y, path[0].end.x - path[0].start.x)
-        return TaskPath(eight.center, eight.center, path, None, course, course)
+        course = _course(path[0])
+        return TaskPath(eight.center, eight.center, path, None, course, course, eight.approach())
     if target.kind is Kind.DROP:
         drop = drop_of(target, wind)
         course = math.atan2(drop.direction[1], drop.direction[0])
-        return TaskPath(drop.start, drop.end, drop.path(), None, course, course)
+        return TaskPath(drop.start, drop.end, drop.path(), None, course, course, entry_go=True, exit_go=True)
     survey = survey_of(target)
     last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
     return TaskPath(survey.start, survey.end, survey.path(), None, math.pi / 2, last)
@@ -286,7 +335,7 @@ def takeoff_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     climb_time = mission.height / drone.climb_rate
     dist = ground_speed_one(drone.airspeed, wind, ux, uy) * climb_time
     end = Point(home.x + dist * ux, home.y + dist * uy)
-    return TaskPath(home, end, (Line(home, end),), None, None, math.atan2(uy, ux))
+    return TaskPath(home, end, (Line(home, end),), None, None, math.atan2(uy, ux), exit_go=True)
 
 
 def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
@@ -298,16 +347,39 @@ def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     glide_time = mission.height / drone.descent_rate
     dist = ground_speed_one(drone.airspeed, wind, ux, uy) * glide_time
     start = Point(home.x - dist * ux, home.y - dist * uy)
-    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None)
+    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None, entry_go=True, exit_go=True)
+
+
+def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: TaskPath) -> float:
+    """Time of the leg from p (leaving on ``course``) into the task ``path``: to its entry on its entry
+    course, or round its approach circle and on to the entry; a carrot less when the leg is a go
+    (``entry_go``, :func:`~.legs.cut_corner`)."""
+    a, va = path.approach, drone.airspeed
+    radius = turn_radius(drone, wind)
+    if a is None:
+        time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), path.entry.x, path.entry.y,
+                             dubins_course(path.entry_course))
+    else:
+        time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), a.point.x, a.point.y, a.course, a.turn)
+        time += _path_duration(a.segments, va, wind)
+    return cut_corner(drone, time) if path.entry_go else time
+
+
+def leg_path_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: TaskPath) -> tuple[Segment, ...]:
+    """The ground path :func:`leg_into` times (the cut of a go left out: the drone flies on into the task)."""
+    a = path.approach
+    if a is None:
+        return leg_path(drone, wind, p, course, path.entry, path.entry_course)
+    return leg_path(drone, wind, p, course, a.point, a.course, a.turn) + a.segments
 
 
 def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
-             course1: float | None) -> tuple[Segment, ...]:
-    """The leg from p (leaving on course0) to q (arriving on course1), as arcs and a line (the path
-    :func:`~.legs.leg_duration` times)."""
+             course1: float | None, end_turn: float = math.nan) -> tuple[Segment, ...]:
+    """The leg from p (leaving on course0) to q (arriving on course1, round the circle of signed radius
+    ``end_turn`` if given), as arcs and a line (the path :func:`~.legs.leg_duration` times)."""
     radius = turn_radius(drone, wind)
     _, (r0, r1, gamma, line, sw0, sw1) = dubins_one(drone.airspeed, wind, radius, p.x, p.y, dubins_course(course0),
-                                                    q.x, q.y, dubins_course(course1))
+                                                    q.x, q.y, dubins_course(course1), end_turn)
     segments: list[Segment] = []
     lx, ly = -math.sin(gamma), math.cos(gamma)
     if r0 and sw0 and course0 is not None:  # a free course has no turn (r0 = 0)

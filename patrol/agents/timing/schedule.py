@@ -13,14 +13,14 @@ from typing import Protocol
 from collections.abc import Sequence
 
 from ..mission import Drone, Mission, Point, Target, Wind
-from .legs import leg_duration
-from .paths import Segment, TaskPath, flown_duration, landing_path, leg_path, takeoff_path, task_path
+from .paths import (Segment, TaskPath, flown_duration, flown_exit, landing_path, leg_into, leg_path_into, takeoff_path,
+                    task_path)
 
 
 def finish_time(drone: Drone, wind: Wind, here: Point, course: float | None, path: TaskPath) -> float:
-    """Time to finish a task (or the landing) from here: the leg to its entry, then the task itself
+    """Time to finish a task (or the landing) from here: the leg into it, then the task itself
     (the sum of a schedule's leg and task phases)."""
-    return leg_duration(drone, wind, here, course, path.entry, path.entry_course) + flown_duration(drone, wind, path)
+    return leg_into(drone, wind, here, course, path) + flown_duration(drone, wind, path)
 
 
 class PhaseKind(StrEnum):
@@ -75,7 +75,6 @@ def schedule(mission: Mission, wind: Wind, drone: Drone, start: Start, route: Se
     phase's ground path too."""
     if not route and not start.airborne:
         return ()
-    va = drone.airspeed
     phases: list[PlannedPhase] = []
     t = start.ready_in
     here, course = start.position, start.course
@@ -87,14 +86,14 @@ def schedule(mission: Mission, wind: Wind, drone: Drone, start: Start, route: Se
 
     if not start.airborne:
         takeoff = takeoff_path(mission, drone, wind)
-        add(PhaseKind.TAKEOFF, None, takeoff.duration(va, wind), takeoff.segments)
-        here, course = takeoff.exit, takeoff.exit_course
+        add(PhaseKind.TAKEOFF, None, flown_duration(drone, wind, takeoff), takeoff.segments)
+        here, course = flown_exit(drone, wind, takeoff)
     stops: list[tuple[PhaseKind, Target | None, TaskPath]] = [
         (PhaseKind.TASK, target, task_path(target, wind)) for target in map(mission.target, route)]
     stops.append((PhaseKind.LANDING, None, landing_path(mission, drone, wind)))
     for kind, target, path in stops:
-        leg = leg_path(drone, wind, here, course, path.entry, path.entry_course) if segments else None
-        add(PhaseKind.LEG, target, leg_duration(drone, wind, here, course, path.entry, path.entry_course), leg)
+        leg = leg_path_into(drone, wind, here, course, path) if segments else None
+        add(PhaseKind.LEG, target, leg_into(drone, wind, here, course, path), leg)
         add(kind, target, flown_duration(drone, wind, path), path.segments)
-        here, course = path.exit, path.exit_course
+        here, course = flown_exit(drone, wind, path)
     return tuple(phases)

@@ -11,11 +11,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..mission import Kind
 from ..problem import Problem
-from .legs import cut_corner, cut_corners, dubins, dubins_course, dubins_one, turn_radius
-from .paths import flown_duration, landing_path, takeoff_path, task_path
+from ..mission import Drone, Wind
+from .legs import dubins, dubins_course, turn_radius
+from .paths import TaskPath, _path_duration, flown_duration, flown_exit, landing_path, leg_into, takeoff_path, task_path
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,10 +94,9 @@ def time_table(problem: Problem) -> TimeTable:
         drone = mission.drone(state.id)
         key = (drone.airspeed, drone.max_bank, drone.carrot, drone.circle_factor)
         if key not in shared:
-            legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ends.exit_x[:, None],
-                             ends.exit_y[:, None], ends.exit_course[:, None], ends.entry_x[None, :],
-                             ends.entry_y[None, :], ends.entry_course[None, :])
-            between = cut_corners(drone, legs) + ends.durations[k][None, :]
+            legs = leg_times(ends, k, drone, wind, ends.exit_x[k][:, None], ends.exit_y[k][:, None],
+                             ends.exit_course[k][:, None])
+            between = legs + ends.durations[k][None, :]
             np.fill_diagonal(between, np.inf)
             shared[key] = between
         arc[k] = shared[key]
@@ -117,9 +118,17 @@ class TaskEnds:
     entry_x: np.ndarray
     entry_y: np.ndarray
     entry_course: np.ndarray
+    """(N,) where each leg ends (a task's entry, or its approach point), and on which course."""
+    entry_turn: np.ndarray
+    """(N,) the signed radius of the leg's last turn where it is fixed (an approach), else NaN."""
+    lead: np.ndarray
+    """(M, N) the time from the approach point to the entry (0 without an approach)."""
+    entry_go: np.ndarray
+    """(N,) bool: the leg is a go, a carrot short."""
     exit_x: np.ndarray
     exit_y: np.ndarray
     exit_course: np.ndarray
+    """(M, N) where each drone leaves each task (:func:`~.paths.flown_exit`)."""
     durations: np.ndarray
     """(M, N) each target's task duration for each drone."""
     start: np.ndarray
@@ -135,35 +144,60 @@ def task_ends(problem: Problem) -> TaskEnds:
     targets = [mission.target(t) for t in problem.pending]
     paths = [task_path(t, wind) for t in targets]
     n, m = len(targets), len(problem.drones)
-    ex = np.array([p.entry.x for p in paths])
-    ey = np.array([p.entry.y for p in paths])
-    eh = np.array([dubins_course(p.entry_course) for p in paths])
-    xx = np.array([p.exit.x for p in paths])
-    xy = np.array([p.exit.y for p in paths])
-    xh = np.array([dubins_course(p.exit_course) for p in paths])
+    ex = np.array([(p.approach.point if p.approach else p.entry).x for p in paths])
+    ey = np.array([(p.approach.point if p.approach else p.entry).y for p in paths])
+    eh = np.array([p.approach.course if p.approach else dubins_course(p.entry_course) for p in paths])
+    et = np.array([p.approach.turn if p.approach else np.nan for p in paths])
+    go = np.array([p.entry_go for p in paths], bool)
+    lead = np.zeros((m, n))
+    xx, xy, xh = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
     start, land, empty, durations = np.empty((m, n)), np.empty((m, n)), np.empty(m), np.empty((m, n))
     allowed = np.zeros((m, n), bool)
+    starts: list[tuple[float, float, float, float]] = []
     is_drop = np.array([t.kind is Kind.DROP for t in targets], bool)
     needs_camera = np.array([t.kind.needs_camera for t in targets], bool)
     for k, state in enumerate(problem.drones):
         drone = mission.drone(state.id)
         va = drone.airspeed
-        radius = turn_radius(drone, wind)
         durations[k] = [flown_duration(drone, wind, p) for p in paths]
+        lead[k] = [_path_duration(p.approach.segments, va, wind) if p.approach else 0.0 for p in paths]
+        for j, p in enumerate(paths):
+            point, course = flown_exit(drone, wind, p)
+            xx[k, j], xy[k, j], xh[k, j] = point.x, point.y, dubins_course(course)
         lp = landing_path(mission, drone, wind)
-        landing = lp.duration(va, wind)
-        lh = dubins_course(lp.entry_course)
-        land[k] = cut_corners(drone, dubins(va, wind, radius, xx, xy, xh, lp.entry.x, lp.entry.y, lh)[0]) + landing
+        landing = flown_duration(drone, wind, lp)
+        land[k] = _legs_into(drone, wind, xx[k], xy[k], xh[k], lp) + landing
         if state.airborne:
-            origin, course, head = state.position, dubins_course(state.course), state.ready_in
-            empty[k] = head + cut_corner(drone, dubins_one(va, wind, radius, origin.x, origin.y, course, lp.entry.x,
-                                                           lp.entry.y, lh)[0]) + landing
+            origin, course, head = state.position, state.course, state.ready_in
+            empty[k] = head + leg_into(drone, wind, origin, course, lp) + landing
         else:
             tp = takeoff_path(mission, drone, wind)
-            origin, course = tp.exit, dubins_course(tp.exit_course)
-            head = state.ready_in + tp.duration(va, wind)
+            origin, course = flown_exit(drone, wind, tp)
+            head = state.ready_in + flown_duration(drone, wind, tp)
             empty[k] = 0.0
-        legs = dubins(va, wind, radius, origin.x, origin.y, course, ex, ey, eh)[0]
-        start[k] = head + cut_corners(drone, legs) + durations[k]
+        start[k] = 0.0
         allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
-    return TaskEnds(ex, ey, eh, xx, xy, xh, durations, start, land, empty, allowed, is_drop)
+        start_legs = (origin.x, origin.y, dubins_course(course), head)
+        starts.append(start_legs)
+    ends = TaskEnds(ex, ey, eh, et, lead, go, xx, xy, xh, durations, start, land, empty, allowed, is_drop)
+    for k, state in enumerate(problem.drones):
+        ox, oy, oh, head = starts[k]
+        start[k] = head + leg_times(ends, k, mission.drone(state.id), wind, ox, oy, oh) + durations[k]
+    return ends
+
+
+def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike,
+              oh: ArrayLike) -> np.ndarray:
+    """Drone k's legs from the origins (ox, oy, leaving on course oh, NaN: free) into every task of
+    ``ends``, broadcasting (the vectorised :func:`~.paths.leg_into`)."""
+    legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, ends.entry_x, ends.entry_y,
+                     ends.entry_course, ends.entry_turn)
+    legs = legs + ends.lead[k]
+    return np.where(ends.entry_go, np.maximum(legs - drone.carrot, 0.0), legs) if drone.carrot else legs
+
+
+def _legs_into(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray, path: TaskPath) -> np.ndarray:
+    """The legs from many origins into one task (the landing), as :func:`~.paths.leg_into` times them."""
+    legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, path.entry.x, path.entry.y,
+                     dubins_course(path.entry_course))
+    return np.maximum(legs - drone.carrot, 0.0) if path.entry_go and drone.carrot else legs
