@@ -425,7 +425,8 @@ class Survey(Navigator):
                 self.uturn = False
             return events
         north = self.going_north
-        if not self.entered and ((north and y >= self.from_y) or (not north and y <= self.from_y)):
+        if not self.entered and ((north and y >= self.from_y) or (not north and y <= self.from_y)) \
+                and abs(x - self.x0) < self.grid / 2:
             self.entered = True
             events.append(("entry", 1.0))
         if (north and y < self.north) or (not north and y > self.south):

@@ -240,6 +240,46 @@ def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: P
     return cut_corner(drone, time)
 
 
+def go_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None, wx: float,
+           wy: float) -> tuple[float, float, float, float]:
+    """A ``go`` to the waypoint (wx, wy) from p, as Paparazzi ends it: the turn and the straight at it
+    (any arrival course), left when approaching, a carrot (``drone.carrot`` s of ground speed) before
+    it, or at once when it is that near already. Returns (time, x, y, course) where the go ends."""
+    time, (_, _, gamma, line, _, _) = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py,
+                                                 dubins_course(course), wx, wy, math.nan)
+    if not drone.carrot:
+        return time, wx, wy, gamma
+    now = gamma if course is None else course
+    if math.hypot(wx - px, wy - py) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now),
+                                                                        math.sin(now)):
+        return 0.0, px, py, now
+    ux, uy = math.cos(gamma), math.sin(gamma)
+    gs = ground_speed_one(drone.airspeed, wind, ux, uy)
+    cut = min(line, drone.carrot * gs)
+    return time - (cut / gs if gs > 0 else 0.0), wx - cut * ux, wy - cut * uy, gamma
+
+
+def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, wx: ArrayLike,
+            wy: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`go_one` for arrays (a NaN course is free), broadcasting."""
+    time, geo = dubins(drone.airspeed, wind, turn_radius(drone, wind), px, py, course, wx, wy, math.nan)
+    gamma, line = geo["gamma"], geo["line"]
+    wx, wy = np.broadcast_to(np.asarray(wx, float), time.shape), np.broadcast_to(np.asarray(wy, float), time.shape)
+    if not drone.carrot:
+        return time, wx, wy, gamma
+    course = np.broadcast_to(np.asarray(course, float), time.shape)
+    px, py = np.broadcast_to(px, time.shape), np.broadcast_to(py, time.shape)
+    now = np.where(np.isnan(course), gamma, course)
+    near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
+    ux, uy = np.cos(gamma), np.sin(gamma)
+    gs = ground_speed(drone.airspeed, wind, ux, uy)
+    cut = np.minimum(line, drone.carrot * gs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        time = time - np.where(gs > 0, cut / np.where(gs > 0, gs, 1.0), 0.0)
+    return (np.where(near, 0.0, time), np.where(near, px, wx - cut * ux), np.where(near, py, wy - cut * uy),
+            np.where(near, now, gamma))
+
+
 def cut_corner(drone: Drone, time: float) -> float:
     """A leg's time as the drone flies it: Paparazzi ends a stage about a carrot before its waypoint,
     so a leg lasts ``drone.carrot`` seconds less (never below 0). The default carrot, 0, changes nothing."""

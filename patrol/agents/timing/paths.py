@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
-from .legs import arc_time_one, cut_corner, dubins_course, dubins_one, ground_speed_one, leg_time, turn_radius
+from .legs import arc_time_one, dubins_course, dubins_one, go_one, ground_speed_one, leg_time, turn_radius
 
 DROP_APPROACH = 120.0
 """Straight approach into the wind before the release point, m."""
@@ -97,8 +97,13 @@ class TaskPath:
     """Course (rad, counter-clockwise from east) the task must be entered on; None: any."""
     exit_course: float | None = None
     approach: Approach | None = None
-    entry_go: bool = False
-    """The leg into it is a ``go`` to its entry: Paparazzi ends it a carrot early (:func:`~.legs.cut_corner`)."""
+    goes: tuple[Point, ...] = ()
+    """The waypoints of the ``go`` stages that fly it (a drop, the landing): the leg is the go to the
+    first (any arrival course), the task the others, each ended a carrot early (:func:`~.legs.go_one`),
+    so its time depends on how it is entered (:func:`flown_task`)."""
+    survey: Survey | None = None
+    """A survey begins where the aircraft is when it is ordered (:meth:`Survey.flown_from`): the leg
+    and the task depend on where the leg starts (:func:`leg_into`, :func:`flown_task`)."""
     exit_go: bool = False
     """It ends on a ``go`` to its exit: Paparazzi leaves it a carrot before the exit (:func:`flown_exit`)."""
 
@@ -111,16 +116,33 @@ class TaskPath:
 def flown_duration(drone: Drone, wind: Wind, path: TaskPath) -> float:
     """A task's duration as the drone flies it: its arcs (loops, turns) take ``drone.circle_factor``
     times their geometric time (a real aircraft circles wider than the radius asked), and it begins
-    a carrot early when the leg into it ends a carrot early (``entry_go``), ends a carrot early when
-    it ends on a go (``exit_go``). At the defaults (factor 1, carrot 0), :meth:`TaskPath.duration`."""
+    a carrot early when the leg into it ends a carrot early (``goes``), ends a carrot early when
+    it ends on a go (``exit_go``): its time entered on its course (see :func:`flown_task`). At the
+    defaults (factor 1, carrot 0), :meth:`TaskPath.duration`."""
     if drone.circle_factor == 1.0 or path.fixed is not None:
         time = path.duration(drone.airspeed, wind)
     else:
         time = sum(circle_time(drone, wind, s) if isinstance(s, Arc) else s.duration(drone.airspeed, wind)
                    for s in path.segments)
     if path.fixed is None and drone.carrot:
-        time = max(0.0, time + drone.carrot * (path.entry_go - path.exit_go))
+        time = max(0.0, time + drone.carrot * (bool(path.goes) - path.exit_go))
     return time
+
+
+def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path: TaskPath) -> float:
+    """The task's time when the leg into it starts from ``here`` on ``course``: a task flown by gos
+    (``goes``) begins where the leg's go ended, on its course, and each go turns at its waypoint from
+    there; any other task takes :func:`flown_duration`."""
+    if path.survey is not None:
+        return _survey_path(path.survey, here, course)[2](drone, wind)
+    if not path.goes:
+        return flown_duration(drone, wind, path)
+    _, x, y, h = go_one(drone, wind, here.x, here.y, course, path.goes[0].x, path.goes[0].y)
+    total = 0.0
+    for w in path.goes[1:]:
+        t, x, y, h = go_one(drone, wind, x, y, h, w.x, w.y)
+        total += t
+    return total
 
 
 def flown_exit(drone: Drone, wind: Wind, path: TaskPath) -> tuple[Point, float | None]:
@@ -290,6 +312,40 @@ class Survey:
                 segments.append(Arc(center, half, math.pi, -math.pi if north else math.pi))
         return tuple(segments)
 
+    def flown_from(self, x: float, y: float, course: float | None) -> tuple[list[float], bool]:
+        """The sweeps Paparazzi's ``survey_rectangle`` flies begun with the aircraft at (x, y) on
+        ``course``, until they cover the rectangle, and whether the first goes south: it starts on
+        the sweep through the aircraft (held grid/2 inside the edges), towards the far edge, shifts a
+        grid each time and, at an edge, half a grid back the other way."""
+        g, west, east = self.grid, self.sw.x, self.ne.x
+        x0 = min(max(x, west + g / 2), east - g / 2)
+        south = y > self.ne.y or (y > self.sw.y and course is not None and math.sin(course) < 0)
+        xs, shift = [x0], g
+        while not _covered(xs, west, east, g) and len(xs) < MAX_SWEEPS:
+            if not west <= x0 + shift <= east:
+                x0 += shift / 2
+                shift = -shift
+            x0 += shift
+            xs.append(x0)
+        return xs, south
+
+    def flown_path(self, xs: list[float], south: bool) -> tuple[Segment, ...]:
+        """The sweeps ``xs`` edge to edge, the first going south if ``south``, each joined to the next
+        by a half circle beyond the edge."""
+        segments: list[Segment] = []
+        for i, x in enumerate(xs):
+            down = south != (i % 2 == 1)
+            y0, y1 = (self.ne.y, self.sw.y) if down else (self.sw.y, self.ne.y)
+            segments.append(Line(Point(x, y0), Point(x, y1)))
+            if i + 1 < len(xs):
+                nxt = xs[i + 1]
+                half = max(abs(nxt - x) / 2, 1e-3)
+                east = nxt > x
+                # Going north, the turn is over the north edge: clockwise to the east, anticlockwise to the west.
+                sweep = (-math.pi if east else math.pi) * (1.0 if not down else -1.0)
+                segments.append(Arc(Point((x + nxt) / 2, y1), half, 0.0 if x > nxt else math.pi, sweep))
+        return tuple(segments)
+
     @property
     def start(self) -> Point:
         return Point(self.sweeps[0], self.sw.y)
@@ -298,6 +354,17 @@ class Survey:
     def end(self) -> Point:
         xs = self.sweeps
         return Point(xs[-1], self.ne.y if len(xs) % 2 == 1 else self.sw.y)
+
+
+MAX_SWEEPS = 40
+"""Sweeps after which a survey that never covers its rectangle is counted done (Paparazzi flies on)."""
+
+
+def _covered(xs: list[float], west: float, east: float, grid: float) -> bool:
+    """The sweeps cover the rectangle: every point within grid/2 of one (half a metre of slack)."""
+    s = sorted(xs)
+    half = grid / 2 + 0.5
+    return s[0] - half <= west and s[-1] + half >= east and all(b - a <= grid + 1.0 for a, b in zip(s, s[1:]))
 
 
 def survey_of(target: Target) -> Survey:
@@ -320,10 +387,11 @@ def task_path(target: Target, wind: Wind) -> TaskPath:
     if target.kind is Kind.DROP:
         drop = drop_of(target, wind)
         course = math.atan2(drop.direction[1], drop.direction[0])
-        return TaskPath(drop.start, drop.end, drop.path(), None, course, course, entry_go=True, exit_go=True)
+        return TaskPath(drop.start, drop.end, drop.path(), None, course, course,
+                        goes=(drop.start, drop.target, drop.end), exit_go=True)
     survey = survey_of(target)
     last = math.pi / 2 if len(survey.sweeps) % 2 == 1 else -math.pi / 2
-    return TaskPath(survey.start, survey.end, survey.path(), None, math.pi / 2, last)
+    return TaskPath(survey.start, survey.end, survey.path(), None, math.pi / 2, last, survey=survey)
 
 
 def takeoff_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
@@ -347,14 +415,22 @@ def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     glide_time = mission.height / drone.descent_rate
     dist = ground_speed_one(drone.airspeed, wind, ux, uy) * glide_time
     start = Point(home.x - dist * ux, home.y - dist * uy)
-    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None, entry_go=True, exit_go=True)
+    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None, goes=(start, home), exit_go=True)
 
 
 def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: TaskPath) -> float:
     """Time of the leg from p (leaving on ``course``) into the task ``path``: to its entry on its entry
-    course, or round its approach circle and on to the entry; a carrot less when the leg is a go
-    (``entry_go``, :func:`~.legs.cut_corner`)."""
+    course, or round its approach circle and on to the entry; or the go to its first waypoint
+    (``goes``, :func:`~.legs.go_one`)."""
     a, va = path.approach, drone.airspeed
+    if path.survey is not None:
+        entry, entry_course, _ = _survey_path(path.survey, p, course)
+        if entry is None:
+            return 0.0
+        return dubins_one(va, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course), entry.x, entry.y,
+                          entry_course)[0]
+    if path.goes:
+        return go_one(drone, wind, p.x, p.y, course, path.goes[0].x, path.goes[0].y)[0]
     radius = turn_radius(drone, wind)
     if a is None:
         time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), path.entry.x, path.entry.y,
@@ -362,15 +438,60 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
     else:
         time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), a.point.x, a.point.y, a.course, a.turn)
         time += _path_duration(a.segments, va, wind)
-    return cut_corner(drone, time) if path.entry_go else time
+    return time
 
 
 def leg_path_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: TaskPath) -> tuple[Segment, ...]:
-    """The ground path :func:`leg_into` times (the cut of a go left out: the drone flies on into the task)."""
+    """The ground path :func:`leg_into` times."""
     a = path.approach
+    if path.survey is not None:
+        entry, entry_course, _ = _survey_path(path.survey, p, course)
+        return () if entry is None else leg_path(drone, wind, p, course, entry, entry_course)
+    if path.goes:
+        return go_path(drone, wind, p, course, path.goes[0])
     if a is None:
         return leg_path(drone, wind, p, course, path.entry, path.entry_course)
     return leg_path(drone, wind, p, course, a.point, a.course, a.turn) + a.segments
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """A survey's sweeps as flown: timed like a task's arcs and lines."""
+
+    segments: tuple[Segment, ...]
+
+    def __call__(self, drone: Drone, wind: Wind) -> float:
+        return flown_duration(drone, wind, TaskPath(self.segments[0].start, self.segments[-1].end, self.segments))
+
+
+def _survey_path(survey: Survey, p: Point, course: float | None) -> tuple[Point | None, float, _Flown]:
+    """The entry (None: the aircraft is on its first sweep already), entry course and sweeps of
+    ``survey`` begun at p."""
+    xs, south = survey.flown_from(p.x, p.y, course)
+    segments = survey.flown_path(xs, south)
+    first = segments[0]
+    assert isinstance(first, Line)
+    c = -math.pi / 2 if south else math.pi / 2
+    inside = (survey.sw.y < p.y < survey.ne.y and course is not None and (math.sin(course) < 0) == south
+              and abs(p.x - xs[0]) < survey.grid / 2)
+    if inside:
+        first = Line(Point(first.start.x, p.y), first.end)
+        segments = (first,) + segments[1:]
+    return (None if inside else first.start), c, _Flown(segments)
+
+
+def go_path(drone: Drone, wind: Wind, p: Point, course: float | None, wp: Point) -> tuple[Segment, ...]:
+    """The ground path of a go to ``wp`` (:func:`~.legs.go_one`): the leg at it, its straight cut where
+    Paparazzi ends it (nothing when it is that near already)."""
+    time, x, y, _ = go_one(drone, wind, p.x, p.y, course, wp.x, wp.y)
+    if time == 0.0 and (x, y) == (p.x, p.y):
+        return ()
+    segments = leg_path(drone, wind, p, course, wp, None)
+    if segments and isinstance(segments[-1], Line):
+        end = Point(x, y)
+        last = segments[-1]
+        segments = segments[:-1] + ((Line(last.start, end),) if math.hypot(end.x - last.start.x, end.y - last.start.y) > 1e-9 else ())
+    return segments
 
 
 def leg_path(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,

@@ -13,14 +13,14 @@ from typing import Protocol
 from collections.abc import Sequence
 
 from ..mission import Drone, Mission, Point, Target, Wind
-from .paths import (Segment, TaskPath, flown_duration, flown_exit, landing_path, leg_into, leg_path_into, takeoff_path,
-                    task_path)
+from .paths import (Segment, TaskPath, flown_duration, flown_exit, flown_task, landing_path, leg_into, leg_path_into,
+                    takeoff_path, task_path)
 
 
 def finish_time(drone: Drone, wind: Wind, here: Point, course: float | None, path: TaskPath) -> float:
     """Time to finish a task (or the landing) from here: the leg into it, then the task itself
     (the sum of a schedule's leg and task phases)."""
-    return leg_into(drone, wind, here, course, path) + flown_duration(drone, wind, path)
+    return leg_into(drone, wind, here, course, path) + flown_task(drone, wind, here, course, path)
 
 
 class PhaseKind(StrEnum):
@@ -94,6 +94,6 @@ def schedule(mission: Mission, wind: Wind, drone: Drone, start: Start, route: Se
     for kind, target, path in stops:
         leg = leg_path_into(drone, wind, here, course, path) if segments else None
         add(PhaseKind.LEG, target, leg_into(drone, wind, here, course, path), leg)
-        add(kind, target, flown_duration(drone, wind, path), path.segments)
+        add(kind, target, flown_task(drone, wind, here, course, path), path.segments)
         here, course = flown_exit(drone, wind, path)
     return tuple(phases)

@@ -8,6 +8,7 @@ j for drone k.
 from __future__ import annotations
 
 from collections.abc import Sequence
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,9 +16,10 @@ from numpy.typing import ArrayLike
 
 from ..mission import Kind
 from ..problem import Problem
-from ..mission import Drone, Wind
-from .legs import dubins, dubins_course, turn_radius
-from .paths import TaskPath, _path_duration, flown_duration, flown_exit, landing_path, leg_into, takeoff_path, task_path
+from ..mission import Drone, Point, Wind
+from .legs import dubins, dubins_course, go_many, turn_radius
+from .paths import (TaskPath, _path_duration, flown_duration, flown_exit, flown_task, landing_path, leg_into,
+                    takeoff_path, task_path)
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,8 +125,9 @@ class TaskEnds:
     """(N,) the signed radius of the leg's last turn where it is fixed (an approach), else NaN."""
     lead: np.ndarray
     """(M, N) the time from the approach point to the entry (0 without an approach)."""
-    entry_go: np.ndarray
-    """(N,) bool: the leg is a go, a carrot short."""
+    goes: tuple[tuple[Point, ...], ...]
+    """(N,) the waypoints of the gos that fly each task (:attr:`~.paths.TaskPath.goes`)."""
+    paths: tuple[TaskPath, ...]
     exit_x: np.ndarray
     exit_y: np.ndarray
     exit_course: np.ndarray
@@ -148,7 +151,7 @@ def task_ends(problem: Problem) -> TaskEnds:
     ey = np.array([(p.approach.point if p.approach else p.entry).y for p in paths])
     eh = np.array([p.approach.course if p.approach else dubins_course(p.entry_course) for p in paths])
     et = np.array([p.approach.turn if p.approach else np.nan for p in paths])
-    go = np.array([p.entry_go for p in paths], bool)
+    go = tuple(p.goes for p in paths)
     lead = np.zeros((m, n))
     xx, xy, xh = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
     start, land, empty, durations = np.empty((m, n)), np.empty((m, n)), np.empty(m), np.empty((m, n))
@@ -169,7 +172,7 @@ def task_ends(problem: Problem) -> TaskEnds:
         land[k] = _legs_into(drone, wind, xx[k], xy[k], xh[k], lp) + landing
         if state.airborne:
             origin, course, head = state.position, state.course, state.ready_in
-            empty[k] = head + leg_into(drone, wind, origin, course, lp) + landing
+            empty[k] = head + leg_into(drone, wind, origin, course, lp) + flown_task(drone, wind, origin, course, lp)
         else:
             tp = takeoff_path(mission, drone, wind)
             origin, course = flown_exit(drone, wind, tp)
@@ -179,7 +182,7 @@ def task_ends(problem: Problem) -> TaskEnds:
         allowed[k] = np.where(needs_camera, drone.camera, state.balls > 0)
         start_legs = (origin.x, origin.y, dubins_course(course), head)
         starts.append(start_legs)
-    ends = TaskEnds(ex, ey, eh, et, lead, go, xx, xy, xh, durations, start, land, empty, allowed, is_drop)
+    ends = TaskEnds(ex, ey, eh, et, lead, go, tuple(paths), xx, xy, xh, durations, start, land, empty, allowed, is_drop)
     for k, state in enumerate(problem.drones):
         ox, oy, oh, head = starts[k]
         start[k] = head + leg_times(ends, k, mission.drone(state.id), wind, ox, oy, oh) + durations[k]
@@ -189,15 +192,45 @@ def task_ends(problem: Problem) -> TaskEnds:
 def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike,
               oh: ArrayLike) -> np.ndarray:
     """Drone k's legs from the origins (ox, oy, leaving on course oh, NaN: free) into every task of
-    ``ends``, broadcasting (the vectorised :func:`~.paths.leg_into`)."""
+    ``ends``, broadcasting (the vectorised :func:`~.paths.leg_into`). For a task flown by gos, whose
+    time depends on how it is entered, the leg also holds the difference between that time
+    (:func:`~.paths.flown_task`) and its duration in ``ends``: leg + duration is the whole."""
     legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, ends.entry_x, ends.entry_y,
                      ends.entry_course, ends.entry_turn)
     legs = legs + ends.lead[k]
-    return np.where(ends.entry_go, np.maximum(legs - drone.carrot, 0.0), legs) if drone.carrot else legs
+    chained = [j for j, goes in enumerate(ends.goes) if goes]
+    surveys = [j for j, path in enumerate(ends.paths) if path.survey is not None]
+    if chained or surveys:
+        legs = np.array(legs)
+        shape = legs.shape
+        ox, oy, oh = (np.broadcast_to(np.asarray(a, float), shape) for a in (ox, oy, oh))
+        for j in chained:
+            legs[..., j] = _go_chain(drone, wind, ox[..., j], oy[..., j], oh[..., j], ends.goes[j]) - ends.durations[k, j]
+        for j in surveys:
+            path = ends.paths[j]
+            for i in np.ndindex(shape[:-1]):
+                at = i + (j,)
+                here, course = Point(float(ox[at]), float(oy[at])), float(oh[at])
+                c = None if math.isnan(course) else course
+                legs[at] = (leg_into(drone, wind, here, c, path) + flown_task(drone, wind, here, c, path)
+                            - ends.durations[k, j])
+    return legs
+
+
+def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray,
+              goes: tuple[Point, ...]) -> np.ndarray:
+    """Leg + task of a task flown by ``goes`` from the origins (the vectorised leg_into + flown_task)."""
+    total, x, y, h = go_many(drone, wind, ox, oy, oh, goes[0].x, goes[0].y)
+    for w in goes[1:]:
+        t, x, y, h = go_many(drone, wind, x, y, h, w.x, w.y)
+        total = total + t
+    return total
 
 
 def _legs_into(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray, path: TaskPath) -> np.ndarray:
-    """The legs from many origins into one task (the landing), as :func:`~.paths.leg_into` times them."""
+    """Leg + task into one task (the landing) from many origins, less its duration."""
+    if path.goes:
+        return _go_chain(drone, wind, ox, oy, oh, path.goes) - flown_duration(drone, wind, path)
     legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, path.entry.x, path.entry.y,
                      dubins_course(path.entry_course))
-    return np.maximum(legs - drone.carrot, 0.0) if path.entry_go and drone.carrot else legs
+    return legs
