@@ -188,7 +188,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     with stopped_by_signals():  # to the end: a signal during the report is an interruption too
         try:
             result = launch(mission, args.scenario, args.mode, args.speed, bus, run_dir, planning=args.planning,
-                            link=args.link)
+                            link=args.link, nav=args.nav)
             try:
                 table = make_report(run_dir).outcome.table()
             except (ReportError, ValueError) as e:  # the mission's outcome stands without its pictures
@@ -266,7 +266,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from .experiment import table2
 
     figures = table2(bus=args.bus, speed=args.speed, out_png=args.output or Path("bench-out/table2.png"),
-                     out=sys.stderr if args.json else sys.stdout)
+                     out=sys.stderr if args.json else sys.stdout, nav=args.nav)
     if args.json:
         _out(json.dumps(figures, indent=2))
     return 0
@@ -310,6 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .agents.deliberative.robust import PLANNINGS
     from .agents.reactive import MODES
+    from .sim.aircraft import NAV_HELP, NAVS
 
     p = sub.add_parser("run", help="fly a mission: simulator and the three agents as processes on an Ivy bus",
                        description="Fly a mission in the simulator: the simulator and the environment, reactive and "
@@ -328,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=speed, default=20.0, help="simulation speed factor (default 20, at most 100)")
     p.add_argument("-b", "--bus", type=bus, help="Ivy bus addr:port (default: a free loopback port of its own)")
     p.add_argument("-o", "--out", help="run folder (default runs/<time>-<scenario>-<mode>)")
+    p.add_argument("--nav", choices=NAVS, default="paparazzi", help=NAV_HELP)
     p.add_argument("--planning", choices=PLANNINGS, default="optimistic", help=PLANNING_HELP)
     p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
                    help="how the environment reaches the simulated aircraft: paparazzi (the simulator as "
@@ -412,6 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--bus", action="store_true", help="over the real Ivy bus (processes) instead of in-process")
     e.add_argument("--speed", type=speed, default=10.0, help="with --bus: simulation speed (default 10, at most 100)")
     e.add_argument("-o", "--output", type=output_file, help="bar chart PNG (default bench-out/table2.png)")
+    e.add_argument("--nav", choices=NAVS, default="paparazzi", help=NAV_HELP)
     e.set_defaults(func=cmd_experiment)
 
     from .bench.cli import add_bench_parser

@@ -36,8 +36,10 @@ def _fmt(times) -> str:
     return " ".join("—" if t is None else f"{t:.0f}" for t in times)
 
 
-def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, out: TextIO = sys.stdout) -> dict:
-    """Run the 18 combinations; print the table and the verdicts; returns {scenario: {mode: times}}."""
+def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, out: TextIO = sys.stdout,
+           nav: str = "paparazzi") -> dict:
+    """Run the 18 combinations (the simulator navigating as ``nav`` says); print the table and the
+    verdicts; returns {scenario: {mode: times}}."""
     from .plots import table2_bars
     from .sim.scenario import load_scenario
     from .tables import table
@@ -46,7 +48,7 @@ def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, 
     ids = [d.id for d in mission.drones]
     figures: dict[int, dict[str, list]] = {}
     rows = []
-    where = "over the real Ivy bus at x" + format(speed, "g") if bus else "in-process"
+    where = ("over the real Ivy bus at x" + format(speed, "g") if bus else "in-process") + f", navigation {nav}"
     print(f"Table 2 on the default mission, {where}", file=out, flush=True)
     for s in PAPER:
         scenario = load_scenario(f"scenario{s}", mission)
@@ -57,12 +59,12 @@ def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, 
                 from .launch import launch
 
                 with tempfile.TemporaryDirectory(prefix="patrol-table2-") as tmp, open(os.devnull, "w") as quiet:
-                    result = launch(mission, f"scenario{s}", mode, speed, free_bus(), Path(tmp), out=quiet)
+                    result = launch(mission, f"scenario{s}", mode, speed, free_bus(), Path(tmp), out=quiet, nav=nav)
             else:
                 from .runner import run_mission
 
                 with _agents_quiet():
-                    result = run_mission(mission, scenario, mode)
+                    result = run_mission(mission, scenario, mode, nav=nav)
             times = [result.drone_times.get(d) for d in ids]
             figures[s][mode] = times
             left = f"{len(result.left)}" + (f" ({' '.join(result.left)})" if result.left else "")

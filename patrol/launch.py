@@ -150,7 +150,8 @@ class Patrol:
     """The four processes of one run, and a place on the bus to watch events and orders."""
 
     def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
-                 planning: str = "optimistic", link: str = "paparazzi", endpoints: tuple[str, str] | None = None):
+                 planning: str = "optimistic", link: str = "paparazzi", endpoints: tuple[str, str] | None = None,
+                 nav: str = "paparazzi"):
         """``link``: how the environment reaches the aircraft, ``paparazzi`` (the simulator is Paparazzi's
         server on the bus) or ``mavlink`` (the simulator's vehicles on UDP, ``endpoints`` the simulator's
         and the environment's: default a free loopback port, the vehicles sending to the environment)."""
@@ -171,7 +172,8 @@ class Patrol:
             "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
                                  "--speed", str(speed)),
             "environment": _command("environment", *common, "--speed", str(speed)),
-            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status", "0"),
+            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status", "0",
+                            "--nav", nav),
         }
         self.endpoints = (endpoints or mavlink_pair()) if link == "mavlink" else None
         self.mavlink_key_file = run_dir / "mavlink.key"
@@ -333,7 +335,7 @@ def exit_code(outcome: Outcome) -> int:
 def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
            out: TextIO = sys.stdout, timeout: float | None = None,
            observer: Callable[[str, float], None] | None = None, planning: str = "optimistic",
-           link: str = "paparazzi", endpoints: tuple[str, str] | None = None) -> Outcome:
+           link: str = "paparazzi", endpoints: tuple[str, str] | None = None, nav: str = "paparazzi") -> Outcome:
     """Fly the mission with real processes on ``bus``; returns what the journal says happened.
 
     ``observer(line, received)`` sees every event and order with the ``time.monotonic()`` at which the
@@ -341,7 +343,7 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with a patrol, :class:`LaunchError` when the run is aborted, :class:`Interrupted` on a signal;
     every process started is stopped in each case.
     """
-    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning, link, endpoints)
+    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning, link, endpoints, nav)
     started = time.monotonic()
     with stopped_by_signals():
         try:

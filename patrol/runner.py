@@ -80,11 +80,12 @@ class _SimPart(AgentCore):
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
                 run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
                 seen: list[tuple[float, str]] | None = None, operator: Sequence[tuple[float, str]] = (),
-                planning: str = "optimistic") -> Outcome:
+                planning: str = "optimistic", nav: str = "paparazzi") -> Outcome:
     """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory), and every line
     of the run, with its mission time, to ``seen`` if given (``patrol record --run``). ``operator``:
     (mission time, line) of the operator's lines (``PATROL_TARGET_ADD`` ...), each sent at its time.
-    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md)."""
+    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md). ``nav``:
+    how the simulator navigates (``paparazzi``, or ``model``: the timing model's own paths)."""
     started = time.perf_counter()
     scenario = scenario or Scenario()
     if run_dir is not None:
@@ -98,7 +99,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
         tmp = tempfile.TemporaryDirectory(prefix="patrol-")  # the environment reads the plan mid-run
         plan_path = write_flight_plan(mission, Path(tmp.name) / "flight_plan.xml")
         journal = Journal(":memory:")
-    sim = Simulator(mission, scenario, plan_path)
+    sim = Simulator(mission, scenario, plan_path, nav=nav)
     env = Environment(mission, request_prefix="env", flight_plans=(plan_path.parent,))
     reactive = JournaledReactive(mission, mode, journal)
     planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning)

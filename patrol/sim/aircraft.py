@@ -53,7 +53,9 @@ BATTERY_AH = 2.2
 FULL_VOLTS, EMPTY_VOLTS = 12.6, 10.2
 NAVS = ("model", "paparazzi")
 """How motion stages are flown: the timing model's paths (``model``: planned and flown times agree)
-or Paparazzi's own navigation (``paparazzi``: carrots, approaching times, its eight and survey)."""
+or Paparazzi's own navigation (``paparazzi``, the default: carrots, approaching times, its eight and survey)."""
+NAV_HELP = ("how the simulated aircraft navigate: paparazzi, Paparazzi's fixed-wing navigation (default); model, "
+            "the timing model's own paths (planned and flown times agree)")
 ON_ROUTE = 5.0
 """m: closer than this to a route's start (and roughly on its course), the route is flown at once."""
 
@@ -187,7 +189,7 @@ class Aircraft:
     the simulator: ``block``, ``stage``, ``entry``, ``task``, ``takeoff``, ``landed``, ``crash``)."""
 
     def __init__(self, drone: Drone, plan: CompiledPlan, waypoints: dict[int, list[float]], wind: Wind,
-                 ground_alt: float, nav: str = "model", airframe: dict[str, float] | None = None):
+                 ground_alt: float, nav: str = "paparazzi", airframe: dict[str, float] | None = None):
         if nav not in NAVS:
             raise ValueError(f"nav must be one of {', '.join(NAVS)}, got {nav!r}")
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt

@@ -23,6 +23,8 @@ SIM_ENDPOINT = "udpout:127.0.0.1:14550"
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argparse names no public type)
+    from .aircraft import NAV_HELP, NAVS
+
     from ..agents.bus import default_bus
 
     p = sub.add_parser("sim", help="the patrol simulator alone on an Ivy bus, standing in for Paparazzi's server")
@@ -41,6 +43,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argpa
                                                    "second), for --resume after a crash")
     p.add_argument("--resume", metavar="FILE", help="start where the state in FILE (written by --state with the same "
                                                     "mission, scenario and flight plan) left off")
+    p.add_argument("--nav", choices=NAVS, default="paparazzi", help=NAV_HELP)
     p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
                    help="paparazzi: Paparazzi's server on the Ivy bus (default); mavlink: ArduPlane-like vehicles "
                         "on --endpoint (docs/mavlink.md)")
@@ -108,7 +111,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         try:
             path = (Path(args.flight_plan) if args.flight_plan
                     else write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
-            sim = Simulator(mission, scenario, path)
+            sim = Simulator(mission, scenario, path, nav=args.nav)
         except FlightPlanError as e:
             raise UsageError(f"bad flight plan: {e}") from None
         if args.resume:
@@ -153,7 +156,7 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
     mission = load(args.mission)
     scenario = _scenario(args.scenario, mission)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
-        sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
+        sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"), nav=args.nav)
         print(f"patrol sim: {len(mission.drones)} MAVLink vehicle(s) (system ids "
               f"{', '.join(str(d.id) for d in mission.drones)}) on {args.endpoint}, x{args.speed:g}, "
               f"scenario {scenario.name}, {'signed' if mavlink_key else 'UNSIGNED (--insecure)'}", flush=True)

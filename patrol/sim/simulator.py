@@ -77,7 +77,7 @@ class Simulator:
 
     def __init__(self, mission: Mission, scenario: Scenario | None = None,
                  flight_plan_path: str | Path | None = None, *, dt: float = DT, epoch: float = EPOCH,
-                 nav: str = "model", airframe: dict[str, float] | None = None):
+                 nav: str = "paparazzi", airframe: dict[str, float] | None = None):
         if not (isinstance(dt, (int, float)) and 0 < dt <= 1.0):
             raise ValueError(f"dt must be in (0, 1] s, got {dt!r}")
         self.mission, self.scenario = mission, scenario or Scenario()
