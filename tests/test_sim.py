@@ -39,7 +39,7 @@ def _lines(out, name, ac=None):
 
 def test_fidelity_against_the_timing_model(tmp_path):
     """Every take-off, leg, task and landing flown within 5 % of the prediction (the bench prints them)."""
-    mission, plan = plan_default(time_limit=2.0)
+    mission, plan = plan_default(time_limit=2.0, nav="model")
     flight = fly(mission, plan.routes, tmp_path / "fp.xml", nav="model")
     assert len(flight.phases) == sum(2 * len(r) + 3 for r in plan.routes.values() if r)
     for p in flight.phases:

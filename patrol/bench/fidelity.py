@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TextIO
 from collections.abc import Mapping, Sequence
@@ -140,12 +140,20 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
                   {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
 
 
-def plan_default(time_limit: float = 5.0) -> tuple[Mission, Plan]:
+def for_nav(mission: Mission, nav: str) -> Mission:
+    """The mission as the timing model must see it for the simulator's ``nav``: with ``model`` the
+    aircraft fly the planner's own paths, those of drones without a carrot."""
+    if nav != "model":
+        return mission
+    return replace(mission, drones=tuple(replace(d, carrot=0.0) for d in mission.drones))
+
+
+def plan_default(time_limit: float = 5.0, nav: str = "paparazzi") -> tuple[Mission, Plan]:
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem
 
-    mission = default_mission()
+    mission = for_nav(default_mission(), nav)
     result = solve(Problem.initial(mission), method="auto", time_limit=time_limit)
     if result.plan is None:
         raise RuntimeError(f"no plan for the default mission: {result.message}")
@@ -179,7 +187,7 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
 def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: str = "paparazzi") -> dict:
     import tempfile
 
-    mission, plan = plan_default()
+    mission, plan = plan_default(nav=nav)
     print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; "
           f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()),
           file=out)

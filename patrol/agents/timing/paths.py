@@ -101,6 +101,8 @@ class TaskPath:
     """The waypoints of the ``go`` stages that fly it (a drop, the landing): the leg is the go to the
     first (any arrival course), the task the others, each ended a carrot early (:func:`~.legs.go_one`),
     so its time depends on how it is entered (:func:`flown_task`)."""
+    paparazzi: TaskPath | None = None
+    """The task as Paparazzi's navigation flies it, where that differs (:func:`flown_path`)."""
     survey: Survey | None = None
     """A survey begins where the aircraft is when it is ordered (:meth:`Survey.flown_from`): the leg
     and the task depend on where the leg starts (:func:`leg_into`, :func:`flown_task`)."""
@@ -113,12 +115,20 @@ class TaskPath:
         return _path_duration(self.segments, airspeed, wind)
 
 
+def flown_path(drone: Drone, path: TaskPath) -> TaskPath:
+    """The task as the drone flies it: a drone with a carrot flies Paparazzi's navigation (its
+    approaching times, its eight, its survey: :attr:`TaskPath.paparazzi`, ``goes``, ``survey``); one
+    without flies the planner's paths themselves (the simulator's ``nav="model"``)."""
+    return path.paparazzi if drone.carrot and path.paparazzi is not None else path
+
+
 def flown_duration(drone: Drone, wind: Wind, path: TaskPath) -> float:
     """A task's duration as the drone flies it: its arcs (loops, turns) take ``drone.circle_factor``
     times their geometric time (a real aircraft circles wider than the radius asked), and it begins
     a carrot early when the leg into it ends a carrot early (``goes``), ends a carrot early when
     it ends on a go (``exit_go``): its time entered on its course (see :func:`flown_task`). At the
     defaults (factor 1, carrot 0), :meth:`TaskPath.duration`."""
+    path = flown_path(drone, path)
     if drone.circle_factor == 1.0 or path.fixed is not None:
         time = path.duration(drone.airspeed, wind)
     else:
@@ -132,10 +142,11 @@ def flown_duration(drone: Drone, wind: Wind, path: TaskPath) -> float:
 def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path: TaskPath) -> float:
     """The task's time when the leg into it starts from ``here`` on ``course``: a task flown by gos
     (``goes``) begins where the leg's go ended, on its course, and each go turns at its waypoint from
-    there; any other task takes :func:`flown_duration`."""
-    if path.survey is not None:
+    there; any other task takes :func:`flown_duration` (each of these with a carrot only)."""
+    path = flown_path(drone, path)
+    if path.survey is not None and drone.carrot:
         return _survey_path(path.survey, here, course)[2](drone, wind)
-    if not path.goes:
+    if not (path.goes and drone.carrot):
         return flown_duration(drone, wind, path)
     _, x, y, h = go_one(drone, wind, here.x, here.y, course, path.goes[0].x, path.goes[0].y)
     total = 0.0
@@ -148,6 +159,7 @@ def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path
 def flown_exit(drone: Drone, wind: Wind, path: TaskPath) -> tuple[Point, float | None]:
     """Where, and on which course, the drone leaves the task: its exit, or a carrot before it on its
     exit course when the task ends on a go (``exit_go``: Paparazzi's stage ends when approaching)."""
+    path = flown_path(drone, path)
     if not (path.exit_go and drone.carrot and path.exit_course is not None):
         return path.exit, path.exit_course
     c = path.exit_course
@@ -208,8 +220,12 @@ class Eight:
         return Point(self.center.x - 2 * self.radius * ax, self.center.y - 2 * self.radius * ay)
 
     def path(self) -> tuple[Segment, ...]:
-        """One whole figure, from the crossing point (heading for the second loop, as Paparazzi's
-        eight crosses it once its first loop is flown) back to it with the same heading."""
+        """One whole figure, from the crossing point heading for the first loop back to it."""
+        return self._parts()
+
+    def flown_path(self) -> tuple[Segment, ...]:
+        """One whole figure from the crossing point heading for the second loop, as Paparazzi's eight
+        crosses it once its first loop is flown, back to it with the same heading."""
         a, c1, b, c2, d = self._parts()
         return Line(self.center, b.end), c2, Line(d.start, a.end), c1, Line(b.start, self.center)
 
@@ -381,9 +397,10 @@ def task_path(target: Target, wind: Wind) -> TaskPath:
         return TaskPath(c, c, (), target.duration)
     if target.kind is Kind.IDENTIFY:
         eight = eight_of(target, wind)
-        path = eight.path()
-        course = _course(path[0])
-        return TaskPath(eight.center, eight.center, path, None, course, course, eight.approach())
+        path, flown = eight.path(), eight.flown_path()
+        course, crossing = _course(path[0]), _course(flown[0])
+        return TaskPath(eight.center, eight.center, path, None, course, course,
+                        paparazzi=TaskPath(eight.center, eight.center, flown, None, crossing, crossing, eight.approach()))
     if target.kind is Kind.DROP:
         drop = drop_of(target, wind)
         course = math.atan2(drop.direction[1], drop.direction[0])
@@ -422,14 +439,15 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
     """Time of the leg from p (leaving on ``course``) into the task ``path``: to its entry on its entry
     course, or round its approach circle and on to the entry; or the go to its first waypoint
     (``goes``, :func:`~.legs.go_one`)."""
+    path = flown_path(drone, path)
     a, va = path.approach, drone.airspeed
-    if path.survey is not None:
+    if path.survey is not None and drone.carrot:
         entry, entry_course, _ = _survey_path(path.survey, p, course)
         if entry is None:
             return 0.0
         return dubins_one(va, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course), entry.x, entry.y,
                           entry_course)[0]
-    if path.goes:
+    if path.goes and drone.carrot:
         return go_one(drone, wind, p.x, p.y, course, path.goes[0].x, path.goes[0].y)[0]
     radius = turn_radius(drone, wind)
     if a is None:
@@ -443,11 +461,12 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
 
 def leg_path_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: TaskPath) -> tuple[Segment, ...]:
     """The ground path :func:`leg_into` times."""
+    path = flown_path(drone, path)
     a = path.approach
-    if path.survey is not None:
+    if path.survey is not None and drone.carrot:
         entry, entry_course, _ = _survey_path(path.survey, p, course)
         return () if entry is None else leg_path(drone, wind, p, course, entry, entry_course)
-    if path.goes:
+    if path.goes and drone.carrot:
         return go_path(drone, wind, p, course, path.goes[0])
     if a is None:
         return leg_path(drone, wind, p, course, path.entry, path.entry_course)

@@ -145,13 +145,7 @@ def task_ends(problem: Problem) -> TaskEnds:
     """:class:`TaskEnds` of every drone of ``problem`` over its pending targets (see :class:`TimeTable`)."""
     mission, wind = problem.mission, problem.wind
     targets = [mission.target(t) for t in problem.pending]
-    paths = [task_path(t, wind) for t in targets]
     n, m = len(targets), len(problem.drones)
-    ex = np.array([(p.approach.point if p.approach else p.entry).x for p in paths])
-    ey = np.array([(p.approach.point if p.approach else p.entry).y for p in paths])
-    eh = np.array([p.approach.course if p.approach else dubins_course(p.entry_course) for p in paths])
-    et = np.array([p.approach.turn if p.approach else np.nan for p in paths])
-    go = tuple(p.goes for p in paths)
     lead = np.zeros((m, n))
     xx, xy, xh = np.empty((m, n)), np.empty((m, n)), np.empty((m, n))
     start, land, empty, durations = np.empty((m, n)), np.empty((m, n)), np.empty(m), np.empty((m, n))
@@ -159,6 +153,18 @@ def task_ends(problem: Problem) -> TaskEnds:
     starts: list[tuple[float, float, float, float]] = []
     is_drop = np.array([t.kind is Kind.DROP for t in targets], bool)
     needs_camera = np.array([t.kind.needs_camera for t in targets], bool)
+    carrots = {mission.drone(s.id).carrot > 0 for s in problem.drones}
+    if len(carrots) > 1:
+        raise ValueError("the drones of a problem all fly Paparazzi's navigation (a carrot) or none does")
+    flown = bool(carrots and carrots.pop())
+    paths = [task_path(t, wind) for t in targets]
+    if flown:
+        paths = [p.paparazzi or p for p in paths]
+    ex = np.array([(p.approach.point if p.approach else p.entry).x for p in paths])
+    ey = np.array([(p.approach.point if p.approach else p.entry).y for p in paths])
+    eh = np.array([p.approach.course if p.approach else dubins_course(p.entry_course) for p in paths])
+    et = np.array([p.approach.turn if p.approach else np.nan for p in paths])
+    go = tuple(p.goes if flown else () for p in paths)
     for k, state in enumerate(problem.drones):
         drone = mission.drone(state.id)
         va = drone.airspeed
@@ -199,7 +205,7 @@ def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, o
                      ends.entry_course, ends.entry_turn)
     legs = legs + ends.lead[k]
     chained = [j for j, goes in enumerate(ends.goes) if goes]
-    surveys = [j for j, path in enumerate(ends.paths) if path.survey is not None]
+    surveys = [j for j, path in enumerate(ends.paths) if path.survey is not None] if drone.carrot else []
     if chained or surveys:
         legs = np.array(legs)
         shape = legs.shape
@@ -229,7 +235,7 @@ def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.n
 
 def _legs_into(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray, path: TaskPath) -> np.ndarray:
     """Leg + task into one task (the landing) from many origins, less its duration."""
-    if path.goes:
+    if path.goes and drone.carrot:
         return _go_chain(drone, wind, ox, oy, oh, path.goes) - flown_duration(drone, wind, path)
     legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, path.entry.x, path.entry.y,
                      dubins_course(path.entry_course))
