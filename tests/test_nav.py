@@ -63,11 +63,12 @@ def test_survey_starts_on_the_nearest_sweep_and_turns_at_the_edge():
 
 @pytest.fixture
 def flown(tmp_path):
-    from patrol.bench.fidelity import fly, plan_default
+    from patrol.bench.fidelity import fly, for_nav, plan_default
 
     mission, plan = plan_default(time_limit=2.0)
     navs = ("model", "paparazzi")
-    return mission, plan, {nav: fly(mission, plan.routes, tmp_path / f"{nav}.xml", nav=nav) for nav in navs}
+    return mission, plan, {nav: fly(for_nav(mission, nav), plan.routes, tmp_path / f"{nav}.xml", nav=nav)
+                           for nav in navs}
 
 
 def test_paparazzi_navigation_flies_every_task_and_cuts_the_corners(flown):

@@ -99,7 +99,7 @@ def test_requests_and_echoes(mission, plan_path):
 
 
 def test_takeoff_exception_and_deroutes(mission, plan_path):
-    sim = Simulator(mission, None, plan_path)
+    sim = Simulator(mission, None, plan_path, nav="model")  # Paparazzi's go would end a carrot before the exception
     sim.advance(0.0)
     _order(sim, mission, "TOFF", 1)
     out = sim.advance(30.0)

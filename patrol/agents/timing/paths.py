@@ -400,7 +400,8 @@ def task_path(target: Target, wind: Wind) -> TaskPath:
         path, flown = eight.path(), eight.flown_path()
         course, crossing = _course(path[0]), _course(flown[0])
         return TaskPath(eight.center, eight.center, path, None, course, course,
-                        paparazzi=TaskPath(eight.center, eight.center, flown, None, crossing, crossing, eight.approach()))
+                        paparazzi=TaskPath(eight.center, eight.center, flown, None, crossing, crossing,
+                                           eight.approach()))
     if target.kind is Kind.DROP:
         drop = drop_of(target, wind)
         course = math.atan2(drop.direction[1], drop.direction[0])
@@ -509,7 +510,8 @@ def go_path(drone: Drone, wind: Wind, p: Point, course: float | None, wp: Point)
     if segments and isinstance(segments[-1], Line):
         end = Point(x, y)
         last = segments[-1]
-        segments = segments[:-1] + ((Line(last.start, end),) if math.hypot(end.x - last.start.x, end.y - last.start.y) > 1e-9 else ())
+        kept = math.hypot(end.x - last.start.x, end.y - last.start.y) > 1e-9
+        segments = segments[:-1] + ((Line(last.start, end),) if kept else ())
     return segments
 
 

@@ -211,7 +211,8 @@ def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, o
         shape = legs.shape
         ox, oy, oh = (np.broadcast_to(np.asarray(a, float), shape) for a in (ox, oy, oh))
         for j in chained:
-            legs[..., j] = _go_chain(drone, wind, ox[..., j], oy[..., j], oh[..., j], ends.goes[j]) - ends.durations[k, j]
+            chain = _go_chain(drone, wind, ox[..., j], oy[..., j], oh[..., j], ends.goes[j])
+            legs[..., j] = chain - ends.durations[k, j]
         for j in surveys:
             path = ends.paths[j]
             for i in np.ndindex(shape[:-1]):
