@@ -145,7 +145,7 @@ def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path
     there; any other task takes :func:`flown_duration` (each of these with a carrot only)."""
     path = flown_path(drone, path)
     if path.survey is not None and drone.carrot:
-        return _survey_path(path.survey, here, course)[2](drone, wind)
+        return _survey_path(drone, path.survey, here, course)[2](drone, wind)
     if not (path.goes and drone.carrot):
         return flown_duration(drone, wind, path)
     _, x, y, h = go_one(drone, wind, here.x, here.y, course, path.goes[0].x, path.goes[0].y)
@@ -328,26 +328,34 @@ class Survey:
                 segments.append(Arc(center, half, math.pi, -math.pi if north else math.pi))
         return tuple(segments)
 
-    def flown_from(self, x: float, y: float, course: float | None) -> tuple[list[float], bool]:
+    def flown_from(self, x: float, y: float, course: float | None, reach: float) -> tuple[list[float], bool]:
         """The sweeps Paparazzi's ``survey_rectangle`` flies begun with the aircraft at (x, y) on
         ``course``, until they cover the rectangle, and whether the first goes south: it starts on
         the sweep through the aircraft (held grid/2 inside the edges), towards the far edge, shifts a
-        grid each time and, at an edge, half a grid back the other way."""
-        g, west, east = self.grid, self.sw.x, self.ne.x
+        grid each time and, at an edge, half a grid back the other way. An aircraft between the edges
+        but away from that sweep heads for its carrot, ``reach`` metres past the far edge: when it
+        crosses that edge before it is on the sweep, the sweep is over unflown (the survey checks
+        only the edge), and the next one is the first."""
+        g, west, east, south_y, north_y = self.grid, self.sw.x, self.ne.x, self.sw.y, self.ne.y
         x0 = min(max(x, west + g / 2), east - g / 2)
-        south = y > self.ne.y or (y > self.sw.y and course is not None and math.sin(course) < 0)
-        xs, shift = [x0], g
+        south = y > north_y or (y > south_y and course is not None and math.sin(course) < 0)
+        shift = g
+        if south_y < y < north_y:
+            to_y = south_y if south else north_y
+            aim = to_y - reach if south else to_y + reach
+            crossing = x + (x0 - x) * (to_y - y) / (aim - y)
+            if abs(crossing - x0) >= g / 2:
+                x0, shift = _next_sweep(x0, shift, west, east)
+                south = not south
+        xs = [x0]
         while not _covered(xs, west, east, g) and len(xs) < MAX_SWEEPS:
-            if not west <= x0 + shift <= east:
-                x0 += shift / 2
-                shift = -shift
-            x0 += shift
+            x0, shift = _next_sweep(x0, shift, west, east)
             xs.append(x0)
         return xs, south
 
-    def flown_path(self, xs: list[float], south: bool) -> tuple[Segment, ...]:
+    def sweep_path(self, xs: list[float], south: bool, drone: Drone) -> tuple[Segment, ...]:
         """The sweeps ``xs`` edge to edge, the first going south if ``south``, each joined to the next
-        by a half circle beyond the edge."""
+        by a U-turn beyond the edge, as long as ``drone`` flies it (:func:`uturn_radius`)."""
         segments: list[Segment] = []
         for i, x in enumerate(xs):
             down = south != (i % 2 == 1)
@@ -355,7 +363,7 @@ class Survey:
             segments.append(Line(Point(x, y0), Point(x, y1)))
             if i + 1 < len(xs):
                 nxt = xs[i + 1]
-                half = max(abs(nxt - x) / 2, 1e-3)
+                half = uturn_radius(drone, max(abs(nxt - x) / 2, 1e-3))
                 east = nxt > x
                 # Going north, the turn is over the north edge: clockwise to the east, anticlockwise to the west.
                 sweep = (-math.pi if east else math.pi) * (1.0 if not down else -1.0)
@@ -372,8 +380,50 @@ class Survey:
         return Point(xs[-1], self.ne.y if len(xs) % 2 == 1 else self.sw.y)
 
 
+COURSE_PGAIN = 1.0
+"""rad of roll per rad of course error: Paparazzi's course loop (``H_CTL_COURSE_PGAIN``'s magnitude)."""
+CLOSE = math.radians(10.0)
+"""A U-turn is over when the course is this close to the next sweep's (``NavCourseCloseTo``)."""
+
+
+def held_radius(drone: Drone, radius: float) -> float:
+    """The radius the drone holds round a circle of ``radius``: Paparazzi banks into a circle ahead
+    of time only within a carrot of it, so a circle narrower than half a carrot (the aircraft is
+    always "inside") is flown by the course loop alone, and it holds the radius where the roll the
+    course error towards the carrot (45 degrees ahead) asks for is the roll that circle needs."""
+    reach = drone.carrot * drone.airspeed
+    if not drone.carrot or radius >= reach / 2:
+        return radius
+    v2, limit = drone.airspeed ** 2, math.radians(drone.max_bank)
+    lo, hi = radius, radius + 10 * reach
+    for _ in range(50):
+        rho = (lo + hi) / 2
+        asked = min(limit, COURSE_PGAIN * math.atan((rho - radius) / radius))
+        if asked < math.atan(v2 / (9.81 * rho)):
+            lo = rho
+        else:
+            hi = rho
+    return (lo + hi) / 2
+
+
+def uturn_radius(drone: Drone, radius: float) -> float:
+    """The radius of a half circle as long as the survey's U-turn round ``radius``: it spirals from
+    the circle out to the radius it holds (:func:`held_radius`) in the first quarter, holds it to
+    within ``CLOSE`` of the reversed course."""
+    rho = held_radius(drone, radius)
+    return ((math.pi / 2) * (radius + rho) / 2 + (math.pi / 2 - CLOSE) * rho) / math.pi
+
+
 MAX_SWEEPS = 40
 """Sweeps after which a survey that never covers its rectangle is counted done (Paparazzi flies on)."""
+
+
+def _next_sweep(x0: float, shift: float, west: float, east: float) -> tuple[float, float]:
+    """Paparazzi's next sweep: a shift on, or half a shift back the other way at an edge."""
+    if not west <= x0 + shift <= east:
+        x0 += shift / 2
+        shift = -shift
+    return x0 + shift, shift
 
 
 def _covered(xs: list[float], west: float, east: float, grid: float) -> bool:
@@ -443,7 +493,7 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
     path = flown_path(drone, path)
     a, va = path.approach, drone.airspeed
     if path.survey is not None and drone.carrot:
-        entry, entry_course, _ = _survey_path(path.survey, p, course)
+        entry, entry_course, _ = _survey_path(drone, path.survey, p, course)
         if entry is None:
             return 0.0
         return dubins_one(va, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course), entry.x, entry.y,
@@ -465,7 +515,7 @@ def leg_path_into(drone: Drone, wind: Wind, p: Point, course: float | None, path
     path = flown_path(drone, path)
     a = path.approach
     if path.survey is not None and drone.carrot:
-        entry, entry_course, _ = _survey_path(path.survey, p, course)
+        entry, entry_course, _ = _survey_path(drone, path.survey, p, course)
         return () if entry is None else leg_path(drone, wind, p, course, entry, entry_course)
     if path.goes and drone.carrot:
         return go_path(drone, wind, p, course, path.goes[0])
@@ -484,11 +534,11 @@ class _Flown:
         return flown_duration(drone, wind, TaskPath(self.segments[0].start, self.segments[-1].end, self.segments))
 
 
-def _survey_path(survey: Survey, p: Point, course: float | None) -> tuple[Point | None, float, _Flown]:
+def _survey_path(drone: Drone, survey: Survey, p: Point, course: float | None) -> tuple[Point | None, float, _Flown]:
     """The entry (None: the aircraft is on its first sweep already), entry course and sweeps of
-    ``survey`` begun at p."""
-    xs, south = survey.flown_from(p.x, p.y, course)
-    segments = survey.flown_path(xs, south)
+    ``survey`` begun at p by ``drone`` (its carrot, ``carrot`` s of airspeed ahead)."""
+    xs, south = survey.flown_from(p.x, p.y, course, drone.carrot * drone.airspeed)
+    segments = survey.sweep_path(xs, south, drone)
     first = segments[0]
     assert isinstance(first, Line)
     c = -math.pi / 2 if south else math.pi / 2
