@@ -442,6 +442,8 @@ class Aircraft:
         here = Point(self.air.x, self.air.y)
         course = None if self.on_ground else self.air.course_and_speed(self.wind)[0]
         m = MOTIONS[cs.stage.kind](self, cs, here, course)
+        if isinstance(m.follower, Navigator):
+            m.follower.sense(*((0.0, 0.0) if self.on_ground else self.air.course_and_speed(self.wind)))
         if m.follower is not None:
             for what, _ in m.follower.begin(here.x, here.y):
                 self._follower_event(what, t)

@@ -110,6 +110,11 @@ class Navigator:
     def begin(self, x: float, y: float) -> list[tuple[str, float]]:
         return []
 
+    def sense(self, course: float, speed: float) -> None:
+        """The aircraft's course and ground speed, as the estimator gives them (before :meth:`begin`:
+        a stage's first check uses the speed flown, not the nominal airspeed)."""
+        self._gs, self._course = speed, course
+
     @property
     def segment(self) -> Segment | None:
         return None
@@ -127,7 +132,7 @@ class Navigator:
     def bank(self, x: float, y: float, course: float, speed: float, bank: float, dt: float) -> float:
         """The roll after ``dt`` s of the course loop chasing the carrot from (x, y) at (course,
         ground speed), starting at roll ``bank`` (rad, > 0 left)."""
-        self._gs, self._course = speed, course
+        self.sense(course, speed)
         self._steer(x, y)
         c = self.carrot
         p = self.p

@@ -15,6 +15,8 @@ from numpy.typing import ArrayLike
 
 from ..mission import Drone, Point, Wind
 
+TURN_SAMPLES = 32
+"""Points along a go's turn where Paparazzi may find itself approaching the waypoint already."""
 QUADRATURE = 16
 """Gauss-Legendre nodes per arc: the time along an arc in wind is an integral of 1 / ground speed."""
 TURN_SLACK = 1e-9
@@ -244,19 +246,35 @@ def go_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None,
            wy: float) -> tuple[float, float, float, float]:
     """A ``go`` to the waypoint (wx, wy) from p, as Paparazzi ends it: the turn and the straight at it
     (any arrival course), left when approaching, a carrot (``drone.carrot`` s of ground speed) before
-    it, or at once when it is that near already. Returns (time, x, y, course) where the go ends."""
-    time, (_, _, gamma, line, _, _) = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py,
-                                                 dubins_course(course), wx, wy, math.nan)
+    it, or at once when it is that near already. When the straight is shorter than that, the go
+    ends in the turn, at the first of ``TURN_SAMPLES`` points along it within a carrot. Returns
+    (time, x, y, course) where the go ends."""
+    time, (r0, _, gamma, line, sweep0, _) = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py,
+                                                       dubins_course(course), wx, wy, math.nan)
     if not drone.carrot:
         return time, wx, wy, gamma
     now = gamma if course is None else course
-    if math.hypot(wx - px, wy - py) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now),
-                                                                        math.sin(now)):
+    near = drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now), math.sin(now))
+    d0 = math.hypot(wx - px, wy - py)
+    if d0 < near:
         return 0.0, px, py, now
     ux, uy = math.cos(gamma), math.sin(gamma)
     gs = ground_speed_one(drone.airspeed, wind, ux, uy)
-    cut = min(line, drone.carrot * gs)
-    return time - (cut / gs if gs > 0 else 0.0), wx - cut * ux, wy - cut * uy, gamma
+    reach = drone.carrot * gs
+    if line >= reach or gs <= 0:
+        cut = min(line, reach)
+        return time - (cut / gs if gs > 0 else 0.0), wx - cut * ux, wy - cut * uy, gamma
+    turn = time - line / gs
+    h0 = now
+    cx, cy = px - r0 * math.sin(h0), py + r0 * math.cos(h0)
+    for i in range(1, TURN_SAMPLES + 1):
+        f = i / TURN_SAMPLES
+        h = h0 + sweep0 * f
+        x, y = cx + r0 * math.sin(h), cy - r0 * math.cos(h)
+        if math.hypot(wx - x, wy - y) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(h),
+                                                                          math.sin(h)):
+            return turn * f, x, y, h
+    return turn, wx - line * ux, wy - line * uy, gamma
 
 
 def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, wx: ArrayLike,
@@ -273,11 +291,30 @@ def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np
     near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
     ux, uy = np.cos(gamma), np.sin(gamma)
     gs = ground_speed(drone.airspeed, wind, ux, uy)
-    cut = np.minimum(line, drone.carrot * gs)
+    reach = drone.carrot * gs
+    cut = np.minimum(line, reach)
     with np.errstate(divide="ignore", invalid="ignore"):
-        time = time - np.where(gs > 0, cut / np.where(gs > 0, gs, 1.0), 0.0)
-    return (np.where(near, 0.0, time), np.where(near, px, wx - cut * ux), np.where(near, py, wy - cut * uy),
-            np.where(near, now, gamma))
+        safe = np.where(gs > 0, gs, 1.0)
+        straight = time - np.where(gs > 0, cut / safe, 0.0)
+        turn = time - line / safe
+    r0, sweep0 = geo["r0"], geo["sweep0"]
+    cx, cy = px - r0 * np.sin(now), py + r0 * np.cos(now)
+    into = np.ones(time.shape)
+    ex, ey, eh = wx - line * ux, wy - line * uy, gamma
+    found = np.zeros(time.shape, bool)
+    for i in range(1, TURN_SAMPLES + 1):
+        f = i / TURN_SAMPLES
+        h = now + sweep0 * f
+        x, y = cx + r0 * np.sin(h), cy - r0 * np.cos(h)
+        hit = ~found & (np.hypot(wx - x, wy - y) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(h),
+                                                                                  np.sin(h)))
+        into, ex, ey, eh = (np.where(hit, f, into), np.where(hit, x, ex), np.where(hit, y, ey), np.where(hit, h, eh))
+        found |= hit
+    in_turn = (line < reach) & (gs > 0)
+    time = np.where(in_turn, turn * into, straight)
+    ex, ey = np.where(in_turn, ex, wx - cut * ux), np.where(in_turn, ey, wy - cut * uy)
+    eh = np.where(in_turn, eh, gamma)
+    return np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, eh)
 
 
 def cut_corner(drone: Drone, time: float) -> float:

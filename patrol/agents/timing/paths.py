@@ -156,10 +156,17 @@ def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path
     return total
 
 
-def flown_exit(drone: Drone, wind: Wind, path: TaskPath) -> tuple[Point, float | None]:
+def flown_exit(drone: Drone, wind: Wind, path: TaskPath, home: Point | None = None) -> tuple[Point, float | None]:
     """Where, and on which course, the drone leaves the task: its exit, or a carrot before it on its
-    exit course when the task ends on a go (``exit_go``: Paparazzi's stage ends when approaching)."""
+    exit course when the task ends on a go (``exit_go``: Paparazzi's stage ends when approaching).
+    Where a survey ends depends on where it began: a time table cannot know that, so it is taken
+    as begun from ``home`` (the side of the field the patrol comes from), in the table and the
+    schedule alike."""
     path = flown_path(drone, path)
+    if path.survey is not None and drone.carrot and home is not None:
+        last = _survey_path(drone, path.survey, home, None)[2].segments[-1]
+        assert isinstance(last, Line)
+        return last.end, _course(last)
     if not (path.exit_go and drone.carrot and path.exit_course is not None):
         return path.exit, path.exit_course
     c = path.exit_course

@@ -95,5 +95,5 @@ def schedule(mission: Mission, wind: Wind, drone: Drone, start: Start, route: Se
         leg = leg_path_into(drone, wind, here, course, path) if segments else None
         add(PhaseKind.LEG, target, leg_into(drone, wind, here, course, path), leg)
         add(kind, target, flown_task(drone, wind, here, course, path), path.segments)
-        here, course = flown_exit(drone, wind, path)
+        here, course = flown_exit(drone, wind, path, mission.home)
     return tuple(phases)

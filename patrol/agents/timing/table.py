@@ -171,7 +171,7 @@ def task_ends(problem: Problem) -> TaskEnds:
         durations[k] = [flown_duration(drone, wind, p) for p in paths]
         lead[k] = [_path_duration(p.approach.segments, va, wind) if p.approach else 0.0 for p in paths]
         for j, p in enumerate(paths):
-            point, course = flown_exit(drone, wind, p)
+            point, course = flown_exit(drone, wind, p, mission.home)
             xx[k, j], xy[k, j], xh[k, j] = point.x, point.y, dubins_course(course)
         lp = landing_path(mission, drone, wind)
         landing = flown_duration(drone, wind, lp)
