@@ -63,7 +63,8 @@ def test_take_off_is_a_command_and_ends_in_standby(tracker):
     s = last_state(out)
     assert (s.phase, s.order, s.target) == (Phase.TAKING_OFF, Order.TOFF, None)
     takeoff = takeoff_path(MISSION, drone, MISSION.wind)
-    assert s.task_end == pytest.approx(4.0 + takeoff.duration(drone.airspeed, MISSION.wind))
+    # Paparazzi's climb route ends a carrot before CLIMB (the default mission's drones carry one).
+    assert s.task_end == pytest.approx(4.0 + takeoff.duration(drone.airspeed, MISSION.wind) - drone.carrot)
     assert tracker.order(7, 2, Order.TOFF) == []  # the same order again: carried out once
     assert seen(tracker, state(2, 20.0, Stage.TAKING_OFF)) == []
     assert events(seen(tracker, state(2, 30.0, Stage.STANDBY))) == [(2, Event.FLYING, None)]

@@ -363,6 +363,7 @@ class Aircraft:
                     continue
                 self.motion = self._build(cs, t)
                 if self.motion.follower is not None and self.motion.follower.finished:
+                    self._ended(self.motion, t)
                     self._next_stage(t)
                     continue
             until = cs.exprs.get("until")
@@ -650,6 +651,14 @@ class Aircraft:
         lead = leg_path(self.drone, self.wind, here, course, entry, float(courses[k]))
         return lead, circle_arc(center, radius, float(angles[k]), clockwise)
 
+    def _ended(self, m: Motion, t: float) -> None:
+        """A motion stage is over (in flight, or at once when it began approaching its waypoint)."""
+        if isinstance(m.follower, Goto):
+            self.last_wp = m.follower.wp
+        if self.drop_target is not None:  # the climb-out after the release: the drop is done
+            self.events.append(FlightEvent(t, "task", ("drop", self.drop_target)))
+            self.drop_target = None
+
     def _follower_event(self, what: str, t: float) -> None:
         m = self.motion
         no = self.plan.blocks[self.block][self.stage].stage.no
@@ -703,11 +712,7 @@ class Aircraft:
                 self._follower_event(what, t + frac * dt)
                 if what == "end":
                     ended_at = t + frac * dt
-                    if isinstance(m.follower, Goto):
-                        self.last_wp = m.follower.wp
-                    if self.drop_target is not None:  # the climb-out after the release: the drop is done
-                        self.events.append(FlightEvent(ended_at, "task", ("drop", self.drop_target)))
-                        self.drop_target = None
+                    self._ended(m, ended_at)
         if m.vmode == "glide" and m.glide is not None:
             assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
             route, a0, a1 = m.glide

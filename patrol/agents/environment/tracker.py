@@ -31,7 +31,7 @@ from enum import Enum
 
 from ..core import count_rejection
 from ..mission import Kind, Mission, Point, Target, Wind
-from ..timing import finish_time, landing_path, leg_duration, takeoff_path, task_path
+from ..timing import finish_time, flown_duration, landing_path, leg_duration, takeoff_path, task_path
 from ..vocabulary import Event, Order, Phase, Verdict
 
 log = logging.getLogger("patrol.environment")
@@ -329,7 +329,7 @@ class Tracker:
         command = Command(ac.id, order, self.wind, target=target)
         if order is Order.TOFF:
             ac.phase, ac.order, ac.target = Phase.TAKING_OFF, order, None
-            ac.task_end = self.clock + takeoff_path(self.mission, drone, self.wind).duration(drone.airspeed, self.wind)
+            ac.task_end = self.clock + flown_duration(drone, self.wind, takeoff_path(self.mission, drone, self.wind))
         elif order is Order.LAND:
             ac.phase, ac.order, ac.target = Phase.LANDING, order, None
             ac.task_end = self.clock + finish_time(drone, self.wind, here, course,

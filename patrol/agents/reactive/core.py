@@ -46,7 +46,7 @@ from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, OPERATOR, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, TARGET,
                         TARGET_ACK, TARGET_ADD, TARGET_WITHDRAW, WIND_CHANGE, Answer, BadMessage, Message,
                         decode_routes, decode_target, encode_beliefs, encode_drones, encode_list)
-from ..timing import finish_time, landing_path, takeoff_path, task_path
+from ..timing import finish_time, flown_duration, flown_exit, landing_path, takeoff_path, task_path
 from ..decision import soonest_target
 from ..vocabulary import ORDER_OF_KIND, DroneStatus, Event, Order
 from .beliefs import fail_beliefs, loss_beliefs
@@ -549,16 +549,14 @@ class Reactive(AgentCore):
         d = self.mission.drone(drone.id)
         if drone.target is not None:
             path = task_path(self.mission.target(drone.target), self.wind)
-            return path.exit, path.exit_course
+            return flown_exit(d, self.wind, path, self.mission.home)
         if drone.status in (DroneStatus.WAITING, DroneStatus.TAKING_OFF):
-            path = takeoff_path(self.mission, d, self.wind)
-            return path.exit, path.exit_course
+            return flown_exit(d, self.wind, takeoff_path(self.mission, d, self.wind))
         # Between tasks (an order is being chosen right at the end of the last one): where it ended.
         last = self._last_exit.get(drone.id)
         if last is not None:
             return last
-        path = takeoff_path(self.mission, d, self.wind)
-        return path.exit, path.exit_course
+        return flown_exit(d, self.wind, takeoff_path(self.mission, d, self.wind))
 
     def _planning_state(self, drone: DroneView, now: float) -> DroneState:
         left = max(0.0, drone.task_end - now)
@@ -595,7 +593,7 @@ class Reactive(AgentCore):
 
     def _takeoff_time(self, drone: DroneView) -> float:
         d = self.mission.drone(drone.id)
-        return takeoff_path(self.mission, d, self.wind).duration(d.airspeed, self.wind)
+        return flown_duration(d, self.wind, takeoff_path(self.mission, d, self.wind))
 
     def _landing_time(self, drone: DroneView, now: float) -> float:
         d = self.mission.drone(drone.id)
@@ -615,6 +613,6 @@ class Reactive(AgentCore):
             else:
                 lat1, lon1 = self.frame.to_latlon(t.center.x, t.center.y)
                 param = t.radius or 0.0
-            path = task_path(t, self.wind)
-            self._last_exit[drone.id] = (path.exit, path.exit_course)
+            self._last_exit[drone.id] = flown_exit(self.mission.drone(drone.id), self.wind, task_path(t, self.wind),
+                                                   self.mission.home)
         return ORDER.format(self.seq, drone.id, order, target or "-", lat1, lon1, lat2, lon2, param, now)
