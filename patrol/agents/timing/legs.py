@@ -277,6 +277,38 @@ def go_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None,
     return turn, wx - line * ux, wy - line * uy, gamma
 
 
+def route_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None, ax: float, ay: float,
+              wx: float, wy: float) -> tuple[float, float, float, float]:
+    """A ``go from a to w hmode=route`` from p, as Paparazzi ends it: its carrot is on the segment, so
+    the aircraft joins the line and flies it (turn-straight-turn onto it), leaving it a carrot before
+    ``w``; at once when it is that near already. Returns (time, x, y, course) where the go ends: on
+    the line whatever the way in."""
+    d = math.atan2(wy - ay, wx - ax)
+    now = d if course is None else course
+    if math.hypot(wx - px, wy - py) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now),
+                                                                        math.sin(now)):
+        return 0.0, px, py, now
+    ux, uy = math.cos(d), math.sin(d)
+    back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
+    ex, ey = wx - back * ux, wy - back * uy
+    time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py, dubins_course(course), ex, ey, d)
+    return time, ex, ey, d
+
+
+def route_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, ax: float, ay: float,
+               wx: float, wy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`route_one` for arrays of starts (a NaN course is free)."""
+    d = math.atan2(wy - ay, wx - ax)
+    px, py, course = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float), np.asarray(course, float))
+    now = np.where(np.isnan(course), d, course)
+    near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
+    ux, uy = math.cos(d), math.sin(d)
+    back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
+    ex, ey = wx - back * ux, wy - back * uy
+    time, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), px, py, course, ex, ey, d)
+    return (np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, d))
+
+
 def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, wx: ArrayLike,
             wy: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`go_one` for arrays (a NaN course is free), broadcasting."""

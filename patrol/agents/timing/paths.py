@@ -12,7 +12,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
-from .legs import arc_time_one, dubins_course, dubins_one, go_one, ground_speed_one, leg_time, turn_radius
+from .legs import (arc_time_one, dubins_course, dubins_one, go_one, ground_speed_one, leg_time, route_one,
+                   turn_radius)
 
 DROP_APPROACH = 120.0
 """Straight approach into the wind before the release point, m."""
@@ -98,9 +99,10 @@ class TaskPath:
     exit_course: float | None = None
     approach: Approach | None = None
     goes: tuple[Point, ...] = ()
-    """The waypoints of the ``go`` stages that fly it (a drop, the landing): the leg is the go to the
-    first (any arrival course), the task the others, each ended a carrot early (:func:`~.legs.go_one`),
-    so its time depends on how it is entered (:func:`flown_task`)."""
+    """The waypoints of the ``go`` stages that fly it (a drop, the landing): the leg is the direct go
+    to the first (any arrival course, :func:`~.legs.go_one`), the task the routes from each to the
+    next (:func:`~.legs.route_one`), each ended a carrot early, so its time depends on how it is
+    entered (:func:`flown_task`), not where it ends."""
     paparazzi: TaskPath | None = None
     """The task as Paparazzi's navigation flies it, where that differs (:func:`flown_path`)."""
     survey: Survey | None = None
@@ -150,8 +152,8 @@ def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path
         return flown_duration(drone, wind, path)
     _, x, y, h = go_one(drone, wind, here.x, here.y, course, path.goes[0].x, path.goes[0].y)
     total = 0.0
-    for w in path.goes[1:]:
-        t, x, y, h = go_one(drone, wind, x, y, h, w.x, w.y)
+    for a, w in zip(path.goes, path.goes[1:]):
+        t, x, y, h = route_one(drone, wind, x, y, h, a.x, a.y, w.x, w.y)
         total += t
     return total
 
@@ -226,11 +228,11 @@ class Eight:
         ax, ay = self.axis
         return Point(self.center.x - 2 * self.radius * ax, self.center.y - 2 * self.radius * ay)
 
-    def path(self) -> tuple[Segment, ...]:
+    def path(self) -> tuple[Line, Arc, Line, Arc, Line]:
         """One whole figure, from the crossing point heading for the first loop back to it."""
         return self._parts()
 
-    def flown_path(self) -> tuple[Segment, ...]:
+    def flown_path(self) -> tuple[Line, Arc, Line, Arc, Line]:
         """One whole figure from the crossing point heading for the second loop, as Paparazzi's eight
         crosses it once its first loop is flown, back to it with the same heading."""
         a, c1, b, c2, d = self._parts()

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from ..mission import Kind
 from ..problem import Problem
 from ..mission import Drone, Point, Wind
-from .legs import dubins, dubins_course, go_many, turn_radius
+from .legs import dubins, dubins_course, go_many, route_many, turn_radius
 from .paths import (TaskPath, _path_duration, flown_duration, flown_exit, flown_task, landing_path, leg_into,
                     takeoff_path, task_path)
 
@@ -228,8 +228,8 @@ def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.n
               goes: tuple[Point, ...]) -> np.ndarray:
     """Leg + task of a task flown by ``goes`` from the origins (the vectorised leg_into + flown_task)."""
     total, x, y, h = go_many(drone, wind, ox, oy, oh, goes[0].x, goes[0].y)
-    for w in goes[1:]:
-        t, x, y, h = go_many(drone, wind, x, y, h, w.x, w.y)
+    for a, w in zip(goes, goes[1:]):
+        t, x, y, h = route_many(drone, wind, x, y, h, a.x, a.y, w.x, w.y)
         total = total + t
     return total
 
