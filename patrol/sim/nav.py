@@ -278,8 +278,9 @@ class Circle(Navigator):
 class Eight(Navigator):
     """``eight center turn_around radius``: circle round ``turn_around`` (c1), the route over the centre,
     round the mirror circle (c2) the other way, back over the centre. The figure's entry (and each
-    lap) is a crossing of the centre from c1, once c1 has been joined (a closed figure takes as long
-    from any of its points: the timing model's starts at the centre too)."""
+    lap) is a crossing of the centre from c1, near the centre (within a radius: the aircraft is on
+    the figure; one that cut across to it without going round c1 flies a whole figure from there
+    too; a closed figure takes as long from any of its points)."""
 
     C1, R1T, RT2, C2, R2T, RT1 = range(6)
 
@@ -304,7 +305,7 @@ class Eight(Navigator):
         self.exit1 = out + early
         self.exit2 = out - early
         self.state = self.C1
-        self.entered = self.joined = False
+        self.entered = False
         self._route = (self.c1_out, self.c2_in)
 
     @property
@@ -333,14 +334,13 @@ class Eight(Navigator):
         events: list[tuple[str, float]] = []
         if s == self.C1 and abs(wrap(math.atan2(y - self.c1.y, x - self.c1.x) - self.exit1)) < CLOSE:
             self.state, self._route = self.R1T, (self.c1_out, self.c2_in)
-            # Leaving c1 before it has joined it (cutting across) does not begin the figure.
-            self.joined = abs(math.hypot(x - self.c1.x, y - self.c1.y) - self.radius) < self.radius / 2
         elif s == self.R1T and approaching(x, y, self.center, self.c1_out, 0.0, self._gs):
             self.state = self.RT2
-            if self.joined and self.entered:
+            on_figure = math.hypot(x - self.center.x, y - self.center.y) < self.radius
+            if on_figure and self.entered:
                 self.laps += 1
                 events.append(("lap", 1.0))
-            elif self.joined:
+            elif on_figure:
                 self.entered = True
                 events.append(("entry", 1.0))
         elif s == self.RT2 and approaching(x, y, self.c2_in, self.c1_out, self.p.carrot, self._gs):

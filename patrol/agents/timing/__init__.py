@@ -21,16 +21,16 @@ route, phase by phase). Import from ``patrol.agents.timing``, not from the modul
 
 from .legs import QUADRATURE, dubins, dubins_one, ground_speed, leg_duration, leg_time, turn_radius
 from .paths import (DROP_APPROACH, DROP_CLIMBOUT, SWEEP_SLACK, Approach, Arc, Drop, Eight, Line, Segment, Survey,
-                    TaskPath, drop_of, eight_axis, eight_of, flown_duration, flown_exit, flown_task, into_wind, landing_path,
-                    leg_into, leg_path, leg_path_into, survey_of, takeoff_path, task_path)
+                    TaskPath, drop_of, eight_axis, eight_of, flown_duration, flown_exit, flown_task, into_wind,
+                    landing_path, leg_into, leg_path, leg_path_into, survey_of, takeoff_path, task_path)
 from .schedule import PhaseKind, PlannedPhase, Start, finish_time, schedule
 from .table import TaskEnds, TimeTable, leg_times, task_ends, time_table
 
 __all__ = [
     "QUADRATURE", "dubins", "dubins_one", "ground_speed", "leg_duration", "leg_time", "turn_radius",
     "DROP_APPROACH", "DROP_CLIMBOUT", "SWEEP_SLACK", "Approach", "Arc", "Drop", "Eight", "Line", "Segment", "Survey",
-    "TaskPath", "drop_of", "eight_axis", "eight_of", "flown_duration", "flown_exit", "flown_task", "into_wind", "landing_path",
-    "leg_into", "leg_path", "leg_path_into", "survey_of", "takeoff_path", "task_path",
+    "TaskPath", "drop_of", "eight_axis", "eight_of", "flown_duration", "flown_exit", "flown_task", "into_wind",
+    "landing_path", "leg_into", "leg_path", "leg_path_into", "survey_of", "takeoff_path", "task_path",
     "PhaseKind", "PlannedPhase", "Start", "finish_time", "schedule",
     "TaskEnds", "TimeTable", "leg_times", "task_ends", "time_table",
 ]

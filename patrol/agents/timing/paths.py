@@ -11,9 +11,12 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 from ..mission import EIGHT_RADIUS, SURVEY_GRID, Drone, Kind, Mission, Point, Target, Wind
-from .legs import (arc_time_one, dubins_course, dubins_one, go_one, ground_speed_one, leg_time, route_one,
-                   turn_radius)
+from .legs import (arc_time_one, arc_times, dubins, dubins_course, dubins_one, go_one, ground_speed, ground_speed_one,
+                   leg_time, route_one, turn_radius)
 
 DROP_APPROACH = 120.0
 """Straight approach into the wind before the release point, m."""
@@ -81,6 +84,11 @@ class Approach:
     course: float
     turn: float
     segments: tuple[Segment, ...]
+    loop: Point
+    """The circle's centre (the eight's first loop)."""
+    window: float
+    """The bearing from ``loop`` at which Paparazzi leaves it for the crossing (within ``CLOSE``): met
+    on the way in, before the loop is joined, the aircraft cuts across to the crossing at once."""
 
 
 @dataclass(frozen=True)
@@ -241,7 +249,13 @@ class Eight:
     def approach(self) -> Approach:
         """The end of a leg into the eight: round its first loop to where the crossing line leaves it."""
         _, c1, b, _, _ = self._parts()
-        return Approach(b.start, _course(b), c1.radius * math.copysign(1.0, c1.sweep), (Line(b.start, self.center),))
+        ax, ay = self.axis
+        clockwise = c1.sweep < 0
+        side = self.radius if clockwise else -self.radius
+        out = math.atan2(-side * ax, side * ay)  # Paparazzi's c1_out: c1 + radius (ay, -ax)
+        window = out + (CLOSE if clockwise else -CLOSE)
+        return Approach(b.start, _course(b), c1.radius * math.copysign(1.0, c1.sweep), (Line(b.start, self.center),),
+                        c1.center, window)
 
     def _parts(self) -> tuple[Line, Arc, Line, Arc, Line]:
         """From the crossing point heading for the first loop: line, first loop, line across, second
@@ -495,6 +509,47 @@ def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None, goes=(start, home), exit_go=True)
 
 
+APPROACH_SAMPLES = 32
+"""Points along a leg's straight where Paparazzi's eight may find itself in its exit window."""
+
+
+def approach_legs(drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike, oh: ArrayLike, path: TaskPath) -> np.ndarray:
+    """Legs from the origins (course NaN: free) into a task entered round an approach circle: the
+    turn-straight-turn onto the circle, round it and on to the entry; or, when the aircraft meets
+    the circle's exit window on its way in (at its start or along the straight), from there
+    straight to the entry on its course, as Paparazzi's eight cuts across to its crossing."""
+    a = path.approach
+    assert a is not None and path.entry_course is not None
+    va, radius = drone.airspeed, turn_radius(drone, wind)
+    ox, oy, oh = np.broadcast_arrays(*(np.asarray(v, float) for v in (ox, oy, oh)))
+    full, geo = dubins(va, wind, radius, ox, oy, oh, a.point.x, a.point.y, a.course, a.turn)
+    full = full + _path_duration(a.segments, va, wind)
+    r0, gamma, line, sweep0 = geo["r0"], geo["gamma"], geo["line"], geo["sweep0"]
+    h0 = np.where(np.isnan(oh), gamma, oh)
+    arc0 = arc_times(va, wind, np.abs(r0), h0, sweep0)
+    ax_, ay_ = ox - r0 * np.sin(h0) + r0 * np.sin(h0 + sweep0), oy + r0 * np.cos(h0) - r0 * np.cos(h0 + sweep0)
+    ux, uy = np.cos(gamma), np.sin(gamma)
+    gs = ground_speed(va, wind, ux, uy)
+    hx, hy, hh, to_h = ox.copy(), oy.copy(), h0.copy(), np.zeros(full.shape)
+    found = np.abs(_wrap(np.arctan2(oy - a.loop.y, ox - a.loop.x) - a.window)) < CLOSE
+    for i in range(1, APPROACH_SAMPLES + 1):
+        d = line * i / APPROACH_SAMPLES
+        x, y = ax_ + d * ux, ay_ + d * uy
+        hit = ~found & (np.abs(_wrap(np.arctan2(y - a.loop.y, x - a.loop.x) - a.window)) < CLOSE)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = arc0 + np.where(gs > 0, d / np.where(gs > 0, gs, 1.0), np.inf)
+        hx, hy, hh, to_h = np.where(hit, x, hx), np.where(hit, y, hy), np.where(hit, gamma, hh), np.where(hit, t, to_h)
+        found |= hit
+    if not found.any():
+        return full
+    across, _ = dubins(va, wind, radius, hx, hy, hh, path.entry.x, path.entry.y, path.entry_course)
+    return np.where(found, np.minimum(full, to_h + across), full)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
 def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: TaskPath) -> float:
     """Time of the leg from p (leaving on ``course``) into the task ``path``: to its entry on its entry
     course, or round its approach circle and on to the entry; or the go to its first waypoint
@@ -514,8 +569,7 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
         time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), path.entry.x, path.entry.y,
                              dubins_course(path.entry_course))
     else:
-        time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), a.point.x, a.point.y, a.course, a.turn)
-        time += _path_duration(a.segments, va, wind)
+        time = float(approach_legs(drone, wind, p.x, p.y, dubins_course(course), path))
     return time
 
 

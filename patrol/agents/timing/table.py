@@ -18,8 +18,8 @@ from ..mission import Kind
 from ..problem import Problem
 from ..mission import Drone, Point, Wind
 from .legs import dubins, dubins_course, go_many, route_many, turn_radius
-from .paths import (TaskPath, _path_duration, flown_duration, flown_exit, flown_task, landing_path, leg_into,
-                    takeoff_path, task_path)
+from .paths import (TaskPath, _path_duration, approach_legs, flown_duration, flown_exit, flown_task, landing_path,
+                    leg_into, takeoff_path, task_path)
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,6 +204,12 @@ def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, o
     legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, ends.entry_x, ends.entry_y,
                      ends.entry_course, ends.entry_turn)
     legs = legs + ends.lead[k]
+    loops = [j for j, path in enumerate(ends.paths) if path.approach is not None]
+    if loops:
+        legs = np.array(legs)
+        ox_, oy_, oh_ = (np.broadcast_to(np.asarray(a, float), legs.shape) for a in (ox, oy, oh))
+        for j in loops:
+            legs[..., j] = approach_legs(drone, wind, ox_[..., j], oy_[..., j], oh_[..., j], ends.paths[j])
     chained = [j for j, goes in enumerate(ends.goes) if goes]
     surveys = [j for j, path in enumerate(ends.paths) if path.survey is not None] if drone.carrot else []
     if chained or surveys:
