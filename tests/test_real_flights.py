@@ -94,7 +94,7 @@ def test_calibrated_on_the_first_half_it_predicts_the_second(flight, found):
 
 
 def test_default_drone_fields_change_no_time(mission):
-    drone = mission.drones[0]
+    drone = replace(mission.drones[0], circle_factor=1.0, carrot=0.0)  # the default mission's carry Paparazzi's carrot
     wind = Wind(3.0, 1.0)
     path = task_path(mission.targets[0], wind)
     assert flown_duration(drone, wind, path) == path.duration(drone.airspeed, wind)
