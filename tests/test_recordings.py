@@ -118,7 +118,7 @@ def test_the_mission_time_of_a_line_is_its_own():
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_the_recorded_runs_replay_the_same(scenario, capsys):
     path = fixture(scenario)
-    assert path.stat().st_size < 200_000
+    assert path.stat().st_size < 250_000  # Paparazzi's navigation: telemetry that packs less tightly
     assert main(["replay", str(path), "--check"]) == 0
     out = capsys.readouterr()
     assert out.out == ""
