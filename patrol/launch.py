@@ -343,7 +343,9 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with a patrol, :class:`LaunchError` when the run is aborted, :class:`Interrupted` on a signal;
     every process started is stopped in each case.
     """
-    patrol = Patrol(mission, scenario, mode, speed, bus, run_dir, planning, link, endpoints, nav)
+    from .sim.aircraft import mission_for
+
+    patrol = Patrol(mission_for(mission, nav), scenario, mode, speed, bus, run_dir, planning, link, endpoints, nav)
     started = time.monotonic()
     with stopped_by_signals():
         try:

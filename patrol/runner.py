@@ -22,6 +22,7 @@ from .agents.missionfile import dumps_mission
 from .agents.protocol import EVENT
 from .agents.reactive.journal import Journal, JournaledReactive
 from .outcome import Outcome
+from .sim.aircraft import mission_for
 from .sim.scenario import Scenario
 from .sim.shell import SUBSCRIPTIONS as SIM_SUBSCRIPTIONS
 from .sim.simulator import Simulator
@@ -87,6 +88,7 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md). ``nav``:
     how the simulator navigates (``paparazzi``, or ``model``: the timing model's own paths)."""
     started = time.perf_counter()
+    mission = mission_for(mission, nav)
     scenario = scenario or Scenario()
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)

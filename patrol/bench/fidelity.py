@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 from collections.abc import Mapping, Sequence
@@ -26,6 +26,7 @@ from ..agents.plan import Plan
 from ..agents.problem import DroneState
 from ..agents.timing import PhaseKind, PlannedPhase, schedule
 from ..agents.vocabulary import ORDER_OF_KIND, Order
+from ..sim.aircraft import mission_for
 from ..sim.scenario import Scenario
 from ..sim.simulator import Simulator
 
@@ -140,20 +141,12 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
                   {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
 
 
-def for_nav(mission: Mission, nav: str) -> Mission:
-    """The mission as the timing model must see it for the simulator's ``nav``: with ``model`` the
-    aircraft fly the planner's own paths, those of drones without a carrot."""
-    if nav != "model":
-        return mission
-    return replace(mission, drones=tuple(replace(d, carrot=0.0) for d in mission.drones))
-
-
 def plan_default(time_limit: float = 5.0, nav: str = "paparazzi") -> tuple[Mission, Plan]:
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem
 
-    mission = for_nav(default_mission(), nav)
+    mission = mission_for(default_mission(), nav)
     result = solve(Problem.initial(mission), method="auto", time_limit=time_limit)
     if result.plan is None:
         raise RuntimeError(f"no plan for the default mission: {result.message}")

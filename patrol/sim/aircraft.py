@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from collections.abc import Callable
 
 import numpy as np
 
 from ..agents.flightplan import HOME, FlightPlan, Stage, flat_stages
-from ..agents.mission import Drone, Point, Wind
+from ..agents.mission import Drone, Mission, Point, Wind
 from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
@@ -54,6 +54,15 @@ FULL_VOLTS, EMPTY_VOLTS = 12.6, 10.2
 NAVS = ("model", "paparazzi")
 """How motion stages are flown: the timing model's paths (``model``: planned and flown times agree)
 or Paparazzi's own navigation (``paparazzi``, the default: carrots, approaching times, its eight and survey)."""
+def mission_for(mission: Mission, nav: str) -> Mission:
+    """The mission as the patrol must plan it for the simulator's ``nav``: with ``model`` the aircraft
+    fly the planner's own paths, which are those of drones without a carrot (the timing model of a
+    drone with one is Paparazzi's navigation)."""
+    if nav != "model":
+        return mission
+    return replace(mission, drones=tuple(replace(d, carrot=0.0) for d in mission.drones))
+
+
 NAV_HELP = ("how the simulated aircraft navigate: paparazzi, Paparazzi's fixed-wing navigation (default); model, "
             "the timing model's own paths (planned and flown times agree)")
 ON_ROUTE = 5.0
