@@ -53,7 +53,7 @@ def test_each_row_gives_its_status_and_does_its_actions(status, event):
     drone = r.drones[1]
     out = r.handle(ev(event, 1, target or "-"), 30.0)
     assert r.version == 1
-    moves_on = {Action.NEXT_FROM_PLAN, Action.NEXT_FROM_RULE} & set(rule.actions)
+    moves_on = {Action.NEXT_FROM_PLAN, Action.NEXT_FROM_RULE, Action.AWAIT_PLAN} & set(rule.actions)
     if moves_on:
         # The next decision: a task, hold (online, with a plan) or land; here (no plan) a task.
         assert drone.status is DroneStatus.FLYING and drone.target in TARGETS

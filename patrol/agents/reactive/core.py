@@ -53,6 +53,8 @@ from .beliefs import fail_beliefs, loss_beliefs
 from .rules import RULES, Action
 
 MODES = ("online", "offline", "reactive")
+PLAN_WAIT = 10.0
+"""Mission seconds a drone awaits the plan asked for after its failure before the rule decides."""
 HOLD_MARGIN = 20.0
 """Seconds a holding drone keeps between its landing and the plan's last one."""
 MAX_AHEAD = 600.0
@@ -82,6 +84,8 @@ class DroneView:
     """When it was ordered to take off."""
     finished: float | None = None
     """When it landed or was lost."""
+    awaiting: tuple[int, float] | None = None
+    """Holding for the plan of this version at the latest until then (mission s): ``AWAIT_PLAN``."""
 
     @property
     def in_patrol(self) -> bool:
@@ -322,6 +326,13 @@ class Reactive(AgentCore):
             return self._next(drone, now, use_plan=True)
         elif action is Action.NEXT_FROM_RULE:
             return self._next(drone, now, use_plan=False)
+        elif action is Action.AWAIT_PLAN:
+            if self.mode != "online" or self.plan is None:
+                return self._next(drone, now, use_plan=False)
+            # The greedy rule at once would undo what the re-plan decides for the others: the failed
+            # target left to whoever is nearest, often last (with Paparazzi's navigation a second
+            # attempt at an eight is a new way in, so the rule goes elsewhere first).
+            drone.status, drone.awaiting = DroneStatus.HOLDING, (self.version, now + PLAN_WAIT)
         elif action is Action.COME_HOME:
             drone.finished = None
             return self._land(drone, now)
@@ -492,6 +503,13 @@ class Reactive(AgentCore):
         out: list[str] = []
         for drone in self.drones.values():
             if drone.status is not DroneStatus.HOLDING:
+                continue
+            if drone.awaiting is not None:
+                version, until = drone.awaiting
+                fresh = self.plan is not None and self.plan.version >= version
+                if fresh or now >= until:
+                    drone.awaiting, drone.status = None, DroneStatus.FLYING
+                    out += self._next(drone, now, use_plan=fresh)
                 continue
             if not self._may_hold(drone, now):
                 out += self._land(drone, now)

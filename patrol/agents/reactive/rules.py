@@ -31,6 +31,10 @@ class Action(Enum):
     """The deliberation's next target for it if a plan fits, else the decision rule's; or hold, or land."""
     NEXT_FROM_RULE = "next from the rule"
     """The decision rule's target at once (a failure makes the plan stale); or land."""
+    AWAIT_PLAN = "await the plan"
+    """Online, with a deliberation under way: hold (flying on) until the plan asked for after this
+    change comes, and take the next target from it (the rule's if it does not fit, or does not come
+    within ``PLAN_WAIT``); otherwise as ``NEXT_FROM_RULE``."""
     COME_HOME = "come home"
     """Order LAND for a drone found again after it was lost: its target went back to pendings when it
     was lost, and what it flew since is unknown, so it takes no more; its mission time runs again."""
@@ -56,7 +60,7 @@ RULES: dict[tuple[DroneStatus, Event], Rule] = {
     (WAITING, Event.READY): Rule(TAKING_OFF, (Action.TAKE_OFF, Action.REPLAN)),
     (TAKING_OFF, Event.FLYING): Rule(FLYING, (Action.NEXT_FROM_PLAN, Action.REPLAN)),
     (FLYING, Event.SUCCESS): Rule(FLYING, (Action.COMPLETE, Action.NEXT_FROM_PLAN, Action.REPLAN), of_task=True),
-    (FLYING, Event.FAIL): Rule(FLYING, (Action.GIVE_BACK, Action.NEXT_FROM_RULE, Action.REPLAN), of_task=True),
+    (FLYING, Event.FAIL): Rule(FLYING, (Action.GIVE_BACK, Action.AWAIT_PLAN, Action.REPLAN), of_task=True),
     **{(status, Event.LOST_AC): Rule(DroneStatus.LOST, (Action.GIVE_BACK, Action.LEAVE, Action.REPLAN))
        for status in (WAITING, TAKING_OFF, FLYING, HOLDING, LANDING)},
     (LANDING, Event.LANDED): Rule(DroneStatus.LANDED, (Action.LEAVE,)),
