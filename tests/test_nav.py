@@ -64,11 +64,10 @@ def test_survey_starts_on_the_nearest_sweep_and_turns_at_the_edge():
 @pytest.fixture
 def flown(tmp_path):
     from patrol.bench.fidelity import fly, plan_default
-    from patrol.sim.aircraft import mission_for
 
     mission, plan = plan_default(time_limit=2.0)
     navs = ("model", "paparazzi")
-    return mission, plan, {nav: fly(mission_for(mission, nav), plan.routes, tmp_path / f"{nav}.xml", nav=nav)
+    return mission, plan, {nav: fly(mission, plan.routes, tmp_path / f"{nav}.xml", nav=nav)
                            for nav in navs}
 
 

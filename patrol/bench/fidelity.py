@@ -86,9 +86,11 @@ def _label(phase: PlannedPhase) -> str:
 
 
 def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, scenario: Scenario | None = None,
-        limit: float = 3600.0, nav: str = "model") -> Flight:
-    """Fly ``routes`` in the simulator (navigating as ``nav`` says), ordering each drone's next task
-    the moment the last one ends."""
+        limit: float = 3600.0, nav: str = "paparazzi") -> Flight:
+    """Fly ``routes`` in the simulator (navigating as ``nav`` says, timed by the model of the drones
+    it flies: :func:`~patrol.sim.aircraft.mission_for`), ordering each drone's next task the moment
+    the last one ends."""
+    mission = mission_for(mission, nav)
     write_flight_plan(mission, plan_path)
     sim = Simulator(mission, scenario, plan_path, nav=nav)
     fp = sim.plan
