@@ -71,16 +71,24 @@ def flown(tmp_path):
                            for nav in navs}
 
 
-def test_paparazzi_navigation_flies_every_task_and_cuts_the_corners(flown):
+def test_the_timing_model_times_paparazzi_s_navigation(flown):
+    from patrol.agents.timing import PhaseKind
+
     mission, plan, flights = flown
     model, paparazzi = flights["model"], flights["paparazzi"]
     assert all(t is not None for t in paparazzi.landed.values())
     assert sum(p.flown is not None for p in paparazzi.phases) == len(paparazzi.phases)
-    # The route stages end a carrot (5 s) before their waypoint: the take-off's climb route is 5 s short.
-    takeoffs = [p.flown for p in paparazzi.phases if p.label == "take-off"]
-    assert takeoffs == pytest.approx([25.0 - 5.0] * len(takeoffs), abs=0.2)
-    # The two navigations do not share a geometry: some legs differ by more than 10 %.
-    assert max(abs(p.error) for p in paparazzi.phases if p.error is not None) > 0.1
+    # The climb route ends a carrot (5 s) before its waypoint, and the model says so.
+    takeoffs = [p for p in paparazzi.phases if p.label == "take-off"]
+    assert [p.flown for p in takeoffs] == pytest.approx([25.0 - 5.0] * len(takeoffs), abs=0.2)
+    assert [p.predicted for p in takeoffs] == pytest.approx([20.0] * len(takeoffs))
+    # Legs and tasks within 5 % on average, 10 % each; a leg shorter than a carrot ends on an
+    # approaching check that fires within a second either way: not a proportion to hold.
+    carrot = mission.drones[0].carrot
+    for what in (PhaseKind.LEG, PhaseKind.TASK):
+        errors = [abs(p.error) for p in paparazzi.phases
+                  if p.what is what and p.error is not None and p.predicted > carrot]
+        assert sum(errors) / len(errors) < 0.05 and max(errors) < 0.10, what
     assert max(abs(p.error) for p in model.phases if p.error is not None) < 0.05
 
 

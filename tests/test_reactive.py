@@ -4,7 +4,7 @@ import pytest
 
 from patrol.agents.deliberative.agent import Deliberative
 from patrol.agents.missionfile import default_mission
-from patrol.agents.protocol import EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, decode_routes, encode_routes
+from patrol.agents.protocol import EVENT, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, decode_routes, encode_routes
 from patrol.agents.reactive import Reactive
 from patrol.agents.reactive.journal import Journal, JournaledReactive
 from patrol.agents.vocabulary import DroneStatus
@@ -103,6 +103,47 @@ def test_online_falls_back_on_the_rule_when_the_plan_no_longer_fits():
     r.handle(ev("READY", 1), 0.0)
     out = orders(r.handle(ev("FLYING", 1, t=25.0), 25.0))
     assert out and r.decisions == {"plan": 0, "rule": 1}
+
+
+def _flying_online(m):
+    """An online core with its three drones up and following a plan: (core, planner, drone 1's target)."""
+    r = Reactive(m, "online")
+    planner = Deliberative(m, method="greedy")
+    for line in r.start(0.0):
+        for answer in planner.handle(line, 0.0):
+            r.handle(answer, 0.0)
+    for ac in (1, 2, 3):
+        r.handle(ev("READY", ac, seq=ac), 0.0)
+    first = None
+    for ac in (1, 2, 3):
+        out = orders(r.handle(ev("FLYING", ac, t=25.0, seq=10 + ac), 25.0))
+        first = first or out[0].target
+    return r, planner, first
+
+
+def test_online_a_failed_drone_awaits_the_re_plan_and_takes_its_target_from_it():
+    from patrol.agents.reactive.core import PLAN_WAIT
+
+    m = default_mission()
+    r, planner, target = _flying_online(m)
+    out = r.handle(ev("FAIL", 1, target, t=80.0, seq=20), 80.0)
+    assert orders(out) == [] and r.drones[1].status is DroneStatus.HOLDING and target in r.pending
+    requests = [l for l in r.settle(80.0) if l.split()[1] == PLAN_REQUEST.name]
+    plan_line = planner.handle(requests[0], 80.0)[0]
+    planned = decode_routes(PLAN.parse(plan_line).routes)[1]
+    out = orders(r.handle(plan_line, 80.0))
+    assert [o.target for o in out] == [planned[0]] and r.drones[1].status is DroneStatus.FLYING
+    # No plan in time: the rule decides at the first state heard once PLAN_WAIT has passed.
+    r, _, target = _flying_online(m)
+    r.handle(ev("FAIL", 1, target, t=80.0, seq=20), 80.0)
+    rule = r.decisions["rule"]
+
+    def state(t):
+        return STATE.format(1, "task", 43.5, 1.24, 225, 0, 14, "EIGHT", target, t, 1, 1500, t)
+
+    assert orders(r.handle(state(80.0 + PLAN_WAIT / 2), 85.0)) == [] and r.drones[1].status is DroneStatus.HOLDING
+    late = orders(r.handle(state(80.0 + PLAN_WAIT), 90.0))
+    assert late and r.decisions["rule"] == rule + 1 and r.drones[1].status is DroneStatus.FLYING
 
 
 def test_bad_lines_and_strangers_are_ignored():

@@ -155,8 +155,9 @@ def test_online_start_is_the_end_of_the_current_task():
     assert table.balls.tolist() == [0] and table.endurance.tolist() == [900.0]
 
 
-def _problems():
+def _problems(carrot=0.0):
     m = _mission()
+    m = Mission(**{**vars(m), "drones": tuple(Drone(**{**vars(d), "carrot": carrot}) for d in m.drones)})
     online = Problem(m, (DroneState(1, Point(500, 500), balls=1, endurance=900.0, ready_in=35.0, airborne=True,
                                     course=1.0),
                          DroneState(2, Point(-100, 0), balls=2, endurance=900.0, ready_in=4.0, airborne=True)),
@@ -164,10 +165,11 @@ def _problems():
     return [Problem.initial(m), online]
 
 
+@pytest.mark.parametrize("carrot", [0.0, 5.0])
 @pytest.mark.parametrize("which", [0, 1])
 @pytest.mark.parametrize("route", [(), ("B",), ("C", "A"), ("A", "B", "C"), ("B", "C", "A")])
-def test_schedule_is_back_to_back_and_adds_up_to_the_route_time_and_the_table(which, route):
-    p = _problems()[which]
+def test_schedule_is_back_to_back_and_adds_up_to_the_route_time_and_the_table(which, route, carrot):
+    p = _problems(carrot)[which]
     m, table = p.mission, time_table(p)
     for k, state in enumerate(p.drones):
         drone = m.drone(state.id)
@@ -296,3 +298,55 @@ def test_mirror_image_words_tie_the_same_way_in_both_versions():
     many, g = dubins(14.0, Wind(), 60.0, 14.0, 14.0, 0.0, -0.5, 0.0, 0.0)
     assert one == pytest.approx(float(many))
     assert geo == pytest.approx(tuple(float(g[k]) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")))
+
+
+# -- Paparazzi's navigation, as a drone with a carrot is timed ------------------------------------
+
+def test_a_go_ends_a_carrot_before_its_waypoint_or_at_once_when_that_near():
+    from patrol.agents.timing.legs import go_one
+
+    d, w = Drone(1, 14.0, 1800, carrot=5.0), Wind()
+    t, x, y, course = go_one(d, w, 0.0, 0.0, 0.0, 700.0, 0.0)
+    assert t == pytest.approx(700.0 / 14.0 - 5.0) and (x, y) == pytest.approx((630.0, 0.0)) and course == 0.0
+    assert go_one(d, w, 0.0, 0.0, 0.0, 60.0, 0.0)[0] == 0.0  # within 5 s x 14 m/s already
+    assert go_one(Drone(1, 14.0, 1800), w, 0.0, 0.0, 0.0, 700.0, 0.0)[0] == pytest.approx(50.0)
+
+
+def test_a_drone_with_a_carrot_is_timed_as_paparazzi_flies_one_without_as_before():
+    from patrol.agents.timing import flown_duration, flown_exit, leg_into
+
+    m = default_mission()
+    w, paparazzi = m.wind, m.drones[0]
+    plain = Drone(**{**vars(paparazzi), "carrot": 0.0})
+    takeoff = takeoff_path(m, paparazzi, w)
+    assert flown_duration(plain, w, takeoff) == pytest.approx(25.0)
+    assert flown_duration(paparazzi, w, takeoff) == pytest.approx(20.0)  # the climb route ends 5 s early
+    assert flown_exit(plain, w, takeoff) == (takeoff.exit, takeoff.exit_course)
+    eight = task_path(m.target("T1"), w)
+    # The same figure, timed from the crossing Paparazzi counts; the leg joins its first loop first.
+    assert flown_duration(paparazzi, w, eight) == pytest.approx(flown_duration(plain, w, eight))
+    assert eight.paparazzi is not None and eight.paparazzi.entry_course != eight.entry_course
+    here = m.home
+    assert leg_into(paparazzi, w, here, 0.0, eight) > leg_into(plain, w, here, 0.0, eight)
+    assert leg_into(plain, w, here, 0.0, eight) == leg_duration(plain, w, here, 0.0, eight.entry, eight.entry_course)
+
+
+def test_the_survey_starts_on_the_sweep_through_the_aircraft_and_covers_its_rectangle():
+    s = Survey(Point(0, 0), Point(200, 150), 50.0)
+    xs, south = s.flown_from(-100.0, 300.0, None, 70.0)  # north-west of it: the west sweep, southwards
+    assert south and xs == [25.0, 75.0, 125.0, 175.0]
+    xs, south = s.flown_from(400.0, -50.0, None, 70.0)  # south-east: the east sweep, then half a grid back
+    assert not south and xs[:2] == [175.0, 150.0] and min(xs) <= 25.5
+    # Between the edges but far from its sweep, heading south: it crosses the south edge before it
+    # is on the sweep, which is then over unflown; the next one, northwards, is the first.
+    xs, south = s.flown_from(-400.0, 100.0, -0.2, 70.0)
+    assert not south and xs[0] == 75.0
+
+
+def test_a_u_turn_narrower_than_half_a_carrot_is_flown_wider():
+    from patrol.agents.timing.paths import held_radius
+
+    d = Drone(1, 14.0, 1800, carrot=5.0)
+    assert held_radius(d, 50.0) == 50.0  # within a carrot: pre-banked, held
+    assert 30.0 < held_radius(d, 25.0) < 45.0  # the course loop alone holds about 38 m
+    assert held_radius(Drone(1, 14.0, 1800), 25.0) == 25.0
