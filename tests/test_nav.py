@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from patrol.agents.mission import Drone, Point
+from patrol.agents.mission import Drone, Point, Wind
 from patrol.sim.nav import Circle, Goto, NavParams, Survey, approaching, read_airframe
 from patrol.sim.simulator import Simulator
 
@@ -97,3 +97,33 @@ def test_nav_must_be_known(tmp_path):
 
     with pytest.raises(ValueError, match="nav must be one of model, paparazzi"):
         Simulator(default_mission(), nav="autopilot")
+
+
+def _fly_eight(start, heading, wind=Wind(0.0, 0.0)):
+    """The eight round (0, 0) with its first loop east (radius 40), flown from ``start``: its entry and
+    first lap events with their times, and how far from the first loop's circle it left that loop."""
+    from patrol.sim.flight import Airframe
+    from patrol.sim.nav import Eight
+
+    nav = Eight(NavParams.of(Drone(1, 14.0, 3600, carrot=5.0)), Point(0, 0), Point(80, 0), 40.0)
+    air = Airframe(start.x, start.y, 100.0, heading=heading, airspeed=14.0)
+    events, t, off = [], 0.0, None
+    while t < 300 and len(events) < 2:
+        course, speed = air.course_and_speed(wind)
+        air.bank = nav.bank(air.x, air.y, course, speed, air.bank, 0.1)
+        air.step(0.1, wind)
+        t += 0.1
+        state = nav.state
+        events += [(what, round(t, 1)) for what, _ in nav.update(air.x, air.y)]
+        if off is None and state == Eight.C1 and nav.state == Eight.R1T:
+            off = abs(math.hypot(air.x - 80, air.y) - 40)
+    return events, off
+
+
+def test_the_eight_begins_at_its_first_crossing_on_the_figure_round_its_first_loop_or_not():
+    joined, off_joined = _fly_eight(Point(80, 300), -math.pi / 2)  # from the north: round c1 first
+    cut, off_cut = _fly_eight(Point(120, -300), math.pi / 2)  # from the south-east: in c1's exit window
+    assert off_joined < 10 and off_cut > 40  # the second left c1's state without going round it
+    assert [w for w, _ in joined] == ["entry", "lap"] and [w for w, _ in cut] == ["entry", "lap"]
+    # Its first crossing begins the figure all the same, and a figure takes as long either way.
+    assert cut[1][1] - cut[0][1] == pytest.approx(joined[1][1] - joined[0][1], rel=0.05)

@@ -123,6 +123,33 @@ def test_takeoff_exception_and_deroutes(mission, plan_path):
     assert math.dist(mission.frame.to_xy(fp.lat, fp.long), (mission.home.x, mission.home.y)) < 1.0
 
 
+def test_a_drop_whose_gos_all_end_at_once_is_a_drop_all_the_same(mission, plan_path):
+    """Paparazzi's navigation: a drone already within a carrot of each drop waypoint ends every go the
+    moment it begins; the release and the climb-out still make the drop."""
+    from patrol.agents.mission import Kind, Target
+
+    sim = Simulator(mission, None, plan_path)
+    sim.advance(0.0)
+    _order(sim, mission, "TOFF", 1)
+    sim.advance(40.0)
+    air = sim.aircraft["1"].aircraft.air
+    course, _ = air.course_and_speed(mission.wind)
+    ahead = Point(air.x + 20 * math.cos(course), air.y + 20 * math.sin(course))
+    # A drop whose approach, release and climb-out all lie a few metres ahead of the aircraft.
+    near = Target("D1", Kind.DROP, position=ahead)
+    lines = commands("DROP", 1, mission, mission.wind, mission.drone(1), sim.plan, near)
+    drop = [line for line in lines if "JUMP_TO_BLOCK" in line]
+    for line in lines:
+        if "MOVE_WAYPOINT" in line:
+            sim.handle(line)
+    for name in ("DROP_START", "DROP_TARGET", "DROP_END"):  # all within a carrot of the aircraft
+        sim.handle(P.MOVE_WAYPOINT.format(1, sim.plan.waypoint_id(name), *mission.frame.to_latlon(ahead.x, ahead.y),
+                                          225.0, sender="patrol_env"))
+    sim.handle(drop[0])
+    sim.advance(41.0)
+    assert [d[0] for _, _, what, d in sim.journal if what == "result"] == ["drop"]
+
+
 BAD = [
     "x JUMP_TO_BLOCK 9 2",                       # unknown aircraft
     "x JUMP_TO_BLOCK 1 99",                      # unknown block
