@@ -99,7 +99,7 @@ def test_nav_must_be_known(tmp_path):
         Simulator(default_mission(), nav="autopilot")
 
 
-def _fly_eight(start, heading, wind=Wind(0.0, 0.0)):
+def _fly_eight(start, heading):
     """The eight round (0, 0) with its first loop east (radius 40), flown from ``start``: its entry and
     first lap events with their times, and how far from the first loop's circle it left that loop."""
     from patrol.sim.flight import Airframe
@@ -107,7 +107,7 @@ def _fly_eight(start, heading, wind=Wind(0.0, 0.0)):
 
     nav = Eight(NavParams.of(Drone(1, 14.0, 3600, carrot=5.0)), Point(0, 0), Point(80, 0), 40.0)
     air = Airframe(start.x, start.y, 100.0, heading=heading, airspeed=14.0)
-    events, t, off = [], 0.0, None
+    events, t, off, wind = [], 0.0, None, Wind(0.0, 0.0)
     while t < 300 and len(events) < 2:
         course, speed = air.course_and_speed(wind)
         air.bank = nav.bank(air.x, air.y, course, speed, air.bank, 0.1)
