@@ -67,6 +67,8 @@ class Flight:
     predicted_times: dict[int, float]
     wall: float
     sim: Simulator = field(repr=False)
+    carrot: float = 0.0
+    """s: the drones' carrot (their approaching time)."""
 
 
 def predicted_phases(mission: Mission, drone_id: int, route: Sequence[str]) -> list[Phase]:
@@ -140,7 +142,8 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
         seen = len(sim.journal)
     wall = time.perf_counter() - started
     return Flight([p for dr in drones.values() for p in dr.phases], {k: dr.landed_at for k, dr in drones.items()},
-                  {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
+                  {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim,
+                  max((d.carrot for d in mission.drones), default=0.0))
 
 
 def plan_default(time_limit: float = 5.0, nav: str = "paparazzi") -> tuple[Mission, Plan]:
@@ -167,6 +170,14 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
         errs = [abs(p.error) for p in flight.phases if p.what == what and p.error is not None]
         if errs:
             figures[what] = {"n": len(errs), "max": max(errs), "mean": sum(errs) / len(errs)}
+    # A leg shorter than a carrot ends on an approaching check that fires within a second either
+    # way: its error as a proportion is shown apart.
+    carrot = max(flight.carrot, 0.0)
+    long_legs = [abs(p.error) for p in flight.phases if p.what is PhaseKind.LEG and p.error is not None
+                 and p.predicted > carrot]
+    if carrot and long_legs:
+        figures["leg > carrot"] = {"n": len(long_legs), "max": max(long_legs),
+                                   "mean": sum(long_legs) / len(long_legs)}
     print(file=out)
     for what, f in figures.items():
         print(f"{what:<8} n={f['n']:<3} |error| max {100 * f['max']:.2f}%  mean {100 * f['mean']:.2f}%", file=out)
