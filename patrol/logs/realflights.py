@@ -21,6 +21,7 @@ from ..agents.timing import Arc, Line
 from ..agents.timing.legs import cut_corner
 from ..agents.timing.paths import circle_time
 from .flight import Flight
+from .stages import COURSE_CLOSE, StageEnd, course_off, stage_end, window
 
 LAP, SEGMENT = "lap", "segment"
 CIRCLE_GAP = 5.0
@@ -29,6 +30,18 @@ NAV_LAG = 1.5
 """s: NAVIGATION (about 1 Hz) may report a stage change after the first SEGMENT of the new stage."""
 ON_CIRCLE = 0.25
 """Laps are counted from the first fix within this fraction of the radius from the circle."""
+ENTRY, CUT = "block entry", "ended by a block change"
+NOT_AUTO2 = "not all in AUTO2"
+MOVED = "a waypoint moved while it was flown"
+OFF_LEG = "arrived off the previous leg"
+EXCLUSIONS = {
+    NOT_AUTO2: "the autopilot mode changed during it, or it was not AUTO2",
+    MOVED: "the SEGMENT's waypoints changed during it: not one leg",
+    OFF_LEG: "at its start the aircraft's course was more than 10 degrees (NavCourseCloseTo) off the previous "
+             "leg's: it reached the corner on another course (still converging after the block's entry), so it "
+             "turned another corner",
+}
+"""Segments measured but left out of the means and the fit, and why (the bench prints them)."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +67,12 @@ class Stretch:
     true_airspeed: float = math.nan
     true_wind: Wind | None = None
     """The true airspeed and wind of the GPS wind triangle: a lap's own, a segment's nearest lap's."""
+    excluded: str = ""
+    """Why it is left out of the means and the fit ("" when it is in), a key of :data:`EXCLUSIONS`."""
+    bounds: tuple[float, float] | None = None
+    """A segment's shortest and longest durations the telemetry allows (its stage changes' windows)."""
+    visit: tuple[float, float] | None = None
+    """A segment's block visit (s): from entering the block to leaving it, its route flown on every course."""
 
     @property
     def duration(self) -> float:
@@ -96,36 +115,127 @@ def laps(flight: Flight) -> list[Stretch]:
             if flight.mode_at(start)[0] != "AUTO2" or flight.mode_at(end)[0] != "AUTO2":
                 continue
             out.append(Stretch(LAP, start, end, _mean_airspeed(flight, start, end), flight.wind_at(start),
-                               Point(cx, cy), None, radius, side * 2 * math.pi, _ground(flight, start, end)))
+                               Point(cx, cy), None, radius, side * 2 * math.pi, ground_velocities(flight, start, end)))
     return out
 
 
 def segments(flight: Flight) -> list[Stretch]:
-    """Every route stage flown from its start waypoint to the next stage, in AUTO2, in time order."""
+    """Every route stage flown from one stage change to the next within its block, in time order, each
+    end timed by :func:`~patrol.logs.stages.stage_end`; those not comparable with a leg of the model
+    carry the reason in ``excluded`` (see :data:`EXCLUSIONS`). The block's first route stage (flown
+    from wherever the aircraft was) and a stage ended by a block change (not flown to its end) are
+    left out; :func:`route_counts` counts them."""
+    return _route(flight)[0]
+
+
+def route_counts(flight: Flight) -> dict[str, int]:
+    """Route stages of ``flight`` that give no segment: block entries, and those a block change ended."""
+    return _route(flight)[1]
+
+
+def _route(flight: Flight) -> tuple[list[Stretch], dict[str, int]]:
+    blocks = flight.blocks
+    nav = flight.navigation
+    coords = [_stage_segment(flight, i) for i in range(len(blocks))]
+    g = flight.gps
     out: list[Stretch] = []
-    spans = [(t, block, stage, flight.blocks[i + 1][0] if i + 1 < len(flight.blocks) else None)
-             for i, (t, block, stage) in enumerate(flight.blocks)]
-    previous_end: tuple[float, float] | None = None
-    for t, block, _stage, end in spans:
-        if end is None:
-            break
-        ends_by_stage = any(b == block for tt, b, _, _ in spans if tt == end)
-        seen = Counter(s[1:] for s in flight.segments if t - NAV_LAG < s[0] <= end)
-        if not seen:
-            previous_end = None
+    counts = {ENTRY: 0, CUT: 0}
+    ends: list[StageEnd | None] = []
+    for i in range(len(blocks)):  # the end of stage i: the change to stage i + 1, timed
+        if coords[i] is None or i + 1 == len(blocks) or blocks[i + 1][1] != blocks[i][1]:
+            ends.append(None)
             continue
-        (x1, y1, x2, y2), _n = seen.most_common(1)[0]
-        if previous_end == (x1, y1) and ends_by_stage and flight.mode_at(t)[0] == flight.mode_at(end)[0] == "AUTO2":
-            out.append(Stretch(SEGMENT, t, end, _mean_airspeed(flight, t, end), flight.wind_at(t), Point(x1, y1),
-                               Point(x2, y2), ground=_ground(flight, t, end)))
-        previous_end = (x2, y2) if ends_by_stage else None
-    return out
+        first_new = blocks[i + 1][0]
+        k = int(np.searchsorted(nav, first_new, side="left")) - 1
+        last_old = float(nav[k]) if k >= 0 else blocks[i][0]
+        old_seen = [t for t, *c in flight.segments if tuple(c) == coords[i]]
+        new_seen = [t for t, *c in flight.segments if tuple(c) == coords[i + 1]] if coords[i + 1] else []
+        lo, hi = window(old_seen, new_seen, last_old, first_new)
+        x1, y1, x2, y2 = coords[i]  # type: ignore[misc]
+        at = _approaching_time(flight, blocks[i][1], blocks[i][2])
+        if at is None or len(g) < 2:
+            ends.append(StageEnd((lo + hi) / 2, lo, hi, False))
+        else:
+            ends.append(stage_end(g.t, g["x"], g["y"], g["speed"], (x2, y2), (x1, y1), at, lo, hi))
+    for i, c in enumerate(coords):
+        if c is None:
+            continue
+        x1, y1, x2, y2 = c
+        before = coords[i - 1] if i > 0 and blocks[i - 1][1] == blocks[i][1] else None
+        if before is None or before[2:] != (x1, y1) or ends[i - 1] is None:
+            counts[ENTRY] += 1
+            continue
+        if ends[i] is None:
+            counts[CUT] += 1
+            continue
+        begin, finish = ends[i - 1], ends[i]
+        assert begin is not None and finish is not None
+        t0, t1 = begin.t, finish.t
+        excluded = ""
+        if any(t0 < t <= t1 for t, _, _ in flight.modes) or flight.mode_at(t0)[0] != "AUTO2":
+            excluded = NOT_AUTO2
+        elif len({tuple(k) for t, *k in flight.segments if begin.hi < t < finish.lo}) > 1:
+            excluded = MOVED
+        else:
+            course = _course_at(flight, t0)
+            if course is not None and course_off(course, before[:2], before[2:]) > COURSE_CLOSE:
+                excluded = OFF_LEG
+        out.append(Stretch(SEGMENT, t0, t1, _mean_airspeed(flight, t0, t1), flight.wind_at(t0), Point(x1, y1),
+                           Point(x2, y2), ground=ground_velocities(flight, t0, t1), excluded=excluded,
+                           bounds=(finish.lo - begin.hi, finish.hi - begin.lo), visit=_visit(flight, i)))
+    return out, counts
+
+
+def _visit(flight: Flight, i: int) -> tuple[float, float]:
+    """From the first NAVIGATION in the block of ``flight.blocks[i]`` to the first in the next block."""
+    blocks, block = flight.blocks, flight.blocks[i][1]
+    k, m = i, i
+    while k > 0 and blocks[k - 1][1] == block:
+        k -= 1
+    while m < len(blocks) and blocks[m][1] == block:
+        m += 1
+    return blocks[k][0], blocks[m][0] if m < len(blocks) else flight.end
+
+
+def _stage_segment(flight: Flight, i: int) -> tuple[float, float, float, float] | None:
+    """The SEGMENT (x1, y1, x2, y2) most sent while the i-th stage of ``flight.blocks`` ran (None if
+    none came after NAVIGATION first showed it: not a route stage)."""
+    t = flight.blocks[i][0]
+    end = flight.blocks[i + 1][0] if i + 1 < len(flight.blocks) else math.inf
+    if not any(t < s[0] <= end for s in flight.segments):
+        return None  # those before t are the previous stage's
+    seen = Counter(tuple(s[1:]) for s in flight.segments if t - NAV_LAG < s[0] <= end)
+    return seen.most_common(1)[0][0]  # type: ignore[return-value]
+
+
+def _approaching_time(flight: Flight, block: int, stage: int) -> float | None:
+    """s: the stage's ``approaching_time`` if it is a number, else the airframe's CARROT."""
+    if flight.plan is not None and 0 <= block < len(flight.plan.blocks):
+        from ..agents.flightplan import flat_stages
+
+        for s in flat_stages(flight.plan.blocks[block].stages):
+            if s.no == stage and s.kind == "go":
+                try:
+                    return float(s.attrs["approaching_time"])
+                except (KeyError, ValueError):
+                    break
+    return flight.carrot
+
+
+def _course_at(flight: Flight, t: float) -> float | None:
+    """The GPS course (rad clockwise from north) of the fix nearest ``t`` within a second."""
+    g = flight.gps
+    if not len(g):
+        return None
+    i = int(np.argmin(np.abs(g.t - t)))
+    return float(g["course"][i]) if abs(g.t[i] - t) <= 1.0 else None
 
 
 def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -> list[Stretch]:
     """The laps and segments of ``flight`` lying within [start, end], in time order, each with its wind
-    triangle (a segment, flown on one course, takes the nearest lap's within [start, end]; none when
-    there is no lap)."""
+    triangle: a lap's own; a segment's, that of its block visit when the route was flown on courses
+    spanning half a turn or more (the wind and airspeed when and where it was flown), else the nearest
+    lap's within [start, end]; none when there is neither."""
     inside = [s for s in laps(flight) + segments(flight) if s.start >= start and s.end <= end]
     triangles = {}
     for s in inside:
@@ -134,8 +244,11 @@ def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -
             triangles[s.start] = (s.start + s.end) / 2, wind, tas
     out = []
     for s in inside:
+        visit = ground_velocities(flight, *s.visit) if s.visit else ()
         if s.kind == LAP and s.start in triangles:
             _, wind, tas = triangles[s.start]
+        elif course_span(visit) >= math.pi:
+            wind, tas = wind_triangle(visit)
         elif triangles:
             mid = (s.start + s.end) / 2
             _, wind, tas = min(triangles.values(), key=lambda tr: abs(tr[0] - mid))
@@ -146,12 +259,23 @@ def stretches(flight: Flight, start: float = -math.inf, end: float = math.inf) -
     return sorted(out, key=lambda s: s.start)
 
 
+def course_span(ground: Sequence[tuple[float, float]]) -> float:
+    """rad: how much of the compass the ground velocities' courses cover (2 pi less the widest gap
+    between them); 0 for fewer than 3. A wind triangle wants courses spread over half a turn."""
+    if len(ground) < 3:
+        return 0.0
+    courses = np.sort(np.arctan2([g[0] for g in ground], [g[1] for g in ground]))
+    gaps = np.diff(np.append(courses, courses[0] + 2 * math.pi))
+    return float(2 * math.pi - gaps.max())
+
+
 def _mean_airspeed(flight: Flight, start: float, end: float) -> float:
     a = flight.airspeed.between(start, end)
     return float(np.mean(a["airspeed"])) if len(a) else math.nan
 
 
-def _ground(flight: Flight, start: float, end: float) -> tuple[tuple[float, float], ...]:
+def ground_velocities(flight: Flight, start: float, end: float) -> tuple[tuple[float, float], ...]:
+    """GPS ground velocities (m/s east, north) over [start, end]: what a wind triangle is fitted to."""
     g = flight.gps.between(start, end)
     return tuple(zip((g["speed"] * np.sin(g["course"])).tolist(), (g["speed"] * np.cos(g["course"])).tolist()))
 
@@ -199,7 +323,9 @@ def compare(found: Sequence[Stretch], drone: Drone | None = None) -> list[Row]:
 
 
 def summary(rows: Sequence[Row]) -> dict[str, float]:
-    """Mean and max absolute error (%) over all rows, and the mean signed error of laps and of segments."""
+    """Mean and max absolute error (%) over the rows not excluded, and the mean absolute and signed
+    errors of laps and of segments."""
+    rows = [r for r in rows if not r.stretch.excluded]
     errors = [abs(r.error) for r in rows]
     out = {"n": len(rows), "mean_abs_error": float(np.mean(errors)) if errors else math.nan,
            "max_abs_error": max(errors) if errors else math.nan}
@@ -207,23 +333,64 @@ def summary(rows: Sequence[Row]) -> dict[str, float]:
         e = [r.error for r in rows if r.stretch.kind == kind]
         out[f"{kind}s"] = len(e)
         out[f"{kind}_mean_error"] = float(np.mean(e)) if e else math.nan
+        out[f"{kind}_mean_abs_error"] = float(np.mean(np.abs(e))) if e else math.nan
     return out
 
 
 def table(rows: Sequence[Row]) -> str:
     """The bench's table: each lap and segment, its start, real and predicted durations and the error."""
-    lines = [f"{'kind':8} {'start s':>8} {'real s':>7} {'model s':>7} {'error %':>8}  what"]
+    lines = [f"{'kind':8} {'start s':>8} {'real s':>6} {'bounds s':>11} {'model s':>7} {'error %':>8}  what"]
     for r in rows:
         s = r.stretch
         what = (f"radius {s.radius:.0f} m round ({s.p.x:.0f}, {s.p.y:.0f})" if s.kind == LAP else
                 f"({s.p.x:.0f}, {s.p.y:.0f}) -> ({s.q.x:.0f}, {s.q.y:.0f})" if s.q else "")
-        lines.append(f"{s.kind:8} {s.start:8.1f} {s.duration:7.1f} {r.predicted:7.1f} {r.error:+8.1f}  {what}, "
-                     f"pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s")
+        bounds = f"{s.bounds[0]:5.1f}-{s.bounds[1]:<5.1f}" if s.bounds else ""
+        out = f"  (excluded: {s.excluded})" if s.excluded else ""
+        lines.append(f"{s.kind:8} {s.start:8.1f} {s.duration:6.2f} {bounds:>11} {r.predicted:7.1f} {r.error:+8.1f}  "
+                     f"{what}, pitot {s.airspeed:.1f} m/s, wind {s.wind.speed:.1f} m/s{out}")
     m = summary(rows)
     lines.append(f"{m['n']} stretches ({m['laps']} laps, {m['segments']} segments): mean |error| "
-                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; laps {m['lap_mean_error']:+.1f} %, "
-                 f"segments {m['segment_mean_error']:+.1f} % on average")
+                 f"{m['mean_abs_error']:.1f} %, max {m['max_abs_error']:.1f} %; "
+                 + "; ".join(f"{kind}s {m[kind + '_mean_abs_error']:.1f} % ({m[kind + '_mean_error']:+.1f} % signed)"
+                             if m[kind + "s"] else f"no {kind}" for kind in (LAP, SEGMENT)))
     return "\n".join(lines)
+
+
+def exclusion_notes(flight: Flight, rows: Sequence[Row]) -> list[str]:
+    """What the bench prints under its table: the route stages that gave no segment, each exclusion
+    rule with how many segments it left out, and the segments' mean error were none left out."""
+    counts = route_counts(flight)
+    out = [f"route stages not measured: {counts[ENTRY]} block entries (flown from wherever the aircraft was), "
+           f"{counts[CUT]} ended by a block change (not flown to their end)"]
+    for key, why in EXCLUSIONS.items():
+        n = sum(r.stretch.excluded == key for r in rows)
+        if n:
+            out.append(f"excluded, {key} ({n}): {why}")
+    segs = [abs(r.error) for r in rows if r.stretch.kind == SEGMENT]
+    if len(segs) > sum(not r.stretch.excluded for r in rows if r.stretch.kind == SEGMENT):
+        out.append(f"all {len(segs)} measured segments, exclusions ignored: mean |error| {np.mean(segs):.1f} %")
+    return out
+
+
+def cross_check(flight: Flight) -> tuple[float, list[tuple[str, Calibration, list[Row]]]]:
+    """Calibrated on one half of the flight (by time, the middle of its stretches) and checked on the
+    other, both ways: the honest stand-in for another flight of the airframe when the log holds one.
+    Each half's stretches take that half's own wind triangles. The middle (s of the log) and, each
+    way, what was done, the calibration and the rows checked. ValueError when a half has no lap."""
+    found = stretches(flight)
+    if not found:
+        raise ValueError("no lap or segment in the flight: nothing to split")
+    middle = (found[0].start + found[-1].end) / 2
+    halves = [("first half", -math.inf, middle), ("second half", middle, math.inf)]
+    out = []
+    for (name, a, b), (other, c, d) in zip(halves, halves[::-1]):
+        try:
+            calibration = calibrate(flight, stretches(flight, a, b))
+        except ValueError as e:
+            raise ValueError(f"calibrated on the {name}: {e}") from None
+        out.append((f"calibrated on the {name}, checked on the {other}", calibration,
+                    compare(stretches(flight, c, d), calibration.drone)))
+    return middle, out
 
 
 # ------------------------------------------------------------------------------------------------
@@ -258,9 +425,10 @@ class Calibration:
 
 def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None) -> Calibration:
     """Fit a drone to ``flight``'s stretches ``found``: its true airspeed (the laps' wind triangles),
-    circle factor (real laps / the model's at that airspeed), carrot (the model's segments - real
-    ones), climb and descent rates, take-off and landing durations when the log shows them.
-    ValueError when there is no lap (nothing gives the true airspeed)."""
+    circle factor (real laps / the model's at that airspeed), carrot (:func:`_carrot`), climb and
+    descent rates, take-off and landing durations when the log shows them; excluded stretches are
+    left out. ValueError when there is no lap (nothing gives the true airspeed)."""
+    found = [s for s in found if not s.excluded]
     lap_list = [s for s in found if s.kind == LAP and s.true_wind is not None]
     if not lap_list:
         raise ValueError("no whole circle lap in AUTO2 in the log: nothing to calibrate the airspeed on")
@@ -271,7 +439,7 @@ def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None
     base = Drone(ident, airspeed, 3600.0, name=flight.name)
     factor = float(np.mean([s.duration / predict(s, *as_logged(s, base)) for s in lap_list]))
     segs = [s for s in found if s.kind == SEGMENT and s.true_wind is not None]
-    carrot = float(np.mean([predict(s, *as_logged(s, base)) - s.duration for s in segs])) if segs else 0.0
+    carrot = _carrot(segs, base) if segs else 0.0
     notes = []
     if not segs:
         notes.append("no route segment: carrot left at 0")
@@ -282,6 +450,14 @@ def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None
                     endurance=endurance)
     return Calibration(drone, tas, float(np.mean(pitot)) / airspeed if pitot else math.nan, len(lap_list), len(segs),
                        height, tuple(notes))
+
+
+def _carrot(segs: Sequence[Stretch], base: Drone) -> float:
+    """s: the carrot that minimises the segments' squared relative errors (the bench's % errors, where
+    a second counts more on a short stage), ((model - carrot) - real) / real, in closed form."""
+    d = np.array([predict(s, *as_logged(s, base)) - s.duration for s in segs])
+    w = 1.0 / np.array([s.duration for s in segs]) ** 2
+    return float((w * d).sum() / w.sum())
 
 
 def _vertical(flight: Flight) -> tuple[float, float, float | None, float | None, float | None, float, list[str]]:

@@ -34,7 +34,7 @@ from ..geo import LocalFrame
 from ..mission import Mission, Wind
 from ..protocol import (AIRCRAFT_DIE, AIRCRAFTS, AIRCRAFTS_REQ, AP_STATUS, CONFIG, CONFIG_REQ, ENGINE_STATUS,
                         ENVIRONMENT, FLIGHT_PARAM, JUMP_TO_BLOCK, MOVE_WAYPOINT, NAV_STATUS, NEW_AIRCRAFT,
-                        WAYPOINT_MOVED, WIND, BadMessage, Definition, format_request, parse_answer)
+                        WAYPOINT_MOVED, WIND, BadMessage, Definition, format_request, integer, parse_answer)
 from .orders import PATROL_NAMES, OrderNames, commands
 from .tracker import TAMPER_GRACE, AircraftState, Command, Dropped, Stage
 
@@ -60,7 +60,7 @@ Judge = Callable[[AircraftState], "tuple[str, str] | None"]
 def aircraft_id(text: str, known: set[int]) -> int | None:
     """The mission's aircraft named by a Paparazzi ``ac_id``; None for any other (e.g. "replay1")."""
     try:
-        n = int(text)
+        n = integer(text)
     except ValueError:
         return None
     return n if n in known else None
@@ -129,6 +129,9 @@ class PaparazziLink:
         self.stages = stages(names)
         self.known = {d.id for d in mission.drones}
         self.aircraft: dict[int, LinkedAircraft] = {}
+        self.echoes: set[str] = set()
+        """WAYPOINT_MOVED lines that confirmed our moves since the last one: the server repeats each every
+        500 ms, and the same line again needs no reading."""
         self.t0: float | None = None
         """The ``unix_time`` of the first fix: mission time 0."""
         self.prefix = request_prefix or str(os.getpid())
@@ -184,6 +187,7 @@ class PaparazziLink:
         ac.sent, ac.astray_since = lines, None
         for line in lines:
             if line.split()[1] == MOVE_WAYPOINT.name:
+                self.echoes.clear()
                 m = MOVE_WAYPOINT.parse(line)
                 ac.moves[m.wp_id] = (line, m.lat, m.long, m.alt)
                 ac.moved_astray.pop(m.wp_id, None)
@@ -213,9 +217,10 @@ class PaparazziLink:
 
     def _flight_param(self, line: str) -> tuple[list[str], list[News]]:
         m = FLIGHT_PARAM.parse(line)
-        ac = self._ac(m.ac_id)
-        if ac is None:
+        n = aircraft_id(m.ac_id, self.known)
+        if n is None:
             return [], []
+        ac = self.aircraft.get(n) or LinkedAircraft(n)  # kept only once a fix of it is accepted
         t0 = self.t0 if self.t0 is not None else m.unix_time - self.first_fix_at
         fix = replace(ac, time=m.unix_time - t0, lat=m.lat, lon=m.long, alt=m.alt, course=m.course, speed=m.speed)
         ref = ac.flight_plan.frame if ac.flight_plan is not None else self.mission.frame
@@ -263,6 +268,8 @@ class PaparazziLink:
 
     def _waypoint_moved(self, line: str) -> tuple[list[str], list[News]]:
         """A waypoint reported elsewhere than we moved it, after the grace: an alarm, our move again."""
+        if line in self.echoes:
+            return [], []
         m = WAYPOINT_MOVED.parse(line)
         ac = self._ac(m.ac_id)
         if ac is None or m.wp_id not in ac.moves or ac.flight_plan is None or ac.time is None:
@@ -273,6 +280,7 @@ class PaparazziLink:
         off = math.hypot(mx - x, my - y, m.alt - alt)
         if off <= WAYPOINT_TOLERANCE:
             ac.moved_astray.pop(m.wp_id, None)
+            self.echoes.add(line)
             return [], []
         since = ac.moved_astray.setdefault(m.wp_id, ac.time)
         if ac.time - since <= TAMPER_GRACE:
