@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..agents.mission import Drone, Point
+from ..agents.timing.paths import AIRSPEED_BOUNDS, CLIMB_THROTTLE_INCREMENT, CRUISE_THROTTLE, DRAG_SLOPE
 from ..agents.timing import Arc, Line, Segment
 
 G = 9.81
@@ -577,19 +578,8 @@ class Oval(Navigator):
         return events
 
 
-CRUISE_THROTTLE = 0.45
-"""``AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE``'s default: the throttle of level flight at the nominal airspeed."""
-CLIMB_THROTTLE_INCREMENT = 0.15
-"""``AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT``'s default: throttle added per m/s of climb setpoint."""
 PITCH_OF_VZ_PGAIN = 0.05
 """``AUTO_THROTTLE_PITCH_OF_VZ_PGAIN``'s default: rad of pitch per m/s of climb setpoint."""
-DRAG_SLOPE = 0.375
-"""m/s of specific excess power lost per m/s of airspeed above the nominal: 3 / (L/D), drag power
-growing as the cube of the airspeed at constant propeller power, L/D = 8 (an assumption); it brings
-the airspeed back to the nominal in level flight in about 4 s."""
-AIRSPEED_BOUNDS = (0.7, 1.5)
-"""The airspeed stays within these fractions of the nominal unless the airframe gives
-``MINIMUM_AIRSPEED`` / ``MAXIMUM_AIRSPEED``."""
 AIRSPEED_LOOPS = ("AIRSPEED_PGAIN", "AUTO_AIRSPEED_PGAIN", "AUTO_THROTTLE_OF_AIRSPEED_PGAIN",
                   "AUTO_PITCH_OF_AIRSPEED_PGAIN")
 """Gains of an airspeed loop (energy control, guidance_v with ``USE_AIRSPEED``): an airframe with one

@@ -113,6 +113,9 @@ class TaskPath:
     entered (:func:`flown_task`), not where it ends."""
     paparazzi: TaskPath | None = None
     """The task as Paparazzi's navigation flies it, where that differs (:func:`flown_path`)."""
+    glide: float = 0.0
+    """m: the height its last go descends (the landing's glide), which Paparazzi's auto-throttle flies
+    faster than level (:func:`glide_excess`)."""
     survey: Survey | None = None
     """A survey begins where the aircraft is when it is ordered (:meth:`Survey.flown_from`): the leg
     and the task depend on where the leg starts (:func:`leg_into`, :func:`flown_task`)."""
@@ -163,7 +166,50 @@ def flown_task(drone: Drone, wind: Wind, here: Point, course: float | None, path
     for a, w in zip(path.goes, path.goes[1:]):
         t, x, y, h = route_one(drone, wind, x, y, h, a.x, a.y, w.x, w.y)
         total += t
-    return total
+    return total + glide_excess(drone, wind, path)
+
+
+CRUISE_THROTTLE = 0.45
+"""``AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE``'s default: the throttle of level flight at the nominal airspeed."""
+CLIMB_THROTTLE_INCREMENT = 0.15
+"""``AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT``'s default: throttle added per m/s of climb setpoint."""
+DRAG_SLOPE = 0.375
+"""m/s of specific excess power lost per m/s of airspeed above the nominal: 3 / (L/D), drag power
+growing as the cube of the airspeed at constant propeller power, L/D = 8 (an assumption); it brings
+the airspeed back to the nominal in level flight in a few seconds."""
+AIRSPEED_BOUNDS = (0.7, 1.5)
+"""The airspeed stays within these fractions of the nominal unless the airframe gives
+``MINIMUM_AIRSPEED`` / ``MAXIMUM_AIRSPEED``."""
+
+
+def settled_airspeed(drone: Drone, climb: float) -> float:
+    """The airspeed Paparazzi's auto-throttle settles to in a steady ``climb`` (m/s, < 0 a descent):
+    the throttle is the cruise one plus the climb increment times the climb, full throttle climbs at
+    the drone's climb rate at its airspeed, the rest of the climb is paid from (or into) the airspeed
+    against the drag."""
+    throttle = min(1.0, max(0.0, CRUISE_THROTTLE + CLIMB_THROTTLE_INCREMENT * climb))
+    power = drone.climb_rate / (1.0 - CRUISE_THROTTLE) * (throttle - CRUISE_THROTTLE)
+    speed = drone.airspeed + (power - climb) / DRAG_SLOPE
+    return min(AIRSPEED_BOUNDS[1] * drone.airspeed, max(AIRSPEED_BOUNDS[0] * drone.airspeed, speed))
+
+
+def glide_excess(drone: Drone, wind: Wind, path: TaskPath) -> float:
+    """How much longer (< 0: shorter) the task's glide (its last go, ``glide`` m down from its start)
+    takes than at the drone's airspeed: Paparazzi's auto-throttle flies it at the airspeed it settles
+    to in the descent the glide makes at that airspeed (a few rounds of it converge), reached from
+    the level airspeed with the drag's time constant. 0 without a carrot (the planner's paths)."""
+    if not (path.glide and drone.carrot and len(path.goes) >= 2):
+        return 0.0
+    a, w = path.goes[-2], path.goes[-1]
+    length = math.hypot(w.x - a.x, w.y - a.y)
+    ux, uy = (w.x - a.x) / length, (w.y - a.y) / length
+    level = ground_speed_one(drone.airspeed, wind, ux, uy)
+    speed, gs = drone.airspeed, level
+    for _ in range(8):
+        speed = settled_airspeed(drone, -path.glide * gs / length)
+        gs = ground_speed_one(speed, wind, ux, uy)
+    lag = (speed - drone.airspeed) * drone.airspeed / (9.81 * DRAG_SLOPE) / gs
+    return length / gs - length / level + lag
 
 
 def flown_exit(drone: Drone, wind: Wind, path: TaskPath, home: Point | None = None) -> tuple[Point, float | None]:
@@ -506,7 +552,8 @@ def landing_path(mission: Mission, drone: Drone, wind: Wind) -> TaskPath:
     glide_time = mission.height / drone.descent_rate
     dist = ground_speed_one(drone.airspeed, wind, ux, uy) * glide_time
     start = Point(home.x - dist * ux, home.y - dist * uy)
-    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None, goes=(start, home), exit_go=True)
+    return TaskPath(start, home, (Line(start, home),), None, math.atan2(uy, ux), None, goes=(start, home),
+                    glide=mission.height, exit_go=True)
 
 
 APPROACH_SAMPLES = 32

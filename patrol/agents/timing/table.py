@@ -18,8 +18,8 @@ from ..mission import Kind
 from ..problem import Problem
 from ..mission import Drone, Point, Wind
 from .legs import dubins, dubins_course, go_many, route_many, turn_radius
-from .paths import (TaskPath, _path_duration, approach_legs, flown_duration, flown_exit, flown_task, landing_path,
-                    leg_into, takeoff_path, task_path)
+from .paths import (TaskPath, _path_duration, approach_legs, flown_duration, flown_exit, flown_task, glide_excess,
+                    landing_path, leg_into, takeoff_path, task_path)
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,7 +232,8 @@ def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, o
 
 def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray,
               goes: tuple[Point, ...]) -> np.ndarray:
-    """Leg + task of a task flown by ``goes`` from the origins (the vectorised leg_into + flown_task)."""
+    """Leg + task of a task flown by ``goes`` from the origins (the vectorised leg_into + flown_task,
+    the glide's excess aside)."""
     total, x, y, h = go_many(drone, wind, ox, oy, oh, goes[0].x, goes[0].y)
     for a, w in zip(goes, goes[1:]):
         t, x, y, h = route_many(drone, wind, x, y, h, a.x, a.y, w.x, w.y)
@@ -243,7 +244,8 @@ def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.n
 def _legs_into(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray, path: TaskPath) -> np.ndarray:
     """Leg + task into one task (the landing) from many origins, less its duration."""
     if path.goes and drone.carrot:
-        return _go_chain(drone, wind, ox, oy, oh, path.goes) - flown_duration(drone, wind, path)
+        return (_go_chain(drone, wind, ox, oy, oh, path.goes) + glide_excess(drone, wind, path)
+                - flown_duration(drone, wind, path))
     legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, path.entry.x, path.entry.y,
                      dubins_course(path.entry_course))
     return legs
