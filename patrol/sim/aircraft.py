@@ -750,7 +750,11 @@ class Aircraft:
         if self.flight_time >= drone.endurance:
             self.events.append(FlightEvent(t + dt, "crash", ("battery empty",)))
         if m.follower is not None and m.follower.finished and self.motion is m:
+            # The next stage begins where this one ended, in this step: one that ends as it begins
+            # (approaching already) ends then too, not at the next step's start.
             self._next_stage(ended_at)
+            self.now = ended_at
+            self._run_stages(ended_at)
 
     # -- what the ground station sees --------------------------------------------------------------
 
