@@ -44,7 +44,9 @@ def table2(bus: bool = False, speed: float = 10.0, out_png: Path | None = None, 
     from .sim.scenario import load_scenario
     from .tables import table
 
-    mission = default_mission()
+    from .sim.aircraft import mission_for
+
+    mission = mission_for(default_mission(), nav)  # and its proved optimum, for the drones flown
     ids = [d.id for d in mission.drones]
     figures: dict[int, dict[str, list]] = {}
     rows = []
