@@ -39,7 +39,7 @@ def _lines(out, name, ac=None):
 
 def test_fidelity_against_the_timing_model(tmp_path):
     """Every take-off, leg, task and landing flown within 5 % of the prediction (the bench prints them)."""
-    mission, plan = plan_default(time_limit=2.0)
+    mission, plan = plan_default(time_limit=2.0, nav="model")
     flight = fly(mission, plan.routes, tmp_path / "fp.xml", nav="model")
     assert len(flight.phases) == sum(2 * len(r) + 3 for r in plan.routes.values() if r)
     for p in flight.phases:
@@ -99,7 +99,7 @@ def test_requests_and_echoes(mission, plan_path):
 
 
 def test_takeoff_exception_and_deroutes(mission, plan_path):
-    sim = Simulator(mission, None, plan_path)
+    sim = Simulator(mission, None, plan_path, nav="model")  # Paparazzi's go would end a carrot before the exception
     sim.advance(0.0)
     _order(sim, mission, "TOFF", 1)
     out = sim.advance(30.0)
@@ -121,6 +121,33 @@ def test_takeoff_exception_and_deroutes(mission, plan_path):
     fp = P.FLIGHT_PARAM.parse(_lines(out, "FLIGHT_PARAM", 1)[-1][1])
     assert nav.cur_block == 7 and fp.agl == 0 and fp.speed == 0  # Landed, on the ground
     assert math.dist(mission.frame.to_xy(fp.lat, fp.long), (mission.home.x, mission.home.y)) < 1.0
+
+
+def test_a_drop_whose_gos_all_end_at_once_is_a_drop_all_the_same(mission, plan_path):
+    """Paparazzi's navigation: a drone already within a carrot of each drop waypoint ends every go the
+    moment it begins; the release and the climb-out still make the drop."""
+    from patrol.agents.mission import Kind, Target
+
+    sim = Simulator(mission, None, plan_path)
+    sim.advance(0.0)
+    _order(sim, mission, "TOFF", 1)
+    sim.advance(40.0)
+    air = sim.aircraft["1"].aircraft.air
+    course, _ = air.course_and_speed(mission.wind)
+    ahead = Point(air.x + 20 * math.cos(course), air.y + 20 * math.sin(course))
+    # A drop whose approach, release and climb-out all lie a few metres ahead of the aircraft.
+    near = Target("D1", Kind.DROP, position=ahead)
+    lines = commands("DROP", 1, mission, mission.wind, mission.drone(1), sim.plan, near)
+    drop = [line for line in lines if "JUMP_TO_BLOCK" in line]
+    for line in lines:
+        if "MOVE_WAYPOINT" in line:
+            sim.handle(line)
+    for name in ("DROP_START", "DROP_TARGET", "DROP_END"):  # all within a carrot of the aircraft
+        sim.handle(P.MOVE_WAYPOINT.format(1, sim.plan.waypoint_id(name), *mission.frame.to_latlon(ahead.x, ahead.y),
+                                          225.0, sender="patrol_env"))
+    sim.handle(drop[0])
+    sim.advance(41.0)
+    assert [d[0] for _, _, what, d in sim.journal if what == "result"] == ["drop"]
 
 
 BAD = [

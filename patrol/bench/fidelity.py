@@ -26,6 +26,7 @@ from ..agents.plan import Plan
 from ..agents.problem import DroneState
 from ..agents.timing import PhaseKind, PlannedPhase, schedule
 from ..agents.vocabulary import ORDER_OF_KIND, Order
+from ..sim.aircraft import mission_for
 from ..sim.scenario import Scenario
 from ..sim.simulator import Simulator
 
@@ -66,6 +67,8 @@ class Flight:
     predicted_times: dict[int, float]
     wall: float
     sim: Simulator = field(repr=False)
+    carrot: float = 0.0
+    """s: the drones' carrot (their approaching time)."""
 
 
 def predicted_phases(mission: Mission, drone_id: int, route: Sequence[str]) -> list[Phase]:
@@ -85,9 +88,11 @@ def _label(phase: PlannedPhase) -> str:
 
 
 def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, scenario: Scenario | None = None,
-        limit: float = 3600.0, nav: str = "model") -> Flight:
-    """Fly ``routes`` in the simulator (navigating as ``nav`` says), ordering each drone's next task
-    the moment the last one ends."""
+        limit: float = 3600.0, nav: str = "paparazzi") -> Flight:
+    """Fly ``routes`` in the simulator (navigating as ``nav`` says, timed by the model of the drones
+    it flies: :func:`~patrol.sim.aircraft.mission_for`), ordering each drone's next task the moment
+    the last one ends."""
+    mission = mission_for(mission, nav)
     write_flight_plan(mission, plan_path)
     sim = Simulator(mission, scenario, plan_path, nav=nav)
     fp = sim.plan
@@ -137,15 +142,16 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
         seen = len(sim.journal)
     wall = time.perf_counter() - started
     return Flight([p for dr in drones.values() for p in dr.phases], {k: dr.landed_at for k, dr in drones.items()},
-                  {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim)
+                  {k: sum(p.predicted for p in dr.phases) for k, dr in drones.items()}, wall, sim,
+                  max((d.carrot for d in mission.drones), default=0.0))
 
 
-def plan_default(time_limit: float = 5.0) -> tuple[Mission, Plan]:
+def plan_default(time_limit: float = 5.0, nav: str = "paparazzi") -> tuple[Mission, Plan]:
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem
 
-    mission = default_mission()
+    mission = mission_for(default_mission(), nav)
     result = solve(Problem.initial(mission), method="auto", time_limit=time_limit)
     if result.plan is None:
         raise RuntimeError(f"no plan for the default mission: {result.message}")
@@ -164,6 +170,14 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
         errs = [abs(p.error) for p in flight.phases if p.what == what and p.error is not None]
         if errs:
             figures[what] = {"n": len(errs), "max": max(errs), "mean": sum(errs) / len(errs)}
+    # A leg shorter than a carrot ends on an approaching check that fires within a second either
+    # way: its error as a proportion is shown apart.
+    carrot = max(flight.carrot, 0.0)
+    long_legs = [abs(p.error) for p in flight.phases if p.what is PhaseKind.LEG and p.error is not None
+                 and p.predicted > carrot]
+    if carrot and long_legs:
+        figures["leg > carrot"] = {"n": len(long_legs), "max": max(long_legs),
+                                   "mean": sum(long_legs) / len(long_legs)}
     print(file=out)
     for what, f in figures.items():
         print(f"{what:<8} n={f['n']:<3} |error| max {100 * f['max']:.2f}%  mean {100 * f['mean']:.2f}%", file=out)
@@ -179,7 +193,7 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
 def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: str = "paparazzi") -> dict:
     import tempfile
 
-    mission, plan = plan_default()
+    mission, plan = plan_default(nav=nav)
     print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; "
           f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()),
           file=out)

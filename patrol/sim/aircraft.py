@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from collections.abc import Callable
 
 import numpy as np
 
 from ..agents.flightplan import HOME, FlightPlan, Stage, flat_stages
-from ..agents.mission import Drone, Point, Wind
+from ..agents.mission import Drone, Mission, Point, Wind
 from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
@@ -54,7 +54,18 @@ BATTERY_AH = 2.2
 FULL_VOLTS, EMPTY_VOLTS = 12.6, 10.2
 NAVS = ("model", "paparazzi")
 """How motion stages are flown: the timing model's paths (``model``: planned and flown times agree)
-or Paparazzi's own navigation (``paparazzi``: carrots, approaching times, its eight and survey)."""
+or Paparazzi's own navigation (``paparazzi``, the default: carrots, approaching times, its eight and survey)."""
+def mission_for(mission: Mission, nav: str) -> Mission:
+    """The mission as the patrol must plan it for the simulator's ``nav``: with ``model`` the aircraft
+    fly the planner's own paths, which are those of drones without a carrot (the timing model of a
+    drone with one is Paparazzi's navigation)."""
+    if nav != "model":
+        return mission
+    return replace(mission, drones=tuple(replace(d, carrot=0.0) for d in mission.drones))
+
+
+NAV_HELP = ("how the simulated aircraft navigate: paparazzi, Paparazzi's fixed-wing navigation (default); model, "
+            "the timing model's own paths (planned and flown times agree)")
 ON_ROUTE = 5.0
 """m: closer than this to a route's start (and roughly on its course), the route is flown at once."""
 
@@ -188,7 +199,7 @@ class Aircraft:
     the simulator: ``block``, ``stage``, ``entry``, ``task``, ``takeoff``, ``landed``, ``crash``)."""
 
     def __init__(self, drone: Drone, plan: CompiledPlan, waypoints: dict[int, list[float]], wind: Wind,
-                 ground_alt: float, nav: str = "model", airframe: dict[str, float] | None = None):
+                 ground_alt: float, nav: str = "paparazzi", airframe: dict[str, float] | None = None):
         if nav not in NAVS:
             raise ValueError(f"nav must be one of {', '.join(NAVS)}, got {nav!r}")
         self.drone, self.plan, self.wind, self.ground_alt = drone, plan, wind, ground_alt
@@ -363,6 +374,7 @@ class Aircraft:
                     continue
                 self.motion = self._build(cs, t)
                 if self.motion.follower is not None and self.motion.follower.finished:
+                    self._ended(self.motion, t)
                     self._next_stage(t)
                     continue
             until = cs.exprs.get("until")
@@ -442,6 +454,8 @@ class Aircraft:
         here = Point(self.air.x, self.air.y)
         course = None if self.on_ground else self.air.course_and_speed(self.wind)[0]
         m = MOTIONS[cs.stage.kind](self, cs, here, course)
+        if isinstance(m.follower, Navigator):
+            m.follower.sense(*((0.0, 0.0) if self.on_ground else self.air.course_and_speed(self.wind)))
         if m.follower is not None:
             for what, _ in m.follower.begin(here.x, here.y):
                 self._follower_event(what, t)
@@ -652,6 +666,14 @@ class Aircraft:
         lead = leg_path(self.drone, self.wind, here, course, entry, float(courses[k]))
         return lead, circle_arc(center, radius, float(angles[k]), clockwise)
 
+    def _ended(self, m: Motion, t: float) -> None:
+        """A motion stage is over (in flight, or at once when it began approaching its waypoint)."""
+        if isinstance(m.follower, Goto):
+            self.last_wp = m.follower.wp
+        if self.drop_target is not None:  # the climb-out after the release: the drop is done
+            self.events.append(FlightEvent(t, "task", ("drop", self.drop_target)))
+            self.drop_target = None
+
     def _follower_event(self, what: str, t: float) -> None:
         m = self.motion
         no = self.plan.blocks[self.block][self.stage].stage.no
@@ -705,11 +727,7 @@ class Aircraft:
                 self._follower_event(what, t + frac * dt)
                 if what == "end":
                     ended_at = t + frac * dt
-                    if isinstance(m.follower, Goto):
-                        self.last_wp = m.follower.wp
-                    if self.drop_target is not None:  # the climb-out after the release: the drop is done
-                        self.events.append(FlightEvent(ended_at, "task", ("drop", self.drop_target)))
-                        self.drop_target = None
+                    self._ended(m, ended_at)
         if m.vmode == "glide" and m.glide is not None:
             assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
             route, a0, a1 = m.glide
@@ -732,7 +750,11 @@ class Aircraft:
         if self.flight_time >= drone.endurance:
             self.events.append(FlightEvent(t + dt, "crash", ("battery empty",)))
         if m.follower is not None and m.follower.finished and self.motion is m:
+            # The next stage begins where this one ended, in this step: one that ends as it begins
+            # (approaching already) ends then too, not at the next step's start.
             self._next_stage(ended_at)
+            self.now = ended_at
+            self._run_stages(ended_at)
 
     # -- what the ground station sees --------------------------------------------------------------
 

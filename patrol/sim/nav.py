@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..agents.mission import Drone, Point
+from ..agents.timing.paths import AIRSPEED_BOUNDS, CLIMB_THROTTLE_INCREMENT, CRUISE_THROTTLE, DRAG_SLOPE
 from ..agents.timing import Arc, Line, Segment
 
 G = 9.81
@@ -68,12 +69,14 @@ class NavParams:
 
     @classmethod
     def of(cls, drone: Drone, airframe: dict[str, float] | None = None) -> NavParams:
-        """From the mission's drone (airspeed, max_bank); an airframe file's defines win
-        (``CARROT``, ``ROLL_MAX_SETPOINT``, ``NOMINAL_AIRSPEED``, ``COURSE_PGAIN``)."""
+        """From the mission's drone (airspeed, max_bank, carrot: Paparazzi's ``CARROT`` when it has
+        none); an airframe file's defines win (``CARROT``, ``ROLL_MAX_SETPOINT``, ``NOMINAL_AIRSPEED``,
+        ``COURSE_PGAIN``)."""
         a = airframe or {}
         return cls(airspeed=a.get("NOMINAL_AIRSPEED", drone.airspeed),
                    roll_max=a.get("ROLL_MAX_SETPOINT", math.radians(drone.max_bank)),
-                   carrot=a.get("CARROT", CARROT), course_pgain=abs(a.get("COURSE_PGAIN", COURSE_PGAIN)))
+                   carrot=a.get("CARROT", drone.carrot or CARROT),
+                   course_pgain=abs(a.get("COURSE_PGAIN", COURSE_PGAIN)))
 
     @property
     def carrot_distance(self) -> float:
@@ -108,6 +111,11 @@ class Navigator:
     def begin(self, x: float, y: float) -> list[tuple[str, float]]:
         return []
 
+    def sense(self, course: float, speed: float) -> None:
+        """The aircraft's course and ground speed, as the estimator gives them (before :meth:`begin`:
+        a stage's first check uses the speed flown, not the nominal airspeed)."""
+        self._gs, self._course = speed, course
+
     @property
     def segment(self) -> Segment | None:
         return None
@@ -125,7 +133,7 @@ class Navigator:
     def bank(self, x: float, y: float, course: float, speed: float, bank: float, dt: float) -> float:
         """The roll after ``dt`` s of the course loop chasing the carrot from (x, y) at (course,
         ground speed), starting at roll ``bank`` (rad, > 0 left)."""
-        self._gs, self._course = speed, course
+        self.sense(course, speed)
         self._steer(x, y)
         c = self.carrot
         p = self.p
@@ -271,8 +279,9 @@ class Circle(Navigator):
 class Eight(Navigator):
     """``eight center turn_around radius``: circle round ``turn_around`` (c1), the route over the centre,
     round the mirror circle (c2) the other way, back over the centre. The figure's entry (and each
-    lap) is a crossing of the centre from c1, once c1 has been joined (a closed figure takes as long
-    from any of its points: the timing model's starts at the centre too)."""
+    lap) is a crossing of the centre from c1, near the centre (within a radius: the aircraft is on
+    the figure; one that cut across to it without going round c1 flies a whole figure from there
+    too; a closed figure takes as long from any of its points)."""
 
     C1, R1T, RT2, C2, R2T, RT1 = range(6)
 
@@ -297,7 +306,7 @@ class Eight(Navigator):
         self.exit1 = out + early
         self.exit2 = out - early
         self.state = self.C1
-        self.entered = self.joined = False
+        self.entered = False
         self._route = (self.c1_out, self.c2_in)
 
     @property
@@ -326,14 +335,13 @@ class Eight(Navigator):
         events: list[tuple[str, float]] = []
         if s == self.C1 and abs(wrap(math.atan2(y - self.c1.y, x - self.c1.x) - self.exit1)) < CLOSE:
             self.state, self._route = self.R1T, (self.c1_out, self.c2_in)
-            # Leaving c1 before it has joined it (cutting across) does not begin the figure.
-            self.joined = abs(math.hypot(x - self.c1.x, y - self.c1.y) - self.radius) < self.radius / 2
         elif s == self.R1T and approaching(x, y, self.center, self.c1_out, 0.0, self._gs):
             self.state = self.RT2
-            if self.joined and self.entered:
+            on_figure = math.hypot(x - self.center.x, y - self.center.y) < self.radius
+            if on_figure and self.entered:
                 self.laps += 1
                 events.append(("lap", 1.0))
-            elif self.joined:
+            elif on_figure:
                 self.entered = True
                 events.append(("entry", 1.0))
         elif s == self.RT2 and approaching(x, y, self.c2_in, self.c1_out, self.p.carrot, self._gs):
@@ -423,7 +431,8 @@ class Survey(Navigator):
                 self.uturn = False
             return events
         north = self.going_north
-        if not self.entered and ((north and y >= self.from_y) or (not north and y <= self.from_y)):
+        if not self.entered and ((north and y >= self.from_y) or (not north and y <= self.from_y)) \
+                and abs(x - self.x0) < self.grid / 2:
             self.entered = True
             events.append(("entry", 1.0))
         if (north and y < self.north) or (not north and y > self.south):
@@ -569,19 +578,8 @@ class Oval(Navigator):
         return events
 
 
-CRUISE_THROTTLE = 0.45
-"""``AUTO_THROTTLE_NOMINAL_CRUISE_THROTTLE``'s default: the throttle of level flight at the nominal airspeed."""
-CLIMB_THROTTLE_INCREMENT = 0.15
-"""``AUTO_THROTTLE_CLIMB_THROTTLE_INCREMENT``'s default: throttle added per m/s of climb setpoint."""
 PITCH_OF_VZ_PGAIN = 0.05
 """``AUTO_THROTTLE_PITCH_OF_VZ_PGAIN``'s default: rad of pitch per m/s of climb setpoint."""
-DRAG_SLOPE = 0.375
-"""m/s of specific excess power lost per m/s of airspeed above the nominal: 3 / (L/D), drag power
-growing as the cube of the airspeed at constant propeller power, L/D = 8 (an assumption); it brings
-the airspeed back to the nominal in level flight in about 4 s."""
-AIRSPEED_BOUNDS = (0.7, 1.5)
-"""The airspeed stays within these fractions of the nominal unless the airframe gives
-``MINIMUM_AIRSPEED`` / ``MAXIMUM_AIRSPEED``."""
 AIRSPEED_LOOPS = ("AIRSPEED_PGAIN", "AUTO_AIRSPEED_PGAIN", "AUTO_THROTTLE_OF_AIRSPEED_PGAIN",
                   "AUTO_PITCH_OF_AIRSPEED_PGAIN")
 """Gains of an airspeed loop (energy control, guidance_v with ``USE_AIRSPEED``): an airframe with one

@@ -46,13 +46,15 @@ from ..problem import DroneState
 from ..protocol import (DELIBERATIVE, EVENT, OPERATOR, ORDER, PLAN, PLAN_REQUEST, PLAN_STOP, STATE, TARGET,
                         TARGET_ACK, TARGET_ADD, TARGET_WITHDRAW, WIND_CHANGE, Answer, BadMessage, Message,
                         decode_routes, decode_target, encode_beliefs, encode_drones, encode_list)
-from ..timing import finish_time, landing_path, takeoff_path, task_path
+from ..timing import finish_time, flown_duration, flown_exit, landing_path, takeoff_path, task_path
 from ..decision import soonest_target
 from ..vocabulary import ORDER_OF_KIND, DroneStatus, Event, Order
 from .beliefs import fail_beliefs, loss_beliefs
 from .rules import RULES, Action
 
 MODES = ("online", "offline", "reactive")
+PLAN_WAIT = 10.0
+"""Mission seconds a drone awaits the plan asked for after its failure before the rule decides."""
 HOLD_MARGIN = 20.0
 """Seconds a holding drone keeps between its landing and the plan's last one."""
 MAX_AHEAD = 600.0
@@ -82,6 +84,8 @@ class DroneView:
     """When it was ordered to take off."""
     finished: float | None = None
     """When it landed or was lost."""
+    awaiting: tuple[int, float] | None = None
+    """Holding for the plan of this version at the latest until then (mission s): ``AWAIT_PLAN``."""
 
     @property
     def in_patrol(self) -> bool:
@@ -322,6 +326,13 @@ class Reactive(AgentCore):
             return self._next(drone, now, use_plan=True)
         elif action is Action.NEXT_FROM_RULE:
             return self._next(drone, now, use_plan=False)
+        elif action is Action.AWAIT_PLAN:
+            if self.mode != "online" or self.plan is None:
+                return self._next(drone, now, use_plan=False)
+            # The greedy rule at once would undo what the re-plan decides for the others: the failed
+            # target left to whoever is nearest, often last (with Paparazzi's navigation a second
+            # attempt at an eight is a new way in, so the rule goes elsewhere first).
+            drone.status, drone.awaiting = DroneStatus.HOLDING, (self.version, now + PLAN_WAIT)
         elif action is Action.COME_HOME:
             drone.finished = None
             return self._land(drone, now)
@@ -493,6 +504,13 @@ class Reactive(AgentCore):
         for drone in self.drones.values():
             if drone.status is not DroneStatus.HOLDING:
                 continue
+            if drone.awaiting is not None:
+                version, until = drone.awaiting
+                fresh = self.plan is not None and self.plan.version >= version
+                if fresh or now >= until:
+                    drone.awaiting, drone.status = None, DroneStatus.FLYING
+                    out += self._next(drone, now, use_plan=fresh)
+                continue
             if not self._may_hold(drone, now):
                 out += self._land(drone, now)
                 continue
@@ -549,16 +567,14 @@ class Reactive(AgentCore):
         d = self.mission.drone(drone.id)
         if drone.target is not None:
             path = task_path(self.mission.target(drone.target), self.wind)
-            return path.exit, path.exit_course
+            return flown_exit(d, self.wind, path, self.mission.home)
         if drone.status in (DroneStatus.WAITING, DroneStatus.TAKING_OFF):
-            path = takeoff_path(self.mission, d, self.wind)
-            return path.exit, path.exit_course
+            return flown_exit(d, self.wind, takeoff_path(self.mission, d, self.wind))
         # Between tasks (an order is being chosen right at the end of the last one): where it ended.
         last = self._last_exit.get(drone.id)
         if last is not None:
             return last
-        path = takeoff_path(self.mission, d, self.wind)
-        return path.exit, path.exit_course
+        return flown_exit(d, self.wind, takeoff_path(self.mission, d, self.wind))
 
     def _planning_state(self, drone: DroneView, now: float) -> DroneState:
         left = max(0.0, drone.task_end - now)
@@ -595,7 +611,7 @@ class Reactive(AgentCore):
 
     def _takeoff_time(self, drone: DroneView) -> float:
         d = self.mission.drone(drone.id)
-        return takeoff_path(self.mission, d, self.wind).duration(d.airspeed, self.wind)
+        return flown_duration(d, self.wind, takeoff_path(self.mission, d, self.wind))
 
     def _landing_time(self, drone: DroneView, now: float) -> float:
         d = self.mission.drone(drone.id)
@@ -615,6 +631,6 @@ class Reactive(AgentCore):
             else:
                 lat1, lon1 = self.frame.to_latlon(t.center.x, t.center.y)
                 param = t.radius or 0.0
-            path = task_path(t, self.wind)
-            self._last_exit[drone.id] = (path.exit, path.exit_course)
+            self._last_exit[drone.id] = flown_exit(self.mission.drone(drone.id), self.wind, task_path(t, self.wind),
+                                                   self.mission.home)
         return ORDER.format(self.seq, drone.id, order, target or "-", lat1, lon1, lat2, lon2, param, now)

@@ -15,6 +15,8 @@ from numpy.typing import ArrayLike
 
 from ..mission import Drone, Point, Wind
 
+TURN_SAMPLES = 32
+"""Points along a go's turn where Paparazzi may find itself approaching the waypoint already."""
 QUADRATURE = 16
 """Gauss-Legendre nodes per arc: the time along an arc in wind is an integral of 1 / ground speed."""
 TURN_SLACK = 1e-9
@@ -128,32 +130,38 @@ def _turn_one(angle: float) -> float:
 
 
 def dubins(airspeed: float, wind: Wind, radius: float, px: ArrayLike, py: ArrayLike, h0: ArrayLike,
-           qx: ArrayLike, qy: ArrayLike, h1: ArrayLike) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+           qx: ArrayLike, qy: ArrayLike, h1: ArrayLike,
+           end_turn: ArrayLike = math.nan) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Shortest turn-straight-turn path from (p, course h0) to (q, course h1) and its time in wind,
     broadcasting arrays.
 
-    A course that is NaN is free: no turn at that end. Returns (time, geometry) where geometry holds
-    the signed radii ``r0``, ``r1`` (> 0: a left turn), the straight course ``gamma``, its length
-    ``line`` and the two turns ``sweep0``, ``sweep1`` (rad).
+    A course that is NaN is free: no turn at that end. ``end_turn`` (signed radius, > 0 left; NaN:
+    the drone's ``radius`` either way) fixes the last turn: the leg ends round that very circle (the
+    eight's first loop, which Paparazzi joins before crossing the centre). Returns (time, geometry)
+    where geometry holds the signed radii ``r0``, ``r1`` (> 0: a left turn), the straight course
+    ``gamma``, its length ``line`` and the two turns ``sweep0``, ``sweep1`` (rad).
     """
-    px, py, h0, qx, qy, h1 = np.broadcast_arrays(*(np.asarray(a, float) for a in (px, py, h0, qx, qy, h1)))
-    free0, free1 = np.isnan(h0), np.isnan(h1)
+    px, py, h0, qx, qy, h1, et = np.broadcast_arrays(*(np.asarray(a, float)
+                                                       for a in (px, py, h0, qx, qy, h1, end_turn)))
+    fixed1 = ~np.isnan(et)
+    free0, free1 = np.isnan(h0), np.isnan(h1) & ~fixed1
     h0z, h1z = np.where(free0, 0.0, h0), np.where(free1, 0.0, h1)
     l0x, l0y = _left(h0z)
     l1x, l1y = _left(h1z)
     best = np.full(px.shape, np.inf)
     geo = {k: np.zeros(px.shape) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")}
-    words = [(1.0, 1.0)] if radius == 0.0 else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)]
+    words = [(1.0, 1.0)] if radius == 0.0 and not fixed1.any() else [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0),
+                                                                     (-1.0, 1.0)]
     for s0, s1 in words:
         r0 = np.where(free0, 0.0, s0 * radius)
-        r1 = np.where(free1, 0.0, s1 * radius)
+        r1 = np.where(free1, 0.0, np.where(fixed1, et, s1 * radius))
         dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
         dist = np.hypot(dx, dy)
         beta = np.arctan2(dy, dx)
         same = dist < 1e-9
         with np.errstate(divide="ignore", invalid="ignore"):
             x = np.where(same, 0.0, (r1 - r0) / np.where(same, 1.0, dist))
-        ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9))
+        ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9)) & (~fixed1 | (np.sign(et) == s1))
         xc = np.clip(x, -1.0, 1.0)
         gamma = np.where(same, h1z, beta - np.arcsin(xc))
         gamma = np.where(free0 & free1, beta, gamma)
@@ -174,17 +182,21 @@ def dubins(airspeed: float, wind: Wind, radius: float, px: ArrayLike, py: ArrayL
 
 
 def dubins_one(airspeed: float, wind: Wind, radius: float, px: float, py: float, h0: float, qx: float, qy: float,
-               h1: float) -> tuple[float, tuple[float, float, float, float, float, float]]:
+               h1: float, end_turn: float = math.nan) -> tuple[float, tuple[float, float, float, float, float, float]]:
     """:func:`dubins` for a single leg, in plain floats (the agents time one leg per order).
     Returns (time, (r0, r1, gamma, line, sweep0, sweep1)); the two agree to rounding."""
-    free0, free1 = math.isnan(h0), math.isnan(h1)
+    fixed1 = not math.isnan(end_turn)
+    free0, free1 = math.isnan(h0), math.isnan(h1) and not fixed1
     h0z, h1z = (0.0 if free0 else h0), (0.0 if free1 else h1)
     l0x, l0y = -math.sin(h0z), math.cos(h0z)
     l1x, l1y = -math.sin(h1z), math.cos(h1z)
     best, geo = math.inf, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    for s0, s1 in ((1.0, 1.0),) if radius == 0.0 else ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)):
+    for s0, s1 in ((1.0, 1.0),) if radius == 0.0 and not fixed1 else ((1.0, 1.0), (-1.0, -1.0), (1.0, -1.0),
+                                                                       (-1.0, 1.0)):
+        if fixed1 and math.copysign(1.0, end_turn) != s1:
+            continue
         r0 = 0.0 if free0 else s0 * radius
-        r1 = 0.0 if free1 else s1 * radius
+        r1 = 0.0 if free1 else (end_turn if fixed1 else s1 * radius)
         dx, dy = qx + r1 * l1x - px - r0 * l0x, qy + r1 * l1y - py - r0 * l0y
         dist = math.hypot(dx, dy)
         if dist < 1e-9:
@@ -228,6 +240,113 @@ def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: P
     time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course0), q.x, q.y,
                          dubins_course(course1))
     return cut_corner(drone, time)
+
+
+def go_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None, wx: float,
+           wy: float) -> tuple[float, float, float, float]:
+    """A ``go`` to the waypoint (wx, wy) from p, as Paparazzi ends it: the turn and the straight at it
+    (any arrival course), left when approaching, a carrot (``drone.carrot`` s of ground speed) before
+    it, or at once when it is that near already. When the straight is shorter than that, the go
+    ends in the turn, at the first of ``TURN_SAMPLES`` points along it within a carrot. Returns
+    (time, x, y, course) where the go ends."""
+    time, (r0, _, gamma, line, sweep0, _) = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py,
+                                                       dubins_course(course), wx, wy, math.nan)
+    if not drone.carrot:
+        return time, wx, wy, gamma
+    now = gamma if course is None else course
+    near = drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now), math.sin(now))
+    d0 = math.hypot(wx - px, wy - py)
+    if d0 < near:
+        return 0.0, px, py, now
+    ux, uy = math.cos(gamma), math.sin(gamma)
+    gs = ground_speed_one(drone.airspeed, wind, ux, uy)
+    reach = drone.carrot * gs
+    if line >= reach or gs <= 0:
+        cut = min(line, reach)
+        return time - (cut / gs if gs > 0 else 0.0), wx - cut * ux, wy - cut * uy, gamma
+    turn = time - line / gs
+    h0 = now
+    cx, cy = px - r0 * math.sin(h0), py + r0 * math.cos(h0)
+    for i in range(1, TURN_SAMPLES + 1):
+        f = i / TURN_SAMPLES
+        h = h0 + sweep0 * f
+        x, y = cx + r0 * math.sin(h), cy - r0 * math.cos(h)
+        if math.hypot(wx - x, wy - y) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(h),
+                                                                          math.sin(h)):
+            return turn * f, x, y, h
+    return turn, wx - line * ux, wy - line * uy, gamma
+
+
+def route_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None, ax: float, ay: float,
+              wx: float, wy: float) -> tuple[float, float, float, float]:
+    """A ``go from a to w hmode=route`` from p, as Paparazzi ends it: its carrot is on the segment, so
+    the aircraft joins the line and flies it (turn-straight-turn onto it), leaving it a carrot before
+    ``w``; at once when it is that near already. Returns (time, x, y, course) where the go ends: on
+    the line whatever the way in."""
+    d = math.atan2(wy - ay, wx - ax)
+    now = d if course is None else course
+    if math.hypot(wx - px, wy - py) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now),
+                                                                        math.sin(now)):
+        return 0.0, px, py, now
+    ux, uy = math.cos(d), math.sin(d)
+    back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
+    ex, ey = wx - back * ux, wy - back * uy
+    time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py, dubins_course(course), ex, ey, d)
+    return time, ex, ey, d
+
+
+def route_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, ax: float, ay: float,
+               wx: float, wy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`route_one` for arrays of starts (a NaN course is free)."""
+    d = math.atan2(wy - ay, wx - ax)
+    px, py, course = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float), np.asarray(course, float))
+    now = np.where(np.isnan(course), d, course)
+    near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
+    ux, uy = math.cos(d), math.sin(d)
+    back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
+    ex, ey = wx - back * ux, wy - back * uy
+    time, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), px, py, course, ex, ey, d)
+    return (np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, d))
+
+
+def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, wx: ArrayLike,
+            wy: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`go_one` for arrays (a NaN course is free), broadcasting."""
+    time, geo = dubins(drone.airspeed, wind, turn_radius(drone, wind), px, py, course, wx, wy, math.nan)
+    gamma, line = geo["gamma"], geo["line"]
+    wx, wy = np.broadcast_to(np.asarray(wx, float), time.shape), np.broadcast_to(np.asarray(wy, float), time.shape)
+    if not drone.carrot:
+        return time, wx, wy, gamma
+    course = np.broadcast_to(np.asarray(course, float), time.shape)
+    px, py = np.broadcast_to(px, time.shape), np.broadcast_to(py, time.shape)
+    now = np.where(np.isnan(course), gamma, course)
+    near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
+    ux, uy = np.cos(gamma), np.sin(gamma)
+    gs = ground_speed(drone.airspeed, wind, ux, uy)
+    reach = drone.carrot * gs
+    cut = np.minimum(line, reach)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        safe = np.where(gs > 0, gs, 1.0)
+        straight = time - np.where(gs > 0, cut / safe, 0.0)
+        turn = time - line / safe
+    r0, sweep0 = geo["r0"], geo["sweep0"]
+    cx, cy = px - r0 * np.sin(now), py + r0 * np.cos(now)
+    into = np.ones(time.shape)
+    ex, ey, eh = wx - line * ux, wy - line * uy, gamma
+    found = np.zeros(time.shape, bool)
+    for i in range(1, TURN_SAMPLES + 1):
+        f = i / TURN_SAMPLES
+        h = now + sweep0 * f
+        x, y = cx + r0 * np.sin(h), cy - r0 * np.cos(h)
+        hit = ~found & (np.hypot(wx - x, wy - y) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(h),
+                                                                                  np.sin(h)))
+        into, ex, ey, eh = (np.where(hit, f, into), np.where(hit, x, ex), np.where(hit, y, ey), np.where(hit, h, eh))
+        found |= hit
+    in_turn = (line < reach) & (gs > 0)
+    time = np.where(in_turn, turn * into, straight)
+    ex, ey = np.where(in_turn, ex, wx - cut * ux), np.where(in_turn, ey, wy - cut * uy)
+    eh = np.where(in_turn, eh, gamma)
+    return np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, eh)
 
 
 def cut_corner(drone: Drone, time: float) -> float:
