@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .agents.core import AgentCore
 from .agents.deliberative.agent import Deliberative
+from .agents.deliberative.robust import BUDGET, Budget
 from .agents.environment.core import Environment
 from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission
@@ -80,11 +81,11 @@ class _SimPart(AgentCore):
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
                 run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
                 seen: list[tuple[float, str]] | None = None, operator: Sequence[tuple[float, str]] = (),
-                planning: str = "optimistic") -> Outcome:
+                planning: str = "optimistic", budget: Budget = BUDGET) -> Outcome:
     """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory), and every line
     of the run, with its mission time, to ``seen`` if given (``patrol record --run``). ``operator``:
     (mission time, line) of the operator's lines (``PATROL_TARGET_ADD`` ...), each sent at its time.
-    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md)."""
+    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md, within ``budget``)."""
     started = time.perf_counter()
     scenario = scenario or Scenario()
     if run_dir is not None:
@@ -101,7 +102,8 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     sim = Simulator(mission, scenario, plan_path)
     env = Environment(mission, request_prefix="env", flight_plans=(plan_path.parent,))
     reactive = JournaledReactive(mission, mode, journal)
-    planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning)
+    planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning,
+                           budget=budget)
     sim_part = Part("sim", _SimPart(sim))
     operator_part = Part("operator", AgentCore())
     parts = [sim_part, Part("environment", env), Part("reactive", reactive), Part("deliberative", planner),

@@ -163,18 +163,51 @@ def test_with_probabilities_zero_the_robust_planner_keeps_the_optimistic_makespa
 
 
 def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeypatch, tmp_path):
+    """The command's wiring and figures, with each flight's outcome made up (a real flight is the next test)."""
     from patrol.bench import uncertainty
     from patrol.cli import main
 
+    flown = []
+
+    def made_up(flight):
+        flown.append(flight)
+        f = int(flight.seed.rsplit("/", 1)[1])
+        return 600.0 + 100 * f + 10 * uncertainty.APPROACHES.index(flight.approach), f
+
     monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
     monkeypatch.setattr(uncertainty, "LOSS_RATES", (1.0,))
+    monkeypatch.setattr(uncertainty, "fly", made_up)
     assert main(["bench", "uncertainty", "--futures", "2", "--missions", "default", "--no-paper", "--jobs", "1",
+                 "--planning-time", "0.5", "--samples", "4", "--evaluations", "7",
                  "--json", "-o", str(tmp_path / "uncertainty.png")]) == 0
     out, err = capsys.readouterr()
     figures = json.loads(out)
     assert list(figures) == ["default/p0.3/loss1"]
     by = figures["default/p0.3/loss1"]
-    assert set(by) == {"reactive", "offline", "optimistic", "failure-aware"}
-    for s in by.values():
-        assert set(s) == {"mean", "p90", "max", "undone"} and s["mean"] <= s["max"]
-    assert "2/2 futures" in err
+    assert list(by) == ["reactive", "offline", "optimistic", "failure-aware"]
+    for i, s in enumerate(by.values()):  # futures 0 and 1: 600 and 700, plus 10 per approach
+        assert s == {"mean": 650.0 + 10 * i, "p90": 700.0 + 10 * i, "max": 700.0 + 10 * i, "undone": 0.5}
+    assert "2/2 futures" in err and (tmp_path / "uncertainty.png").stat().st_size > 0
+    assert {(f.mission, f.fail, f.loss_rate, f.planning_time, f.budget) for f in flown} == {
+        ("default", 0.3, 1.0, 0.5, robust.Budget(4, 7))}
+    assert sorted((f.seed, f.approach) for f in flown) == sorted(
+        (f"default/p0.3/loss1/{n}", a) for n in range(2) for a in uncertainty.APPROACHES)
+
+
+def test_a_failure_aware_flight_of_the_bench_flies_in_process():
+    from patrol.bench.uncertainty import Flight, fly
+
+    makespan, undone = fly(Flight("MAV2-3", 0.3, 0.0, "t", "failure-aware", planning_time=0.2,
+                                  budget=robust.Budget(4, 5)))
+    assert makespan is not None and makespan > 0 and undone == 0
+
+
+@pytest.mark.parametrize("futures, evaluations", [(0, 5), (4, 0), (2.5, 5)])
+def test_a_bad_budget_is_named(futures, evaluations, capsys):
+    from patrol.cli import main
+
+    with pytest.raises(ValueError, match="futures|evaluations"):
+        robust.Budget(futures, evaluations)
+    if isinstance(futures, int):
+        assert main(["bench", "uncertainty", "--samples", str(futures), "--evaluations", str(evaluations)]) == 2
+        assert "must be a whole number" in capsys.readouterr().err

@@ -122,7 +122,8 @@ def cmd_real_flights(args: argparse.Namespace) -> int:
 
 
 def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
-    from .uncertainty import MISSIONS
+    from ..agents.deliberative.robust import EVALUATIONS, FUTURES
+    from .uncertainty import MISSIONS, PLANNING_TIME
 
     p = bsub.add_parser("uncertainty", help="reactive, offline, optimistic and failure-aware online in sampled "
                                             "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
@@ -131,12 +132,19 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
                                                                          f"{' '.join(MISSIONS)})")
     p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
     p.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--planning-time", type=seconds, default=PLANNING_TIME, metavar="S",
+                   help=f"the optimistic planner's budget per request (default {PLANNING_TIME:g})")
+    p.add_argument("--samples", type=int, default=FUTURES, metavar="N",
+                   help=f"futures the failure-aware planner samples per request (default {FUTURES})")
+    p.add_argument("--evaluations", type=int, default=EVALUATIONS, metavar="N",
+                   help=f"plans the failure-aware planner judges per request at most (default {EVALUATIONS})")
     p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/uncertainty.png)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_uncertainty)
 
 
 def cmd_uncertainty(args: argparse.Namespace) -> int:
+    from ..agents.deliberative.robust import Budget
     from .instances import parse_name
     from .uncertainty import measure, plot, table
 
@@ -148,7 +156,12 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
                 parse_name(name)
             except ValueError as e:
                 raise UsageError(str(e)) from None
-    figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper)
+    try:
+        budget = Budget(args.samples, args.evaluations)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
+                      planning_time=args.planning_time, budget=budget)
     plot(figures, args.output or Path("bench-out/uncertainty.png"))
     if not args.json:
         print(table(figures))

@@ -14,15 +14,18 @@ scenario 5 with a crash) are flown too, on the default mission with priors 0.3 a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import random
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TextIO
 
+from ..agents.deliberative.robust import BUDGET, Budget
 from ..agents.missionfile import default_mission
 from ..agents.mission import Mission
 from ..runner import run_mission
@@ -42,6 +45,8 @@ HORIZON = 3600.0
 MAX_FAILS = 10
 """Failed attempts drawn at most per target."""
 PAPER = ("scenario2", "scenario5")
+PLANNING_TIME = 2.0
+"""The optimistic planner's seconds per request in the bench's flights."""
 
 
 def mission_of(name: str, fail: float, loss_rate: float) -> Mission:
@@ -71,17 +76,27 @@ def future(mission: Mission, fail: float, loss_rate: float, seed: str) -> Scenar
     return Scenario(seed, "sampled future", tuple(failures), tuple(crashes))
 
 
-Job = tuple[str, float, float, str, Scenario | None, str]
-"""(mission, failure probability, loss rate, future, scenario or None to sample it, approach)."""
+@dataclass(frozen=True)
+class Flight:
+    """One flight of the bench: a setting, a future (sampled from ``seed``, or ``scenario``) and an approach."""
+
+    mission: str
+    fail: float
+    loss_rate: float
+    seed: str
+    approach: str
+    scenario: Scenario | None = None
+    planning_time: float = PLANNING_TIME
+    budget: Budget = BUDGET
 
 
-def _fly(job: Job) -> tuple[float | None, int]:
-    name, fail, loss_rate, seed, scenario, approach = job
-    mission = mission_of(name, fail, loss_rate)
-    if scenario is None:
-        scenario = future(mission, fail, loss_rate, seed)
-    mode, planning = RUN[approach]
-    outcome = run_mission(mission, scenario, mode=mode, planning=planning, planning_time=2.0)
+def fly(flight: Flight) -> tuple[float | None, int]:
+    """(makespan, targets left undone) of ``flight``, flown in-process."""
+    mission = mission_of(flight.mission, flight.fail, flight.loss_rate)
+    scenario = flight.scenario or future(mission, flight.fail, flight.loss_rate, flight.seed)
+    mode, planning = RUN[flight.approach]
+    outcome = run_mission(mission, scenario, mode=mode, planning=planning, planning_time=flight.planning_time,
+                          budget=flight.budget)
     return outcome.makespan, len(outcome.left)
 
 
@@ -92,20 +107,26 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
 
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
-            out: TextIO | None = None) -> dict:
+            out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
-    ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default)."""
+    ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default).
+    ``planning_time``: the optimistic planner's seconds per request; ``budget``: the failure-aware one's
+    (both small in tests). One job flies in this process, more in a pool of processes."""
     out = out or sys.stderr
     settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
     figures: dict = {}
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with contextlib.ExitStack() as stack:
+        run: Callable[[Callable, list[Flight]], Iterable] = map
+        if jobs > 1:
+            run = stack.enter_context(ProcessPoolExecutor(max_workers=jobs)).map
         for i, (name, p, loss) in enumerate(settings, 1):
             key = f"{name}/p{p:g}/loss{loss:g}"
-            jobs_here: list[Job] = [(name, p, loss, f"{key}/{f}", None, a) for f in range(futures) for a in APPROACHES]
+            flights = [Flight(name, p, loss, f"{key}/{f}", a, planning_time=planning_time, budget=budget)
+                       for f in range(futures) for a in APPROACHES]
             results: dict[str, list] = {a: [] for a in APPROACHES}
-            for n, (job, result) in enumerate(zip(jobs_here, pool.map(_fly, jobs_here)), 1):
-                results[job[5]].append(result)
+            for n, (flight, result) in enumerate(zip(flights, run(fly, flights)), 1):
+                results[flight.approach].append(result)
                 if n % len(APPROACHES) == 0:
                     print(f"\r{key}: {n // len(APPROACHES)}/{futures} futures ({i}/{len(settings)} settings, "
                           f"{time.perf_counter() - started:.0f} s)", end="", file=out, flush=True)
@@ -115,8 +136,8 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
             mission = mission_of("default", 0.3, 1.0)
             for sc in PAPER:
                 scenario = load_scenario(sc, mission)
-                jobs_here = [("default", 0.3, 1.0, sc, scenario, a) for a in APPROACHES]
-                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(APPROACHES, pool.map(_fly, jobs_here))}
+                flights = [Flight("default", 0.3, 1.0, sc, a, scenario, planning_time, budget) for a in APPROACHES]
+                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(APPROACHES, run(fly, flights))}
                 print(f"paper {sc} done", file=out)
     return figures
 

@@ -32,7 +32,7 @@ from ..protocol import (PLAN, PLAN_REQUEST, PLAN_STOP, TARGET, BadMessage, decod
                         encode_routes)
 from ..timing import TimeTable, time_table
 from .result import Result
-from .robust import FUTURES, PLANNINGS, Futures, Recourse, beliefs_for, improve
+from .robust import BUDGET, PLANNINGS, Budget, Futures, Recourse, beliefs_for, improve
 from .solve import solve
 
 log = logging.getLogger("patrol.deliberative")
@@ -67,18 +67,18 @@ ROBUST_TIME = 0.25
 
 class Deliberative(AgentCore):
     """Plan requests in, plans out; ``planning="robust"`` judges plans on sampled futures of the
-    request's beliefs (:mod:`.robust`), at their mean or at ``quantile``."""
+    request's beliefs (:mod:`.robust`), at their mean or at ``quantile``, within ``budget``."""
 
     subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern(), TARGET.pattern())
 
     def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0,
-                 planning: str = "optimistic", quantile: float | None = None) -> None:
+                 planning: str = "optimistic", quantile: float | None = None, budget: Budget = BUDGET) -> None:
         if planning not in PLANNINGS:
             raise ValueError(f"unknown planning {planning!r} (expected one of {', '.join(PLANNINGS)})")
         if quantile is not None and not 0 < quantile <= 1:
             raise ValueError(f"the quantile must be in (0, 1], got {quantile!r}")
         self.mission, self.method, self.max_time = mission, method, max_time
-        self.planning, self.quantile = planning, quantile
+        self.planning, self.quantile, self.budget = planning, quantile, budget
         self.beliefs: dict[int, tuple[dict[str, float], dict[int, float]]] = {}
         """The beliefs of the latest request, by version (only the latest is kept)."""
 
@@ -89,11 +89,11 @@ class Deliberative(AgentCore):
         if self.planning != "robust" or version not in self.beliefs or table.n_targets < 1:
             return None
         fail, loss = beliefs_for(table, *self.beliefs[version])
-        futures = Futures.sample(fail, loss, FUTURES, seed=version)
+        futures = Futures.sample(fail, loss, self.budget.futures, seed=version)
         if futures.certain:
             return None
         routes, value, start = improve(Recourse.of(problem, table), plan.indices(table), futures, self.quantile,
-                                       time_limit=time_limit, seed=version,
+                                       time_limit=time_limit, evaluations=self.budget.evaluations, seed=version,
                                        should_stop=stop.is_set if stop is not None else lambda: False)
         return Plan.from_indices(table, routes) if value < start else None
 

@@ -41,6 +41,25 @@ FUTURES = 32
 """Futures sampled per request."""
 EVALUATIONS = 150
 """Most candidate plans judged per request."""
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much the failure-aware search does per request: futures sampled, candidate plans judged
+    (a bench or a test makes it small; a bad value fails here)."""
+
+    futures: int = FUTURES
+    evaluations: int = EVALUATIONS
+
+    def __post_init__(self) -> None:
+        for name in ("futures", "evaluations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"the robust planner's {name} must be a whole number >= 1, got {value!r}")
+
+
+BUDGET = Budget()
+"""The budget of the agent on the bus and of ``patrol run``."""
 BATCH = 10
 """Random moves tried per step of the search (the best one is kept if it improves)."""
 UNDONE_PENALTY = 3600.0
