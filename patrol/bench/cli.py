@@ -138,6 +138,9 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
                    help=f"futures the failure-aware planner samples per request (default {FUTURES})")
     p.add_argument("--evaluations", type=int, default=EVALUATIONS, metavar="N",
                    help=f"plans the failure-aware planner judges per request at most (default {EVALUATIONS})")
+    p.add_argument("--added", type=int, metavar="N",
+                   help="instead: N futures of each mission with a target added at a random time, against the "
+                        "optimum with it known at take-off")
     p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/uncertainty.png)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_uncertainty)
@@ -146,7 +149,7 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
 def cmd_uncertainty(args: argparse.Namespace) -> int:
     from ..agents.deliberative.robust import Budget
     from .instances import parse_name
-    from .uncertainty import measure, plot, table
+    from .uncertainty import added_table, measure, measure_added, plot, table
 
     if args.futures < 1:
         raise UsageError("--futures must be at least 1")
@@ -160,6 +163,15 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
         budget = Budget(args.samples, args.evaluations)
     except ValueError as e:
         raise UsageError(str(e)) from None
+    if args.added is not None:
+        if args.added < 1:
+            raise UsageError("--added must be at least 1")
+        figures = {}
+        for name in args.missions:
+            figures.update(measure_added(args.added, name, _jobs(args), planning_time=args.planning_time))
+        if not args.json:
+            print(added_table(figures))
+        return _report(figures, args.json)
     figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
                       planning_time=args.planning_time, budget=budget)
     plot(figures, args.output or Path("bench-out/uncertainty.png"))

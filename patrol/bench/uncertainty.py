@@ -26,8 +26,11 @@ from pathlib import Path
 from typing import TextIO
 
 from ..agents.deliberative.robust import BUDGET, Budget
+from ..agents.deliberative.solve import solve
+from ..agents.mission import Kind, Mission, Point, Target
 from ..agents.missionfile import default_mission
-from ..agents.mission import Mission
+from ..agents.problem import Problem
+from ..agents.protocol import TARGET_ADD, target_fields
 from ..runner import run_mission
 from ..sim.scenario import Crash, Failure, Scenario, load_scenario
 from ..stats import quantiles
@@ -47,6 +50,8 @@ MAX_FAILS = 10
 PAPER = ("scenario2", "scenario5")
 PLANNING_TIME = 2.0
 """The optimistic planner's seconds per request in the bench's flights."""
+OPTIMUM_TIME = 30.0
+"""Seconds to plan the optimum with the added target known at take-off (exact up to 18 targets)."""
 
 
 def mission_of(name: str, fail: float, loss_rate: float) -> Mission:
@@ -142,6 +147,79 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
     return figures
 
 
+ADDED = "X1"
+"""The added target's name."""
+
+
+def added_target(mission: Mission, seed: str, horizon: float) -> tuple[float, Target]:
+    """(when, what) of a target the operator adds: an identify at a random place within the box of
+    the mission's targets, at a random time of the first ``horizon`` s."""
+    rng = random.Random(seed)
+    xs, ys = [t.center.x for t in mission.targets], [t.center.y for t in mission.targets]
+    place = Point(round(rng.uniform(min(xs), max(xs)), 1), round(rng.uniform(min(ys), max(ys)), 1))
+    return round(rng.uniform(0.0, horizon), 1), Target(ADDED, Kind.IDENTIFY, place)
+
+
+@dataclass(frozen=True)
+class AddedFlight:
+    """One future of the added-target run: the target added at ``at`` s, or known at take-off."""
+
+    mission: str
+    seed: str
+    horizon: float
+    known: bool
+    planning_time: float = PLANNING_TIME
+
+
+def fly_added(flight: AddedFlight) -> tuple[float | None, int, float | None, bool]:
+    """(makespan, targets left undone, the optimum planned with the target known at take-off, whether
+    proven optimal), flown online (optimistic, nothing fails)."""
+    mission = default_mission() if flight.mission == "default" else generate(flight.mission)
+    at, target = added_target(mission, flight.seed, flight.horizon)
+    whole = dataclasses.replace(mission, targets=(*mission.targets, target))
+    best = solve(Problem.initial(whole), "auto", time_limit=OPTIMUM_TIME)
+    optimum = None if best.plan is None else best.plan.makespan
+    if flight.known:
+        outcome = run_mission(whole, mode="online", planning_time=flight.planning_time)
+    else:
+        line = TARGET_ADD.format(1, *target_fields(target, mission.frame))
+        outcome = run_mission(mission, mode="online", planning_time=flight.planning_time, operator=[(at, line)])
+    return outcome.makespan, len(outcome.left), optimum, best.optimal
+
+
+def measure_added(futures: int = 200, mission: str = "default", jobs: int = 2, out: TextIO | None = None,
+                  planning_time: float = PLANNING_TIME) -> dict:
+    """``{"added/<mission>": {"added", "known", "optimum": {mean, p90, max, undone}, "ratio", "proven"}}``:
+    the makespan with the target added in flight, with it known at take-off (flown), and the optimum
+    planned with it known; ``ratio`` the mean added makespan over the mean optimum, ``proven`` the
+    share of optima proven. The target comes at a random time before the optimum without it ends."""
+    out = out or sys.stderr
+    base = default_mission() if mission == "default" else generate(mission)
+    plan = solve(Problem.initial(base), "auto", time_limit=OPTIMUM_TIME).plan
+    if plan is None:
+        raise ValueError(f"{mission}: no plan without the added target")
+    flights = [AddedFlight(mission, f"added/{mission}/{f}", plan.makespan, known, planning_time)
+               for f in range(futures) for known in (False, True)]
+    results: dict[bool, list] = {False: [], True: []}
+    started = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        run: Callable[[Callable, list[AddedFlight]], Iterable] = map
+        if jobs > 1:
+            run = stack.enter_context(ProcessPoolExecutor(max_workers=jobs)).map
+        for n, (flight, result) in enumerate(zip(flights, run(fly_added, flights)), 1):
+            results[flight.known].append(result)
+            if n % 2 == 0:
+                print(f"\radded/{mission}: {n // 2}/{futures} futures ({time.perf_counter() - started:.0f} s)",
+                      end="", file=out, flush=True)
+    print(file=out)
+    optima = [(r[2], 0) for r in results[False]]
+    added, known, optimum = (_summary([r[:2] for r in results[False]]), _summary([r[:2] for r in results[True]]),
+                             _summary(optima))
+    ratio = None if added["mean"] is None or not optimum["mean"] else added["mean"] / optimum["mean"]
+    return {f"added/{mission}": {"added": added, "known": known, "optimum": optimum, "ratio": ratio,
+                                 "proven": sum(r[3] for r in results[False]) / max(1, futures)}}
+
+
 def table(figures: dict) -> str:
     """One row per setting: each approach's mean / p90 / max makespan and targets undone."""
     from ..tables import table as render
@@ -156,6 +234,21 @@ def table(figures: dict) -> str:
                          f"{s['mean']:.0f}/{s['p90']:.0f}/{s['max']:.0f} ({s['undone']:.2f})")
         rows.append((key, *cells))
     return render(head, rows, "l" + "r" * len(APPROACHES))
+
+
+def added_table(figures: dict) -> str:
+    """One row per mission: mean / p90 / max makespan added in flight, known at take-off, the optimum."""
+    from ..tables import table as render
+
+    head = ("run", "added in flight mean/p90/max (undone)", "known at take-off", "optimum", "added / optimum",
+            "optima proven")
+    rows = []
+    for key, by in figures.items():
+        cells = [f"{by[w]['mean']:.0f}/{by[w]['p90']:.0f}/{by[w]['max']:.0f} ({by[w]['undone']:.2f})"
+                 if by[w]["mean"] is not None else "—" for w in ("added", "known", "optimum")]
+        ratio = "—" if by["ratio"] is None else f"{by['ratio']:.3f}"
+        rows.append((key, *cells, ratio, f"{100 * by['proven']:.0f} %"))
+    return render(head, rows, "lrrrrr")
 
 
 def plot(figures: dict, path: Path) -> None:

@@ -32,7 +32,7 @@ from ..protocol import (PLAN, PLAN_REQUEST, PLAN_STOP, TARGET, BadMessage, decod
                         encode_routes)
 from ..timing import TimeTable, time_table
 from .result import Result
-from .robust import BUDGET, PLANNINGS, Budget, Futures, Recourse, beliefs_for, improve
+from .robust import BUDGET, PLANNINGS, SCENARIOS, Budget, Futures, Recourse, beliefs_for, improve, scenario_plans
 from .solve import solve
 
 log = logging.getLogger("patrol.deliberative")
@@ -61,8 +61,6 @@ def no_plan_reason(table: TimeTable, result: Result) -> str:
 
 ROBUST_SHARE = 0.3
 """Share of a request's budget left to the failure-aware search, after the optimistic one."""
-ROBUST_TIME = 0.25
-"""Most seconds the failure-aware search takes per request (in-process, every request waits for it)."""
 
 
 class Deliberative(AgentCore):
@@ -92,9 +90,13 @@ class Deliberative(AgentCore):
         futures = Futures.sample(fail, loss, self.budget.futures, seed=version)
         if futures.certain:
             return None
-        routes, value, start = improve(Recourse.of(problem, table), plan.indices(table), futures, self.quantile,
+        check = Futures.sample(fail, loss, self.budget.futures, seed=(version, 1))
+        rc = Recourse.of(problem, table)
+        known = Futures.sample(fail, loss, SCENARIOS, seed=(version, 2))
+        routes, value, start = improve(rc, plan.indices(table), futures, check, self.quantile,
                                        time_limit=time_limit, evaluations=self.budget.evaluations, seed=version,
-                                       should_stop=stop.is_set if stop is not None else lambda: False)
+                                       should_stop=stop.is_set if stop is not None else lambda: False,
+                                       candidates=scenario_plans(rc, known))
         return Plan.from_indices(table, routes) if value < start else None
 
     def learn(self, line: str) -> None:
@@ -149,7 +151,7 @@ class Deliberative(AgentCore):
             if result.plan is None:
                 log.warning("request %s: no plan (%s)", version, no_plan_reason(table, result))
                 return []
-            robust = self.robust(version, problem, table, result.plan, min(ROBUST_TIME, self.max_time))
+            robust = self.robust(version, problem, table, result.plan, self.max_time)
             if robust is not None:
                 return [self.plan_line(version, robust, result.lower_bound, False)]
             return [self.plan_line(version, result.plan, result.lower_bound, result.optimal)]

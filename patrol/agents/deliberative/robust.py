@@ -24,6 +24,7 @@ makespan: the optimistic plan stays.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import time
@@ -35,6 +36,7 @@ import numpy as np
 from ..decision import soonest
 from ..problem import Problem
 from ..timing import TimeTable, dubins, task_ends, turn_radius
+from .solve import solve
 
 PLANNINGS = ("optimistic", "robust")
 FUTURES = 32
@@ -64,8 +66,15 @@ BATCH = 10
 """Random moves tried per step of the search (the best one is kept if it improves)."""
 UNDONE_PENALTY = 3600.0
 """Seconds a target left undone weighs in a future's cost (more than any makespan it could save)."""
+CLEAR = 1.0
+"""Standard errors of the paired differences by which a failure-aware plan must beat the optimistic
+one on the held-out futures to be sent instead (a gain within the noise is no gain)."""
 MAX_FAILS = 30
 """Failed attempts drawn at most per target (at the highest probability, 0.95, a rare tail)."""
+SCENARIOS = 8
+"""Futures whose own optimistic plan (:func:`scenario_plans`) is a candidate, per request."""
+SCENARIO_TIME = 0.1
+"""Most seconds the optimistic planner takes for one of them."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +86,7 @@ class Futures:
     lost: np.ndarray
 
     @classmethod
-    def sample(cls, fail: Sequence[float], loss_rate: Sequence[float], n: int, seed: int) -> Futures:
+    def sample(cls, fail: Sequence[float], loss_rate: Sequence[float], n: int, seed: int | Sequence[int]) -> Futures:
         """``n`` futures for targets failing with probabilities ``fail`` and drones lost at ``loss_rate``
         per flight hour."""
         rng = np.random.default_rng(seed)
@@ -99,7 +108,7 @@ class Recourse:
     time to go round a target again after it failed on the diagonal."""
 
     def __init__(self, table: TimeTable, again: np.ndarray) -> None:
-        self.table = table
+        self.table, self.again = table, again
         self.start = table.start.tolist()
         arc = table.arc.copy()
         for k in range(table.n_drones):
@@ -137,6 +146,7 @@ def fly(rc: Recourse, routes: Sequence[Sequence[int]], fails: Sequence[int],
     at: list[int | None] = [None] * m
     balls = list(rc.balls)
     gone = [False] * m
+    free = [0.0] * m  # when each drone's task under way ends
     holding: dict[int, float] = {}
     doing: set[int] = set()
     landed: list[float] = []
@@ -165,6 +175,19 @@ def fly(rc: Recourse, routes: Sequence[Sequence[int]], fails: Sequence[int],
             push(max(since, now), k)
         holding.clear()
 
+    def replan(now: float) -> None:
+        """The online re-plan after a FAIL or a loss: the routes rebalanced (:func:`rebalance`)."""
+        active = [k for k in range(m) if not gone[k]]
+        for k in holding:
+            free[k] = max(holding[k], now)
+        routes = {k: [j for j in queue[k] if j in pending] for k in active}
+        drops = {k: balls[k] - (at[k] in doing and rc.is_drop[at[k]]) for k in active}
+        routed = {j for r in routes.values() for j in r}
+        rebalance(rc, routes, {k: free[k] for k in active}, {k: at[k] for k in active}, drops,
+                  [j for j in rc.by_id if j in pending and j not in routed])
+        for k in active:
+            queue[k] = routes[k]
+
     def land(k: int, now: float) -> None:
         gone[k] = True
         end = now + (rc.empty[k] if at[k] is None else rc.land[k][at[k]])
@@ -185,6 +208,8 @@ def fly(rc: Recourse, routes: Sequence[Sequence[int]], fails: Sequence[int],
             task = at[k]
             if task is not None and task in doing:
                 pending.add(task)
+                doing.discard(task)
+            replan(now)
             release(now)
             continue
         doing_k = at[k] if ended >= 0 else None
@@ -196,7 +221,6 @@ def fly(rc: Recourse, routes: Sequence[Sequence[int]], fails: Sequence[int],
                 balls[k] -= 1
         if failed:
             j = rule(k, now, [j for j in rc.by_id if j in pending])
-            release(now)
         else:
             j = next((j for j in queue[k] if j in pending), None)
             if j is None:
@@ -207,21 +231,96 @@ def fly(rc: Recourse, routes: Sequence[Sequence[int]], fails: Sequence[int],
                     continue
         if j is None:
             land(k, now)
+            if failed:
+                replan(now)
+                release(now)
             continue
         pending.discard(j)
         if j in queue[k]:
             queue[k].remove(j)
         end = now + (rc.start[k][j] if at[k] is None else rc.arc[k][at[k]][j])
-        at[k] = j
+        at[k], free[k] = j, end
         doing.add(j)
         fail_now = left[j] > 0
         if fail_now:
             left[j] -= 1
         push(end, k, j, fail_now)
+        if failed:
+            replan(now)
+            release(now)
     for k, since in holding.items():
         if not gone[k]:
             land(k, since)
     return max(landed, default=0.0), len(pending | doing)
+
+
+def rebalance(rc: Recourse, routes: dict[int, list[int]], free: Mapping[int, float], at: Mapping[int, int | None],
+              balls: Mapping[int, int], unrouted: Sequence[int]) -> None:
+    """The re-plan the deliberation makes after a FAIL or a loss, approximated cheaply, in place: each
+    target no route holds goes where it ends the patrol soonest, then targets of the latest drone move
+    to another drone (the best place, the payload and endurance allowing it) while that lowers the
+    makespan. Drone k is free at ``free[k]`` (s from the request), after its task ``at[k]``."""
+    def step(k: int, a: int | None, b: int | None) -> float:
+        if b is None:
+            return rc.empty[k] if a is None else rc.land[k][a]
+        return rc.start[k][b] if a is None else rc.arc[k][a][b]
+
+    def finish(k: int) -> float:
+        t, here = free[k], at[k]
+        for j in routes[k]:
+            t += step(k, here, j)
+            here = j
+        return t + step(k, here, None)
+
+    def fits(k: int, j: int) -> bool:
+        return rc.allowed[k][j] and (not rc.is_drop[j] or sum(rc.is_drop[i] for i in routes[k]) < balls[k])
+
+    def best_place(k: int, j: int, base: float) -> tuple[float, int]:
+        """(the drone's new finish, the place) of ``j`` put in its best place in ``k``'s route."""
+        r, here = routes[k], at[k]
+        best, where = math.inf, 0
+        for q in range(len(r) + 1):
+            a = here if q == 0 else r[q - 1]
+            b = r[q] if q < len(r) else None
+            f = base + step(k, a, j) + step(k, j, b) - step(k, a, b)
+            if f < best:
+                best, where = f, q
+        return best, where
+
+    if not routes:
+        return
+    finishes = {k: finish(k) for k in routes}
+    for j in unrouted:
+        options = [(max([f, *(finishes[i] for i in routes if i != k)]), k, q, f)
+                   for k in routes if fits(k, j) for f, q in [best_place(k, j, finishes[k])]
+                   if f <= rc.endurance[k] + 1e-9]
+        if options:
+            _, k, q, f = min(options)
+            routes[k].insert(q, j)
+            finishes[k] = f
+    for _ in range(len(rc.by_id)):
+        late = max(finishes, key=finishes.__getitem__)
+        makespan = finishes[late]
+        r = routes[late]
+        move = None
+        for i, j in enumerate(r):
+            a = at[late] if i == 0 else r[i - 1]
+            b = r[i + 1] if i + 1 < len(r) else None
+            without = makespan - step(late, a, j) - step(late, j, b) + step(late, a, b)
+            for k in routes:
+                if k == late or not fits(k, j):
+                    continue
+                f, q = best_place(k, j, finishes[k])
+                if f > rc.endurance[k] + 1e-9:
+                    continue
+                value = max([without, f, *(finishes[o] for o in routes if o not in (late, k))])
+                if value < makespan - 1e-9 and (move is None or value < move[0]):
+                    move = (value, i, k, q, without, f)
+        if move is None:
+            return
+        _, i, k, q, without, f = move
+        routes[k].insert(q, r.pop(i))
+        finishes[late], finishes[k] = without, f
 
 
 def costs(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures) -> np.ndarray:
@@ -235,11 +334,7 @@ def costs(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures) -> np
 
 def objective(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, quantile: float | None = None) -> float:
     """The mean cost over the futures, or its ``quantile`` (nearest rank, as :func:`patrol.stats.quantiles`)."""
-    c = costs(rc, routes, futures)
-    if quantile is None:
-        return float(c.mean())
-    s = np.sort(c)
-    return float(s[max(0, math.ceil(quantile * len(s)) - 1)])
+    return _at(costs(rc, routes, futures), quantile)
 
 
 def _neighbour(routes: list[list[int]], rc: Recourse, rng: np.random.Generator) -> list[list[int]] | None:
@@ -269,17 +364,64 @@ def _neighbour(routes: list[list[int]], rc: Recourse, rng: np.random.Generator) 
     return new
 
 
-def improve(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, quantile: float | None = None,
-            time_limit: float = 1.0, evaluations: int = EVALUATIONS, seed: int = 0,
-            should_stop: Callable[[], bool] = lambda: False) -> tuple[list[list[int]], float, float]:
-    """(routes, their objective, the start's objective): a descent from ``routes`` on the futures."""
-    best = [list(r) for r in routes]
+def _at(costs: np.ndarray, quantile: float | None) -> float:
+    if quantile is None:
+        return float(costs.mean())
+    s = np.sort(costs)
+    return float(s[max(0, math.ceil(quantile * len(s)) - 1)])
+
+
+def clearly_better(rc: Recourse, candidate: Sequence[Sequence[int]], incumbent: Sequence[Sequence[int]],
+                   check: Futures, quantile: float | None = None) -> bool:
+    """Whether ``candidate`` beats ``incumbent`` on ``check``, futures the search never saw (on its own
+    futures the best of many candidates looks better than it is): at the mean, by more than ``CLEAR``
+    standard errors of the paired differences; at a quantile, below it with the mean no worse."""
+    a, b = costs(rc, incumbent, check), costs(rc, candidate, check)
+    gain = a - b
+    if quantile is not None:
+        return _at(b, quantile) < _at(a, quantile) and gain.mean() >= 0
+    error = gain.std(ddof=1) / math.sqrt(len(gain)) if len(gain) > 1 else 0.0
+    return bool(gain.mean() > max(1e-9, CLEAR * error))
+
+
+def scenario_plans(rc: Recourse, futures: Futures, time_limit: float = SCENARIO_TIME) -> list[list[list[int]]]:
+    """The optimistic planner's plan for each future as if it were known at take-off (each target's
+    failed rounds added to its times): candidates that hedge where a real future needs it (a plan
+    good in many futures is often the best plan of one of them). Losses are left out."""
+    table, out = rc.table, []
+    for fails in futures.fails:
+        if not fails.any():
+            continue
+        extra = fails[None, :] * rc.again
+        known = dataclasses.replace(table, start=table.start + extra, arc=table.arc + extra[:, None, :])
+        plan = solve(known, "auto", time_limit=time_limit).plan
+        if plan is not None:
+            out.append(plan.indices(table))
+    return out
+
+
+def improve(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, check: Futures,
+            quantile: float | None = None, time_limit: float = math.inf, evaluations: int = EVALUATIONS,
+            seed: int = 0, should_stop: Callable[[], bool] = lambda: False,
+            candidates: Sequence[Sequence[Sequence[int]]] = ()) -> tuple[list[list[int]], float, float]:
+    """(routes, their objective, the start's objective): the best of ``routes`` and ``candidates`` on
+    ``futures``, then a descent from it, kept only if it is :func:`clearly_better` than ``routes`` on
+    ``check`` (else ``routes`` and the start's objective)."""
+    start_routes = [list(r) for r in routes]
+    best = start_routes
     start = value = objective(rc, best, futures, quantile)
     if futures.certain:
         return best, value, start
     rng = np.random.default_rng(seed)
     ends = time.perf_counter() + time_limit
     used = 1
+    for given in candidates:
+        if used >= evaluations or time.perf_counter() >= ends or should_stop():
+            break
+        used += 1
+        v = objective(rc, given, futures, quantile)
+        if v < value - 1e-9:
+            best, value = [list(r) for r in given], v
     while used < evaluations and time.perf_counter() < ends and not should_stop():
         step_best, step_value = None, value
         for _ in range(BATCH):
@@ -294,6 +436,8 @@ def improve(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, qua
                 break
         if step_best is not None:
             best, value = step_best, step_value
+    if best is start_routes or not clearly_better(rc, best, start_routes, check, quantile):
+        return start_routes, start, start
     return best, value, start
 
 
