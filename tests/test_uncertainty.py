@@ -150,7 +150,7 @@ def test_with_probabilities_zero_the_robust_planner_keeps_the_optimistic_makespa
     rc = Recourse.of(problem, table)
     futures = Futures.sample([0.0] * table.n_targets, [0.0] * table.n_drones, 8, seed=3)
     assert futures.certain
-    routes, value, start = improve(rc, plan.indices(table), futures)
+    routes, value, start = improve(rc, plan.indices(table), futures, futures)
     assert value == start == pytest.approx(plan.makespan)
     assert max(table.route_cost(k, r) for k, r in enumerate(routes)) == pytest.approx(plan.makespan)
     # And the agent answers such a request with the very plan of the optimistic one.
@@ -211,3 +211,95 @@ def test_a_bad_budget_is_named(futures, evaluations, capsys):
     if isinstance(futures, int):
         assert main(["bench", "uncertainty", "--samples", str(futures), "--evaluations", str(evaluations)]) == 2
         assert "must be a whole number" in capsys.readouterr().err
+
+
+def _two_drone_recourse() -> tuple[Recourse, list[str]]:
+    """Two drones over the default mission's identify targets (the table's order)."""
+    mission = default_mission()
+    mission = dataclasses.replace(mission, drones=mission.drones[:2],
+                                  targets=tuple(t for t in mission.targets if t.kind is Kind.IDENTIFY))
+    problem = Problem.initial(mission)
+    table = time_table(problem)
+    return Recourse.of(problem, table), list(table.target_ids)
+
+
+def test_the_re_plan_after_a_failure_moves_work_off_the_latest_drone_and_places_what_no_route_holds():
+    rc, _ = _two_drone_recourse()
+    n = rc.table.n_targets
+    routes = {0: list(range(n - 1)), 1: []}  # all on drone 0 but the last target, which no route holds
+    before = {k: rc.table.route_cost(k, r) for k, r in routes.items()}
+    robust.rebalance(rc, routes, {0: 0.0, 1: 0.0}, {0: None, 1: None}, {0: 0, 1: 0}, [n - 1])
+    assert sorted(routes[0] + routes[1]) == list(range(n))  # every target once
+    after = max(rc.table.route_cost(k, r) for k, r in routes.items())
+    assert routes[1] and after < before[0] - 1.0
+    # A drone busy until late takes nothing more.
+    routes = {0: list(range(n)), 1: []}
+    robust.rebalance(rc, routes, {0: 0.0, 1: 1e6}, {0: None, 1: None}, {0: 0, 1: 0}, [])
+    assert routes == {0: list(range(n)), 1: []}
+
+
+def test_in_a_future_the_drone_that_failed_hands_its_later_targets_over():
+    """Retries early on the busier drone make it late: the modelled re-plan gives some of its later
+    targets to the other drone, so the makespan grows by less than the retries (as in flight)."""
+    rc, _ = _two_drone_recourse()
+    table = rc.table
+    routes = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    busy = max(range(2), key=lambda k: table.route_cost(k, routes[k]))
+    first = routes[busy][0]
+    fails = [3 if j == first else 0 for j in range(table.n_targets)]
+    makespan, undone = fly(rc, routes, fails, [np.inf, np.inf])
+    alone = table.route_cost(busy, routes[busy]) + 3 * rc.arc[busy][first][first]  # no hand-over
+    assert undone == 0 and max(table.route_cost(k, r) for k, r in enumerate(routes)) < makespan < alone - 10.0
+
+
+def test_a_plan_is_clearly_better_only_beyond_the_noise():
+    rc, _ = _two_drone_recourse()
+    table = rc.table
+    good = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    bad = [list(reversed(good[0])), good[1]]  # a longer way round the same targets
+    assert table.route_cost(0, bad[0]) > table.route_cost(0, good[0]) + 10.0
+    n = table.n_targets
+    check = Futures.sample([0.3] * n, [0.0, 0.0], 16, seed=5)
+    assert robust.clearly_better(rc, good, bad, check)
+    assert not robust.clearly_better(rc, bad, good, check)
+    assert not robust.clearly_better(rc, good, good, check)  # no gain is no gain
+    # improve keeps the start unless what it finds is clearly better on the held-out futures.
+    futures = Futures.sample([0.3] * n, [0.0, 0.0], 16, seed=6)
+    routes, value, start = improve(rc, bad, futures, check, evaluations=2, candidates=[good])
+    assert routes == good and value < start
+    routes, value, start = improve(rc, good, futures, check, evaluations=2, candidates=[bad])
+    assert routes == good and value == start
+
+
+def test_a_futures_own_plan_pays_for_its_retries():
+    rc, ids = _two_drone_recourse()
+    n = rc.table.n_targets
+    fails = np.zeros((1, n), int)
+    fails[0, 0] = 6  # one target fails six times
+    (plan,) = robust.scenario_plans(rc, Futures(fails, np.full((1, 2), np.inf)))
+    optimistic = solve(rc.table, "auto", time_limit=5.0).plan.indices(rc.table)
+    assert sorted(j for r in plan for j in r) == list(range(n)) and plan != optimistic
+    mine = next(k for k, r in enumerate(plan) if 0 in r)  # the drone with the retries does less
+    assert len(plan[mine]) < len(plan[1 - mine])
+    assert robust.scenario_plans(rc, Futures(np.zeros((2, n), int), np.full((2, 2), np.inf))) == []
+
+
+def test_paired_differences_and_the_added_target_run_shape(monkeypatch):
+    from patrol.bench import uncertainty
+
+    flown = {"s": {"failure-aware": [(90.0, 0), (110.0, 0), (None, 2)], "optimistic": [(100.0, 0), (130.0, 0),
+                                                                                        (120.0, 0)]}}
+    mean, error, n = uncertainty.paired(flown)["s"]
+    assert (mean, n) == (-15.0, 2) and error == pytest.approx(5.0)
+    mission = default_mission()
+    at, target = uncertainty.added_target(mission, "x", 300.0)
+    assert (at, target) == uncertainty.added_target(mission, "x", 300.0) and 0 <= at <= 300.0
+    assert target.id not in {t.id for t in mission.targets}
+    xs = [t.center.x for t in mission.targets]
+    assert min(xs) <= target.center.x <= max(xs)
+    monkeypatch.setattr(uncertainty, "fly_added", lambda f: (400.0 + 20 * (not f.known), 0, 380.0, True))
+    figures = uncertainty.measure_added(3, "default", jobs=1, out=open("/dev/null", "w"))
+    by = figures["added/default"]
+    assert by["added"]["mean"] == 420.0 and by["known"]["mean"] == 400.0 and by["optimum"]["mean"] == 380.0
+    assert by["ratio"] == pytest.approx(420 / 380) and by["proven"] == 1.0
+    assert "added/default" in uncertainty.added_table(figures)

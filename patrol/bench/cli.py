@@ -142,6 +142,8 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
                    help="instead: N futures of each mission with a target added at a random time, against the "
                         "optimum with it known at take-off")
     p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/uncertainty.png)")
+    p.add_argument("--flown", type=output_file, metavar="FILE",
+                   help="JSON file to write every future's (makespan, undone) per setting and approach")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_uncertainty)
 
@@ -149,7 +151,7 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
 def cmd_uncertainty(args: argparse.Namespace) -> int:
     from ..agents.deliberative.robust import Budget
     from .instances import parse_name
-    from .uncertainty import added_table, measure, measure_added, plot, table
+    from .uncertainty import added_table, measure, measure_added, paired_table, plot, table
 
     if args.futures < 1:
         raise UsageError("--futures must be at least 1")
@@ -172,11 +174,15 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
         if not args.json:
             print(added_table(figures))
         return _report(figures, args.json)
+    flown: dict = {}
     figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
-                      planning_time=args.planning_time, budget=budget)
+                      planning_time=args.planning_time, budget=budget, flown=flown)
     plot(figures, args.output or Path("bench-out/uncertainty.png"))
+    if args.flown:
+        args.flown.write_text(json.dumps(flown))
     if not args.json:
         print(table(figures))
+        print(paired_table(figures, flown))
     return _report(figures, args.json)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import random
 import sys
 import time
@@ -112,11 +113,13 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
 
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
-            out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET) -> dict:
+            out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET,
+            flown: dict | None = None) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
     ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default).
     ``planning_time``: the optimistic planner's seconds per request; ``budget``: the failure-aware one's
-    (both small in tests). One job flies in this process, more in a pool of processes."""
+    (both small in tests). One job flies in this process, more in a pool of processes. ``flown``, if
+    given, gets each setting's (makespan, undone) per approach and future, in the futures' order."""
     out = out or sys.stderr
     settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
     figures: dict = {}
@@ -137,6 +140,8 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
                           f"{time.perf_counter() - started:.0f} s)", end="", file=out, flush=True)
             print(file=out)
             figures[key] = {a: _summary(r) for a, r in results.items()}
+            if flown is not None:
+                flown[key] = results
         if paper:
             mission = mission_of("default", 0.3, 1.0)
             for sc in PAPER:
@@ -218,6 +223,32 @@ def measure_added(futures: int = 200, mission: str = "default", jobs: int = 2, o
     ratio = None if added["mean"] is None or not optimum["mean"] else added["mean"] / optimum["mean"]
     return {f"added/{mission}": {"added": added, "known": known, "optimum": optimum, "ratio": ratio,
                                  "proven": sum(r[3] for r in results[False]) / max(1, futures)}}
+
+
+def paired(flown: dict, a: str = "failure-aware", b: str = "optimistic") -> dict[str, tuple[float, float, int]]:
+    """Per setting, (mean, standard error, futures) of ``a``'s makespan minus ``b``'s over the futures
+    both flew to the end: the difference of two approaches on the very same futures."""
+    out = {}
+    for key, by in flown.items():
+        d = [x[0] - y[0] for x, y in zip(by[a], by[b]) if x[0] is not None and y[0] is not None]
+        n = len(d)
+        mean = sum(d) / n if n else math.nan
+        error = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else math.nan
+        out[key] = (mean, error, n)
+    return out
+
+
+def paired_table(figures: dict, flown: dict) -> str:
+    """Failure-aware minus optimistic online per setting: mean difference, its standard error, in s
+    and as a share of optimistic's mean."""
+    from ..tables import table as render
+
+    rows = []
+    for key, (mean, error, n) in paired(flown).items():
+        base = figures[key]["optimistic"]["mean"] or math.nan
+        rows.append((key, f"{mean:+.1f} ± {error:.1f}", f"{100 * mean / base:+.2f} ± {100 * error / base:.2f} %",
+                     str(n)))
+    return render(("setting", "failure-aware − optimistic (s)", "share", "futures"), rows, "lrrr")
 
 
 def table(figures: dict) -> str:
