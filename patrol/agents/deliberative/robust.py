@@ -1,4 +1,4 @@
-"""Failure-aware planning: plans judged on sampled futures, flown with the reactive agent's recourse.
+"""Failure-aware planning: plans judged on sampled futures, flown with the patrol's own recourse.
 
 The optimistic planner minimises the makespan of a plan where every attempt succeeds and every drone
 comes home. Here a plan is judged by the makespan it really leads to, in expectation (or at a
@@ -10,16 +10,15 @@ drone is lost (exponential, of its loss rate per flight hour).
 :func:`fly` flies a plan in one future the way the patrol would (docs/design.md, "Planning for
 failures"): each drone follows its route; a FAIL puts the target back in pendings and the drone's
 next target is the decision rule's at once (:func:`patrol.agents.decision.soonest`, the reactive
-agent's very rule); a lost drone's target goes back to pendings; the online re-plan is approximated
-by the rule too: a drone whose route is used up takes, by the rule, what no route holds any more
-(failed targets, lost drones' ones), holds while others' routes hold work it could do (it is
-released by the next failure or loss), and lands otherwise. Times are the time table's, plus the
-time to go round a target again after it failed.
+agent's very rule); a lost drone's target goes back to pendings; after either, the deliberation's
+re-plan is modelled by :func:`rebalance`. A drone whose route is used up takes, by the rule, what
+no route holds, holds while others' routes hold work it could do, and lands otherwise. Times are the
+time table's, plus the time to go round a target again after it failed.
 
-:func:`improve` searches from the optimistic plan: random relocations and swaps of targets, each
-judged on the futures, the best kept while it lowers the objective, within a budget of evaluations
-and of time. With beliefs of zero every future is the nominal one, where a plan's objective is its
-makespan: the optimistic plan stays.
+:func:`improve` picks the best of the optimistic plan and other candidates (:func:`scenario_plans`)
+on the futures, descends from it by random relocations and swaps within a budget of evaluations,
+and keeps the result only if it is :func:`clearly_better` than the optimistic plan on held-out
+futures. With beliefs of zero every future is the nominal one: the optimistic plan stays.
 """
 
 from __future__ import annotations
