@@ -171,13 +171,14 @@ def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeyp
 
     def made_up(flight):
         flown.append(flight)
-        f = int(flight.seed.rsplit("/", 1)[1])
+        f = int(flight.seed.rsplit("/", 1)[1]) - 3  # futures 3 and 4
         return 600.0 + 100 * f + 10 * uncertainty.APPROACHES.index(flight.approach), f
 
     monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
     monkeypatch.setattr(uncertainty, "LOSS_RATES", (1.0,))
     monkeypatch.setattr(uncertainty, "fly", made_up)
-    assert main(["bench", "uncertainty", "--futures", "2", "--missions", "default", "--no-paper", "--jobs", "1",
+    assert main(["bench", "uncertainty", "--futures", "2", "--first", "3", "--missions", "default", "--no-paper",
+                 "--jobs", "1",
                  "--planning-time", "0.5", "--samples", "4", "--evaluations", "7",
                  "--json", "-o", str(tmp_path / "uncertainty.png")]) == 0
     out, err = capsys.readouterr()
@@ -185,13 +186,13 @@ def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeyp
     assert list(figures) == ["default/p0.3/loss1"]
     by = figures["default/p0.3/loss1"]
     assert list(by) == ["reactive", "offline", "optimistic", "failure-aware"]
-    for i, s in enumerate(by.values()):  # futures 0 and 1: 600 and 700, plus 10 per approach
+    for i, s in enumerate(by.values()):  # futures 3 and 4: 600 and 700, plus 10 per approach
         assert s == {"mean": 650.0 + 10 * i, "p90": 700.0 + 10 * i, "max": 700.0 + 10 * i, "undone": 0.5}
     assert "2/2 futures" in err and (tmp_path / "uncertainty.png").stat().st_size > 0
     assert {(f.mission, f.fail, f.loss_rate, f.planning_time, f.budget) for f in flown} == {
         ("default", 0.3, 1.0, 0.5, robust.Budget(4, 7))}
     assert sorted((f.seed, f.approach) for f in flown) == sorted(
-        (f"default/p0.3/loss1/{n}", a) for n in range(2) for a in uncertainty.APPROACHES)
+        (f"default/p0.3/loss1/{n}", a) for n in (3, 4) for a in uncertainty.APPROACHES)
 
 
 def test_a_failure_aware_flight_of_the_bench_flies_in_process():

@@ -128,6 +128,8 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
     p = bsub.add_parser("uncertainty", help="reactive, offline, optimistic and failure-aware online in sampled "
                                             "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
     p.add_argument("--futures", type=int, default=200, help="futures per setting (default 200)")
+    p.add_argument("--first", type=int, default=0, metavar="N",
+                   help="number of the first future (default 0; 20 extends a run of 20 with 20 new ones)")
     p.add_argument("--missions", nargs="+", default=list(MISSIONS), help="default, MAV{M}-{N} names (default: "
                                                                          f"{' '.join(MISSIONS)})")
     p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
@@ -155,6 +157,8 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
 
     if args.futures < 1:
         raise UsageError("--futures must be at least 1")
+    if args.first < 0:
+        raise UsageError("--first must be at least 0")
     for name in args.missions:
         if name != "default":
             try:
@@ -176,7 +180,7 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
         return _report(figures, args.json)
     flown: dict = {}
     figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
-                      planning_time=args.planning_time, budget=budget, flown=flown)
+                      planning_time=args.planning_time, budget=budget, flown=flown, first=args.first)
     plot(figures, args.output or Path("bench-out/uncertainty.png"))
     if args.flown:
         args.flown.write_text(json.dumps(flown))

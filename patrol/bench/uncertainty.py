@@ -114,12 +114,13 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
             out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET,
-            flown: dict | None = None) -> dict:
+            flown: dict | None = None, first: int = 0) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
     ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default).
     ``planning_time``: the optimistic planner's seconds per request; ``budget``: the failure-aware one's
     (both small in tests). One job flies in this process, more in a pool of processes. ``flown``, if
-    given, gets each setting's (makespan, undone) per approach and future, in the futures' order."""
+    given, gets each setting's (makespan, undone) per approach and future, in the futures' order.
+    ``first``: the number of the first future (a run from 20 extends one of 20 with new futures)."""
     out = out or sys.stderr
     settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
     figures: dict = {}
@@ -131,7 +132,7 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
         for i, (name, p, loss) in enumerate(settings, 1):
             key = f"{name}/p{p:g}/loss{loss:g}"
             flights = [Flight(name, p, loss, f"{key}/{f}", a, planning_time=planning_time, budget=budget)
-                       for f in range(futures) for a in APPROACHES]
+                       for f in range(first, first + futures) for a in APPROACHES]
             results: dict[str, list] = {a: [] for a in APPROACHES}
             for n, (flight, result) in enumerate(zip(flights, run(fly, flights)), 1):
                 results[flight.approach].append(result)
