@@ -32,6 +32,7 @@ from ..agents.mission import Kind, Mission, Point, Target
 from ..agents.missionfile import default_mission
 from ..agents.problem import Problem
 from ..agents.protocol import TARGET_ADD, target_fields
+from ..agents.timing import time_table
 from ..runner import run_mission
 from ..sim.scenario import Crash, Failure, Scenario, load_scenario
 from ..stats import quantiles
@@ -198,13 +199,19 @@ def measure_added(futures: int = 200, mission: str = "default", jobs: int = 2, o
     """``{"added/<mission>": {"added", "known", "optimum": {mean, p90, max, undone}, "ratio", "proven"}}``:
     the makespan with the target added in flight, with it known at take-off (flown), and the optimum
     planned with it known; ``ratio`` the mean added makespan over the mean optimum, ``proven`` the
-    share of optima proven. The target comes at a random time before the optimum without it ends."""
+    share of optima proven. The target comes at a random time before the last task of a drone that
+    could do it ends in the optimum without it (later, every such drone may be on its way down, and
+    the reactive agent sends none up again)."""
     out = out or sys.stderr
     base = default_mission() if mission == "default" else generate(mission)
-    plan = solve(Problem.initial(base), "auto", time_limit=OPTIMUM_TIME).plan
+    table = time_table(Problem.initial(base))
+    plan = solve(table, "auto", time_limit=OPTIMUM_TIME).plan
     if plan is None:
         raise ValueError(f"{mission}: no plan without the added target")
-    flights = [AddedFlight(mission, f"added/{mission}/{f}", plan.makespan, known, planning_time)
+    camera = [k for k, d in enumerate(table.drone_ids) if base.drone(d).camera]
+    horizon = max((table.route_cost(k, r) - table.land[k, r[-1]] for k, r in enumerate(plan.indices(table))
+                   if r and k in camera), default=0.0)
+    flights = [AddedFlight(mission, f"added/{mission}/{f}", float(horizon), known, planning_time)
                for f in range(futures) for known in (False, True)]
     results: dict[bool, list] = {False: [], True: []}
     started = time.perf_counter()
