@@ -304,3 +304,32 @@ def test_paired_differences_and_the_added_target_run_shape(monkeypatch):
     assert by["added"]["mean"] == 420.0 and by["known"]["mean"] == 400.0 and by["optimum"]["mean"] == 380.0
     assert by["ratio"] == pytest.approx(420 / 380) and by["proven"] == 1.0
     assert "added/default" in uncertainty.added_table(figures)
+
+
+def test_on_the_bus_the_worker_plans_robustly_within_its_share_of_the_budget(caplog):
+    import threading
+
+    from patrol.agents.deliberative.agent import AnytimeWorker
+
+    mission = default_mission()
+    mission = dataclasses.replace(mission, targets=tuple(dataclasses.replace(t, fail=0.3) for t in mission.targets))
+    line = Reactive(mission, "online").start(0.0)[-1]
+    core = Deliberative(mission, max_time=1.0, planning="robust", budget=robust.Budget(8, 20))
+    judged, done = [], threading.Event()
+    real = core.robust
+
+    def robust_then_tell(*args, **kwargs):
+        judged.append(args[1:])
+        try:
+            return real(*args, **kwargs)
+        finally:
+            done.set()
+
+    core.robust = robust_then_tell  # type: ignore[method-assign]
+    sent: list[str] = []
+    worker = AnytimeWorker(core, sent.append)
+    worker.handle(line)
+    assert done.wait(10.0)
+    worker.interrupt(wait=True)
+    assert judged and "rejected" not in caplog.text
+    assert {PLAN.parse(s).version for s in sent} == {PLAN_REQUEST.parse(line).version}
