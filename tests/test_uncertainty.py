@@ -62,7 +62,9 @@ def _fly_first_task(r: Reactive) -> tuple[int, str]:
     r.start(0.0)
     r.handle(_event(1, Event.READY, "-", 0.0, 1), 0.0)
     r.handle(_event(1, Event.FLYING, "-", 20.0, 2), 20.0)
-    return 1, r.drones[1].target
+    target = r.drones[1].target
+    assert target is not None
+    return 1, target
 
 
 def _request_beliefs(r: Reactive, now: float) -> tuple[dict, dict]:
