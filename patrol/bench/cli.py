@@ -123,7 +123,7 @@ def cmd_real_flights(args: argparse.Namespace) -> int:
 
 def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
     from ..agents.deliberative.robust import EVALUATIONS, FUTURES
-    from .uncertainty import MISSIONS, PLANNING_TIME
+    from .uncertainty import APPROACHES, MISSIONS, PLANNING_TIME
 
     p = bsub.add_parser("uncertainty", help="reactive, offline, optimistic and failure-aware online in sampled "
                                             "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
@@ -133,6 +133,8 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
     p.add_argument("--missions", nargs="+", default=list(MISSIONS), help="default, MAV{M}-{N} names (default: "
                                                                          f"{' '.join(MISSIONS)})")
     p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
+    p.add_argument("--approaches", nargs="+", choices=APPROACHES, default=list(APPROACHES),
+                   help="those to fly (default: all; a change to one needs only its flights again)")
     p.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
     p.add_argument("--planning-time", type=seconds, default=PLANNING_TIME, metavar="S",
                    help=f"the optimistic planner's budget per request (default {PLANNING_TIME:g})")
@@ -153,7 +155,7 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
 def cmd_uncertainty(args: argparse.Namespace) -> int:
     from ..agents.deliberative.robust import Budget
     from .instances import parse_name
-    from .uncertainty import added_table, measure, measure_added, paired_table, plot, table
+    from .uncertainty import APPROACHES, added_table, measure, measure_added, paired_table, plot, table
 
     if args.futures < 1:
         raise UsageError("--futures must be at least 1")
@@ -180,7 +182,8 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
         return _report(figures, args.json)
     flown: dict = {}
     figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
-                      planning_time=args.planning_time, budget=budget, flown=flown, first=args.first)
+                      planning_time=args.planning_time, budget=budget, flown=flown, first=args.first,
+                      approaches=[a for a in APPROACHES if a in args.approaches])
     plot(figures, args.output or Path("bench-out/uncertainty.png"))
     if args.flown:
         args.flown.write_text(json.dumps(flown))

@@ -115,13 +115,14 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
             out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET,
-            flown: dict | None = None, first: int = 0) -> dict:
+            flown: dict | None = None, first: int = 0, approaches: Sequence[str] = APPROACHES) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
     ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default).
     ``planning_time``: the optimistic planner's seconds per request; ``budget``: the failure-aware one's
     (both small in tests). One job flies in this process, more in a pool of processes. ``flown``, if
     given, gets each setting's (makespan, undone) per approach and future, in the futures' order.
-    ``first``: the number of the first future (a run from 20 extends one of 20 with new futures)."""
+    ``first``: the number of the first future (a run from 20 extends one of 20 with new futures);
+    ``approaches``: those to fly (the others' figures are left out)."""
     out = out or sys.stderr
     settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
     figures: dict = {}
@@ -133,12 +134,12 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
         for i, (name, p, loss) in enumerate(settings, 1):
             key = f"{name}/p{p:g}/loss{loss:g}"
             flights = [Flight(name, p, loss, f"{key}/{f}", a, planning_time=planning_time, budget=budget)
-                       for f in range(first, first + futures) for a in APPROACHES]
-            results: dict[str, list] = {a: [] for a in APPROACHES}
+                       for f in range(first, first + futures) for a in approaches]
+            results: dict[str, list] = {a: [] for a in approaches}
             for n, (flight, result) in enumerate(zip(flights, run(fly, flights)), 1):
                 results[flight.approach].append(result)
-                if n % len(APPROACHES) == 0:
-                    print(f"\r{key}: {n // len(APPROACHES)}/{futures} futures ({i}/{len(settings)} settings, "
+                if n % len(approaches) == 0:
+                    print(f"\r{key}: {n // len(approaches)}/{futures} futures ({i}/{len(settings)} settings, "
                           f"{time.perf_counter() - started:.0f} s)", end="", file=out, flush=True)
             print(file=out)
             figures[key] = {a: _summary(r) for a, r in results.items()}
@@ -148,8 +149,8 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
             mission = mission_of("default", 0.3, 1.0)
             for sc in PAPER:
                 scenario = load_scenario(sc, mission)
-                flights = [Flight("default", 0.3, 1.0, sc, a, scenario, planning_time, budget) for a in APPROACHES]
-                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(APPROACHES, run(fly, flights))}
+                flights = [Flight("default", 0.3, 1.0, sc, a, scenario, planning_time, budget) for a in approaches]
+                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(approaches, run(fly, flights))}
                 print(f"paper {sc} done", file=out)
     return figures
 
@@ -252,6 +253,8 @@ def paired_table(figures: dict, flown: dict) -> str:
     from ..tables import table as render
 
     rows = []
+    if not {"failure-aware", "optimistic"} <= set(_flown(figures)):
+        return ""
     for key, (mean, error, n) in paired(flown).items():
         base = figures[key]["optimistic"]["mean"] or math.nan
         rows.append((key, f"{mean:+.1f} ± {error:.1f}", f"{100 * mean / base:+.2f} ± {100 * error / base:.2f} %",
@@ -259,20 +262,26 @@ def paired_table(figures: dict, flown: dict) -> str:
     return render(("setting", "failure-aware − optimistic (s)", "share", "futures"), rows, "lrrr")
 
 
+def _flown(figures: dict) -> list[str]:
+    """The approaches the figures hold, in the bench's order."""
+    return [a for a in APPROACHES if all(a in by for by in figures.values())]
+
+
 def table(figures: dict) -> str:
     """One row per setting: each approach's mean / p90 / max makespan and targets undone."""
     from ..tables import table as render
 
-    head = ("setting", *(f"{a} mean/p90/max (undone)" for a in APPROACHES))
+    here = _flown(figures)
+    head = ("setting", *(f"{a} mean/p90/max (undone)" for a in here))
     rows = []
     for key, by in figures.items():
         cells = []
-        for a in APPROACHES:
+        for a in here:
             s = by[a]
             cells.append("—" if s["mean"] is None else
                          f"{s['mean']:.0f}/{s['p90']:.0f}/{s['max']:.0f} ({s['undone']:.2f})")
         rows.append((key, *cells))
-    return render(head, rows, "l" + "r" * len(APPROACHES))
+    return render(head, rows, "l" + "r" * len(here))
 
 
 def added_table(figures: dict) -> str:
@@ -302,7 +311,7 @@ def plot(figures: dict, path: Path) -> None:
         here = sorted((k for k in keys if k.startswith(f"{name}/") and k.endswith(f"/{loss}")),
                       key=lambda k: float(k.split("/")[1][1:]))
         ps = [float(k.split("/")[1][1:]) for k in here]
-        for a in APPROACHES:
+        for a in _flown(figures):
             line, = ax.plot(ps, [figures[k][a]["mean"] for k in here], marker="o", label=f"{a} mean")
             ax.plot(ps, [figures[k][a]["p90"] for k in here], linestyle="--", color=line.get_color(), linewidth=1.0)
         ax.set_title(f"{name}, {loss.replace('loss', 'loss ')} / h")

@@ -87,12 +87,15 @@ class Deliberative(AgentCore):
         if self.planning != "robust" or version not in self.beliefs or table.n_targets < 1:
             return None
         fail, loss = beliefs_for(table, *self.beliefs[version])
-        futures = Futures.sample(fail, loss, self.budget.futures, seed=version)
+        # The same draws for every request (not seeded by its version): requests in nearly the same
+        # situation then get the same answer, where fresh draws made the plan flip between the
+        # failure-aware and the optimistic one from one request to the next.
+        futures = Futures.sample(fail, loss, self.budget.futures, seed=0)
         if futures.certain:
             return None
-        check = Futures.sample(fail, loss, self.budget.futures, seed=(version, 1))
+        check = Futures.sample(fail, loss, self.budget.futures, seed=1)
         rc = Recourse.of(problem, table)
-        known = Futures.sample(fail, loss, SCENARIOS, seed=(version, 2))
+        known = Futures.sample(fail, loss, SCENARIOS, seed=2)
         routes, value, start = improve(rc, plan.indices(table), futures, check, self.quantile,
                                        time_limit=time_limit, evaluations=self.budget.evaluations, seed=version,
                                        should_stop=stop.is_set if stop is not None else lambda: False,

@@ -65,9 +65,10 @@ BATCH = 10
 """Random moves tried per step of the search (the best one is kept if it improves)."""
 UNDONE_PENALTY = 3600.0
 """Seconds a target left undone weighs in a future's cost (more than any makespan it could save)."""
-CLEAR = 1.0
+CLEAR = 2.0
 """Standard errors of the paired differences by which a failure-aware plan must beat the optimistic
-one on the held-out futures to be sent instead (a gain within the noise is no gain)."""
+one on the held-out futures to be sent instead (a gain within the noise is no gain; at 1, plans the
+model found better lost in flight: paper scenario 2 took 854 s instead of 781)."""
 MAX_FAILS = 30
 """Failed attempts drawn at most per target (at the highest probability, 0.95, a rare tail)."""
 SCENARIOS = 8
