@@ -335,3 +335,17 @@ def test_on_the_bus_the_worker_plans_robustly_within_its_share_of_the_budget(cap
     worker.interrupt(wait=True)
     assert judged and "rejected" not in caplog.text
     assert {PLAN.parse(s).version for s in sent} == {PLAN_REQUEST.parse(line).version}
+
+
+def test_two_requests_in_the_same_situation_get_the_same_plan_whatever_their_versions():
+    mission = default_mission()
+    problem = Problem.initial(mission)
+    table = time_table(problem)
+    plan = solve(table, "auto", time_limit=5.0).plan
+    core = Deliberative(mission, planning="robust", budget=robust.Budget(8, 12))
+    answers = []
+    for version in (3, 4):
+        core.beliefs = {version: ({t: 0.3 for t in table.target_ids}, {})}
+        answer = core.robust(version, problem, table, plan, 10.0)
+        answers.append(None if answer is None else dict(answer.routes))
+    assert answers[0] == answers[1]
