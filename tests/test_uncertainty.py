@@ -16,6 +16,7 @@ from patrol.agents.deliberative.robust import Futures, Recourse, fly, improve, o
 from patrol.agents.deliberative.solve import solve
 from patrol.agents.mission import Drone, Kind, Mission, MissionError, Point, Target
 from patrol.agents.missionfile import default_mission, dumps_mission, loads_mission
+from patrol.agents.plan import Plan
 from patrol.agents.problem import Problem
 from patrol.agents.protocol import EVENT, PLAN, PLAN_REQUEST, BadMessage, decode_beliefs, encode_beliefs
 from patrol.agents.reactive.core import Reactive
@@ -341,11 +342,12 @@ def test_two_requests_in_the_same_situation_get_the_same_plan_whatever_their_ver
     mission = default_mission()
     problem = Problem.initial(mission)
     table = time_table(problem)
-    plan = solve(table, "auto", time_limit=5.0).plan
-    core = Deliberative(mission, planning="robust", budget=robust.Budget(8, 12))
+    good = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    plan = Plan.from_indices(table, [list(reversed(r)) for r in good])  # a poor start, so the search finds better
+    core = Deliberative(mission, planning="robust", budget=robust.Budget(8, 30))
     answers = []
     for version in (3, 4):
         core.beliefs = {version: ({t: 0.3 for t in table.target_ids}, {})}
         answer = core.robust(version, problem, table, plan, 10.0)
         answers.append(None if answer is None else dict(answer.routes))
-    assert answers[0] == answers[1]
+    assert answers[0] is not None and answers[0] == answers[1]

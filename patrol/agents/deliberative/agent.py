@@ -97,7 +97,7 @@ class Deliberative(AgentCore):
         rc = Recourse.of(problem, table)
         known = Futures.sample(fail, loss, SCENARIOS, seed=2)
         routes, value, start = improve(rc, plan.indices(table), futures, check, self.quantile,
-                                       time_limit=time_limit, evaluations=self.budget.evaluations, seed=version,
+                                       time_limit=time_limit, evaluations=self.budget.evaluations,
                                        should_stop=stop.is_set if stop is not None else lambda: False,
                                        candidates=scenario_plans(rc, known))
         return Plan.from_indices(table, routes) if value < start else None
