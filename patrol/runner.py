@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .agents.core import AgentCore
 from .agents.deliberative.agent import Deliberative
+from .agents.deliberative.robust import BUDGET, Budget
 from .agents.environment.core import Environment
 from .agents.flightplan import write_flight_plan
 from .agents.mission import Mission
@@ -82,12 +83,13 @@ class _SimPart(AgentCore):
 def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = "online",
                 run_dir: Path | None = None, max_time: float = 7200.0, planning_time: float = 10.0,
                 seen: list[tuple[float, str]] | None = None, operator: Sequence[tuple[float, str]] = (),
-                planning: str = "optimistic", nav: str = "paparazzi") -> Outcome:
+                planning: str = "optimistic", nav: str = "paparazzi", budget: Budget = BUDGET) -> Outcome:
     """Fly the whole mission in-process; the journal goes to ``run_dir`` (or memory), and every line
     of the run, with its mission time, to ``seen`` if given (``patrol record --run``). ``operator``:
     (mission time, line) of the operator's lines (``PATROL_TARGET_ADD`` ...), each sent at its time.
-    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md). ``nav``:
-    how the simulator navigates (``paparazzi``, or ``model``: the timing model's own paths)."""
+    ``planning``: ``optimistic`` (the paper's) or ``robust`` (failure-aware, docs/design.md, within
+    ``budget``). ``nav``: how the simulator navigates (``paparazzi``, or ``model``: the timing model's
+    own paths)."""
     started = time.perf_counter()
     mission = mission_for(mission, nav)
     scenario = scenario or Scenario()
@@ -105,7 +107,8 @@ def run_mission(mission: Mission, scenario: Scenario | None = None, mode: str = 
     sim = Simulator(mission, scenario, plan_path, nav=nav)
     env = Environment(mission, request_prefix="env", flight_plans=(plan_path.parent,))
     reactive = JournaledReactive(mission, mode, journal)
-    planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning)
+    planner = Deliberative(mission, method="auto", max_time=planning_time, planning=planning,
+                           budget=budget)
     sim_part = Part("sim", _SimPart(sim))
     operator_part = Part("operator", AgentCore())
     parts = [sim_part, Part("environment", env), Part("reactive", reactive), Part("deliberative", planner),

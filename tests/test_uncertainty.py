@@ -16,6 +16,7 @@ from patrol.agents.deliberative.robust import Futures, Recourse, fly, improve, o
 from patrol.agents.deliberative.solve import solve
 from patrol.agents.mission import Drone, Kind, Mission, MissionError, Point, Target
 from patrol.agents.missionfile import default_mission, dumps_mission, loads_mission
+from patrol.agents.plan import Plan
 from patrol.agents.problem import Problem
 from patrol.agents.protocol import EVENT, PLAN, PLAN_REQUEST, BadMessage, decode_beliefs, encode_beliefs
 from patrol.agents.reactive.core import Reactive
@@ -62,7 +63,9 @@ def _fly_first_task(r: Reactive) -> tuple[int, str]:
     r.start(0.0)
     r.handle(_event(1, Event.READY, "-", 0.0, 1), 0.0)
     r.handle(_event(1, Event.FLYING, "-", 20.0, 2), 20.0)
-    return 1, r.drones[1].target
+    target = r.drones[1].target
+    assert target is not None
+    return 1, target
 
 
 def _request_beliefs(r: Reactive, now: float) -> tuple[dict, dict]:
@@ -150,7 +153,7 @@ def test_with_probabilities_zero_the_robust_planner_keeps_the_optimistic_makespa
     rc = Recourse.of(problem, table)
     futures = Futures.sample([0.0] * table.n_targets, [0.0] * table.n_drones, 8, seed=3)
     assert futures.certain
-    routes, value, start = improve(rc, plan.indices(table), futures)
+    routes, value, start = improve(rc, plan.indices(table), futures, futures)
     assert value == start == pytest.approx(plan.makespan)
     assert max(table.route_cost(k, r) for k, r in enumerate(routes)) == pytest.approx(plan.makespan)
     # And the agent answers such a request with the very plan of the optimistic one.
@@ -163,18 +166,188 @@ def test_with_probabilities_zero_the_robust_planner_keeps_the_optimistic_makespa
 
 
 def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeypatch, tmp_path):
+    """The command's wiring and figures, with each flight's outcome made up (a real flight is the next test)."""
     from patrol.bench import uncertainty
     from patrol.cli import main
 
+    flown = []
+
+    def made_up(flight):
+        flown.append(flight)
+        f = int(flight.seed.rsplit("/", 1)[1]) - 3  # futures 3 and 4
+        return 600.0 + 100 * f + 10 * uncertainty.APPROACHES.index(flight.approach), f
+
     monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
     monkeypatch.setattr(uncertainty, "LOSS_RATES", (1.0,))
-    assert main(["bench", "uncertainty", "--futures", "2", "--missions", "default", "--no-paper", "--jobs", "1",
+    monkeypatch.setattr(uncertainty, "fly", made_up)
+    assert main(["bench", "uncertainty", "--futures", "2", "--first", "3", "--missions", "default", "--no-paper",
+                 "--jobs", "1",
+                 "--planning-time", "0.5", "--samples", "4", "--evaluations", "7",
                  "--json", "-o", str(tmp_path / "uncertainty.png")]) == 0
     out, err = capsys.readouterr()
     figures = json.loads(out)
     assert list(figures) == ["default/p0.3/loss1"]
     by = figures["default/p0.3/loss1"]
-    assert set(by) == {"reactive", "offline", "optimistic", "failure-aware"}
-    for s in by.values():
-        assert set(s) == {"mean", "p90", "max", "undone"} and s["mean"] <= s["max"]
-    assert "2/2 futures" in err
+    assert list(by) == ["reactive", "offline", "optimistic", "failure-aware"]
+    for i, s in enumerate(by.values()):  # futures 3 and 4: 600 and 700, plus 10 per approach
+        assert s == {"mean": 650.0 + 10 * i, "p90": 700.0 + 10 * i, "max": 700.0 + 10 * i, "undone": 0.5}
+    assert "2/2 futures" in err and (tmp_path / "uncertainty.png").stat().st_size > 0
+    assert {(f.mission, f.fail, f.loss_rate, f.planning_time, f.budget) for f in flown} == {
+        ("default", 0.3, 1.0, 0.5, robust.Budget(4, 7))}
+    assert sorted((f.seed, f.approach) for f in flown) == sorted(
+        (f"default/p0.3/loss1/{n}", a) for n in (3, 4) for a in uncertainty.APPROACHES)
+
+
+def test_a_failure_aware_flight_of_the_bench_flies_in_process():
+    from patrol.bench.uncertainty import Flight, fly
+
+    makespan, undone = fly(Flight("MAV2-3", 0.3, 0.0, "t", "failure-aware", planning_time=0.2,
+                                  budget=robust.Budget(4, 5)))
+    assert makespan is not None and makespan > 0 and undone == 0
+
+
+@pytest.mark.parametrize("futures, evaluations", [(0, 5), (4, 0), (2.5, 5)])
+def test_a_bad_budget_is_named(futures, evaluations, capsys):
+    from patrol.cli import main
+
+    with pytest.raises(ValueError, match="futures|evaluations"):
+        robust.Budget(futures, evaluations)
+    if isinstance(futures, int):
+        assert main(["bench", "uncertainty", "--samples", str(futures), "--evaluations", str(evaluations)]) == 2
+        assert "must be a whole number" in capsys.readouterr().err
+
+
+def _two_drone_recourse() -> tuple[Recourse, list[str]]:
+    """Two drones over the default mission's identify targets (the table's order)."""
+    mission = default_mission()
+    mission = dataclasses.replace(mission, drones=mission.drones[:2],
+                                  targets=tuple(t for t in mission.targets if t.kind is Kind.IDENTIFY))
+    problem = Problem.initial(mission)
+    table = time_table(problem)
+    return Recourse.of(problem, table), list(table.target_ids)
+
+
+def test_the_re_plan_after_a_failure_moves_work_off_the_latest_drone_and_places_what_no_route_holds():
+    rc, _ = _two_drone_recourse()
+    n = rc.table.n_targets
+    routes = {0: list(range(n - 1)), 1: []}  # all on drone 0 but the last target, which no route holds
+    before = {k: rc.table.route_cost(k, r) for k, r in routes.items()}
+    robust.rebalance(rc, routes, {0: 0.0, 1: 0.0}, {0: None, 1: None}, {0: 0, 1: 0}, [n - 1])
+    assert sorted(routes[0] + routes[1]) == list(range(n))  # every target once
+    after = max(rc.table.route_cost(k, r) for k, r in routes.items())
+    assert routes[1] and after < before[0] - 1.0
+    # A drone busy until late takes nothing more.
+    routes = {0: list(range(n)), 1: []}
+    robust.rebalance(rc, routes, {0: 0.0, 1: 1e6}, {0: None, 1: None}, {0: 0, 1: 0}, [])
+    assert routes == {0: list(range(n)), 1: []}
+
+
+def test_in_a_future_the_drone_that_failed_hands_its_later_targets_over():
+    """Retries early on the busier drone make it late: the modelled re-plan gives some of its later
+    targets to the other drone, so the makespan grows by less than the retries (as in flight)."""
+    rc, _ = _two_drone_recourse()
+    table = rc.table
+    routes = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    busy = max(range(2), key=lambda k: table.route_cost(k, routes[k]))
+    first = routes[busy][0]
+    fails = [3 if j == first else 0 for j in range(table.n_targets)]
+    makespan, undone = fly(rc, routes, fails, [np.inf, np.inf])
+    alone = table.route_cost(busy, routes[busy]) + 3 * rc.arc[busy][first][first]  # no hand-over
+    assert undone == 0 and max(table.route_cost(k, r) for k, r in enumerate(routes)) < makespan < alone - 10.0
+
+
+def test_a_plan_is_clearly_better_only_beyond_the_noise():
+    rc, _ = _two_drone_recourse()
+    table = rc.table
+    good = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    bad = [list(reversed(good[0])), good[1]]  # a longer way round the same targets
+    assert table.route_cost(0, bad[0]) > table.route_cost(0, good[0]) + 10.0
+    n = table.n_targets
+    check = Futures.sample([0.3] * n, [0.0, 0.0], 16, seed=5)
+    assert robust.clearly_better(rc, good, bad, check)
+    assert not robust.clearly_better(rc, bad, good, check)
+    assert not robust.clearly_better(rc, good, good, check)  # no gain is no gain
+    # improve keeps the start unless what it finds is clearly better on the held-out futures.
+    futures = Futures.sample([0.3] * n, [0.0, 0.0], 16, seed=6)
+    routes, value, start = improve(rc, bad, futures, check, evaluations=2, candidates=[good])
+    assert routes == good and value < start
+    routes, value, start = improve(rc, good, futures, check, evaluations=2, candidates=[bad])
+    assert routes == good and value == start
+
+
+def test_a_futures_own_plan_pays_for_its_retries():
+    rc, ids = _two_drone_recourse()
+    n = rc.table.n_targets
+    fails = np.zeros((1, n), int)
+    fails[0, 0] = 6  # one target fails six times
+    (plan,) = robust.scenario_plans(rc, Futures(fails, np.full((1, 2), np.inf)))
+    optimistic = solve(rc.table, "auto", time_limit=5.0).plan.indices(rc.table)
+    assert sorted(j for r in plan for j in r) == list(range(n)) and plan != optimistic
+    mine = next(k for k, r in enumerate(plan) if 0 in r)  # the drone with the retries does less
+    assert len(plan[mine]) < len(plan[1 - mine])
+    assert robust.scenario_plans(rc, Futures(np.zeros((2, n), int), np.full((2, 2), np.inf))) == []
+
+
+def test_paired_differences_and_the_added_target_run_shape(monkeypatch):
+    from patrol.bench import uncertainty
+
+    flown = {"s": {"failure-aware": [(90.0, 0), (110.0, 0), (None, 2)], "optimistic": [(100.0, 0), (130.0, 0),
+                                                                                        (120.0, 0)]}}
+    mean, error, n = uncertainty.paired(flown)["s"]
+    assert (mean, n) == (-15.0, 2) and error == pytest.approx(5.0)
+    mission = default_mission()
+    at, target = uncertainty.added_target(mission, "x", 300.0)
+    assert (at, target) == uncertainty.added_target(mission, "x", 300.0) and 0 <= at <= 300.0
+    assert target.id not in {t.id for t in mission.targets}
+    xs = [t.center.x for t in mission.targets]
+    assert min(xs) <= target.center.x <= max(xs)
+    monkeypatch.setattr(uncertainty, "fly_added", lambda f: (400.0 + 20 * (not f.known), 0, 380.0, True))
+    figures = uncertainty.measure_added(3, "default", jobs=1, out=open("/dev/null", "w"))
+    by = figures["added/default"]
+    assert by["added"]["mean"] == 420.0 and by["known"]["mean"] == 400.0 and by["optimum"]["mean"] == 380.0
+    assert by["ratio"] == pytest.approx(420 / 380) and by["proven"] == 1.0
+    assert "added/default" in uncertainty.added_table(figures)
+
+
+def test_on_the_bus_the_worker_plans_robustly_within_its_share_of_the_budget(caplog):
+    import threading
+
+    from patrol.agents.deliberative.agent import AnytimeWorker
+
+    mission = default_mission()
+    mission = dataclasses.replace(mission, targets=tuple(dataclasses.replace(t, fail=0.3) for t in mission.targets))
+    line = Reactive(mission, "online").start(0.0)[-1]
+    core = Deliberative(mission, max_time=1.0, planning="robust", budget=robust.Budget(8, 20))
+    judged, done = [], threading.Event()
+    real = core.robust
+
+    def robust_then_tell(*args, **kwargs):
+        judged.append(args[1:])
+        try:
+            return real(*args, **kwargs)
+        finally:
+            done.set()
+
+    core.robust = robust_then_tell  # type: ignore[method-assign]
+    sent: list[str] = []
+    worker = AnytimeWorker(core, sent.append)
+    worker.handle(line)
+    assert done.wait(10.0)
+    worker.interrupt(wait=True)
+    assert judged and "rejected" not in caplog.text
+    assert {PLAN.parse(s).version for s in sent} == {PLAN_REQUEST.parse(line).version}
+
+
+def test_two_requests_in_the_same_situation_get_the_same_plan_whatever_their_versions():
+    mission = default_mission()
+    problem = Problem.initial(mission)
+    table = time_table(problem)
+    good = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    plan = Plan.from_indices(table, [list(reversed(r)) for r in good])  # a poor start, so the search finds better
+    core = Deliberative(mission, planning="robust", budget=robust.Budget(8, 30))
+    answers = []
+    for version in (3, 4):
+        core.beliefs = {version: ({t: 0.3 for t in table.target_ids}, {})}
+        answer = core.robust(version, problem, table, plan, 10.0)
+        answers.append(None if answer is None else dict(answer.routes))
+    assert answers[0] is not None and answers[0] == answers[1]

@@ -147,36 +147,74 @@ def _rows(rows: list) -> list[dict]:
 
 
 def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
-    from .uncertainty import MISSIONS
+    from ..agents.deliberative.robust import EVALUATIONS, FUTURES
+    from .uncertainty import APPROACHES, MISSIONS, PLANNING_TIME
 
     p = bsub.add_parser("uncertainty", help="reactive, offline, optimistic and failure-aware online in sampled "
                                             "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
     p.add_argument("--futures", type=int, default=200, help="futures per setting (default 200)")
+    p.add_argument("--first", type=int, default=0, metavar="N",
+                   help="number of the first future (default 0; 20 extends a run of 20 with 20 new ones)")
     p.add_argument("--missions", nargs="+", default=list(MISSIONS), help="default, MAV{M}-{N} names (default: "
                                                                          f"{' '.join(MISSIONS)})")
     p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
+    p.add_argument("--approaches", nargs="+", choices=APPROACHES, default=list(APPROACHES),
+                   help="those to fly (default: all; a change to one needs only its flights again)")
     p.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--planning-time", type=seconds, default=PLANNING_TIME, metavar="S",
+                   help=f"the optimistic planner's budget per request (default {PLANNING_TIME:g})")
+    p.add_argument("--samples", type=int, default=FUTURES, metavar="N",
+                   help=f"futures the failure-aware planner samples per request (default {FUTURES})")
+    p.add_argument("--evaluations", type=int, default=EVALUATIONS, metavar="N",
+                   help=f"plans the failure-aware planner judges per request at most (default {EVALUATIONS})")
+    p.add_argument("--added", type=int, metavar="N",
+                   help="instead: N futures of each mission with a target added at a random time, against the "
+                        "optimum with it known at take-off")
     p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/uncertainty.png)")
+    p.add_argument("--flown", type=output_file, metavar="FILE",
+                   help="JSON file to write every future's (makespan, undone) per setting and approach")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_uncertainty)
 
 
 def cmd_uncertainty(args: argparse.Namespace) -> int:
+    from ..agents.deliberative.robust import Budget
     from .instances import parse_name
-    from .uncertainty import measure, plot, table
+    from .uncertainty import APPROACHES, added_table, measure, measure_added, paired_table, plot, table
 
     if args.futures < 1:
         raise UsageError("--futures must be at least 1")
+    if args.first < 0:
+        raise UsageError("--first must be at least 0")
     for name in args.missions:
         if name != "default":
             try:
                 parse_name(name)
             except ValueError as e:
                 raise UsageError(str(e)) from None
-    figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper)
+    try:
+        budget = Budget(args.samples, args.evaluations)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if args.added is not None:
+        if args.added < 1:
+            raise UsageError("--added must be at least 1")
+        figures = {}
+        for name in args.missions:
+            figures.update(measure_added(args.added, name, _jobs(args), planning_time=args.planning_time))
+        if not args.json:
+            print(added_table(figures))
+        return _report(figures, args.json)
+    flown: dict = {}
+    figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
+                      planning_time=args.planning_time, budget=budget, flown=flown, first=args.first,
+                      approaches=[a for a in APPROACHES if a in args.approaches])
     plot(figures, args.output or Path("bench-out/uncertainty.png"))
+    if args.flown:
+        args.flown.write_text(json.dumps(flown))
     if not args.json:
         print(table(figures))
+        print(paired_table(figures, flown))
     return _report(figures, args.json)
 
 

@@ -14,17 +14,25 @@ scenario 5 with a crash) are flown too, on the default mission with priors 0.3 a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import math
 import random
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import TextIO
 
+from ..agents.deliberative.robust import BUDGET, Budget
+from ..agents.deliberative.solve import solve
+from ..agents.mission import Kind, Mission, Point, Target
 from ..agents.missionfile import default_mission
-from ..agents.mission import Mission
+from ..agents.problem import Problem
+from ..agents.protocol import TARGET_ADD, target_fields
+from ..agents.timing import time_table
 from ..runner import run_mission
 from ..sim.scenario import Crash, Failure, Scenario, load_scenario
 from ..stats import quantiles
@@ -42,6 +50,10 @@ HORIZON = 3600.0
 MAX_FAILS = 10
 """Failed attempts drawn at most per target."""
 PAPER = ("scenario2", "scenario5")
+PLANNING_TIME = 2.0
+"""The optimistic planner's seconds per request in the bench's flights."""
+OPTIMUM_TIME = 30.0
+"""Seconds to plan the optimum with the added target known at take-off (exact up to 18 targets)."""
 
 
 def mission_of(name: str, fail: float, loss_rate: float) -> Mission:
@@ -71,17 +83,27 @@ def future(mission: Mission, fail: float, loss_rate: float, seed: str) -> Scenar
     return Scenario(seed, "sampled future", tuple(failures), tuple(crashes))
 
 
-Job = tuple[str, float, float, str, Scenario | None, str]
-"""(mission, failure probability, loss rate, future, scenario or None to sample it, approach)."""
+@dataclass(frozen=True)
+class Flight:
+    """One flight of the bench: a setting, a future (sampled from ``seed``, or ``scenario``) and an approach."""
+
+    mission: str
+    fail: float
+    loss_rate: float
+    seed: str
+    approach: str
+    scenario: Scenario | None = None
+    planning_time: float = PLANNING_TIME
+    budget: Budget = BUDGET
 
 
-def _fly(job: Job) -> tuple[float | None, int]:
-    name, fail, loss_rate, seed, scenario, approach = job
-    mission = mission_of(name, fail, loss_rate)
-    if scenario is None:
-        scenario = future(mission, fail, loss_rate, seed)
-    mode, planning = RUN[approach]
-    outcome = run_mission(mission, scenario, mode=mode, planning=planning, planning_time=2.0)
+def fly(flight: Flight) -> tuple[float | None, int]:
+    """(makespan, targets left undone) of ``flight``, flown in-process."""
+    mission = mission_of(flight.mission, flight.fail, flight.loss_rate)
+    scenario = flight.scenario or future(mission, flight.fail, flight.loss_rate, flight.seed)
+    mode, planning = RUN[flight.approach]
+    outcome = run_mission(mission, scenario, mode=mode, planning=planning, planning_time=flight.planning_time,
+                          budget=flight.budget)
     return outcome.makespan, len(outcome.left)
 
 
@@ -92,49 +114,189 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
 
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
-            out: TextIO | None = None) -> dict:
+            out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET,
+            flown: dict | None = None, first: int = 0, approaches: Sequence[str] = APPROACHES) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
-    ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default)."""
+    ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default).
+    ``planning_time``: the optimistic planner's seconds per request; ``budget``: the failure-aware one's
+    (both small in tests). One job flies in this process, more in a pool of processes. ``flown``, if
+    given, gets each setting's (makespan, undone) per approach and future, in the futures' order.
+    ``first``: the number of the first future (a run from 20 extends one of 20 with new futures);
+    ``approaches``: those to fly (the others' figures are left out)."""
     out = out or sys.stderr
     settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
     figures: dict = {}
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with contextlib.ExitStack() as stack:
+        run: Callable[[Callable, list[Flight]], Iterable] = map
+        if jobs > 1:
+            run = stack.enter_context(ProcessPoolExecutor(max_workers=jobs)).map
         for i, (name, p, loss) in enumerate(settings, 1):
             key = f"{name}/p{p:g}/loss{loss:g}"
-            jobs_here: list[Job] = [(name, p, loss, f"{key}/{f}", None, a) for f in range(futures) for a in APPROACHES]
-            results: dict[str, list] = {a: [] for a in APPROACHES}
-            for n, (job, result) in enumerate(zip(jobs_here, pool.map(_fly, jobs_here)), 1):
-                results[job[5]].append(result)
-                if n % len(APPROACHES) == 0:
-                    print(f"\r{key}: {n // len(APPROACHES)}/{futures} futures ({i}/{len(settings)} settings, "
+            flights = [Flight(name, p, loss, f"{key}/{f}", a, planning_time=planning_time, budget=budget)
+                       for f in range(first, first + futures) for a in approaches]
+            results: dict[str, list] = {a: [] for a in approaches}
+            for n, (flight, result) in enumerate(zip(flights, run(fly, flights)), 1):
+                results[flight.approach].append(result)
+                if n % len(approaches) == 0:
+                    print(f"\r{key}: {n // len(approaches)}/{futures} futures ({i}/{len(settings)} settings, "
                           f"{time.perf_counter() - started:.0f} s)", end="", file=out, flush=True)
             print(file=out)
             figures[key] = {a: _summary(r) for a, r in results.items()}
+            if flown is not None:
+                flown[key] = results
         if paper:
             mission = mission_of("default", 0.3, 1.0)
             for sc in PAPER:
                 scenario = load_scenario(sc, mission)
-                jobs_here = [("default", 0.3, 1.0, sc, scenario, a) for a in APPROACHES]
-                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(APPROACHES, pool.map(_fly, jobs_here))}
+                flights = [Flight("default", 0.3, 1.0, sc, a, scenario, planning_time, budget) for a in approaches]
+                figures[f"paper/{sc}"] = {a: _summary([r]) for a, r in zip(approaches, run(fly, flights))}
                 print(f"paper {sc} done", file=out)
     return figures
+
+
+ADDED = "X1"
+"""The added target's name."""
+
+
+def added_target(mission: Mission, seed: str, horizon: float) -> tuple[float, Target]:
+    """(when, what) of a target the operator adds: an identify at a random place within the box of
+    the mission's targets, at a random time of the first ``horizon`` s."""
+    rng = random.Random(seed)
+    xs, ys = [t.center.x for t in mission.targets], [t.center.y for t in mission.targets]
+    place = Point(round(rng.uniform(min(xs), max(xs)), 1), round(rng.uniform(min(ys), max(ys)), 1))
+    return round(rng.uniform(0.0, horizon), 1), Target(ADDED, Kind.IDENTIFY, place)
+
+
+@dataclass(frozen=True)
+class AddedFlight:
+    """One future of the added-target run: the target added at ``at`` s, or known at take-off."""
+
+    mission: str
+    seed: str
+    horizon: float
+    known: bool
+    planning_time: float = PLANNING_TIME
+
+
+def fly_added(flight: AddedFlight) -> tuple[float | None, int, float | None, bool]:
+    """(makespan, targets left undone, the optimum planned with the target known at take-off, whether
+    proven optimal), flown online (optimistic, nothing fails)."""
+    mission = default_mission() if flight.mission == "default" else generate(flight.mission)
+    at, target = added_target(mission, flight.seed, flight.horizon)
+    whole = dataclasses.replace(mission, targets=(*mission.targets, target))
+    best = solve(Problem.initial(whole), "auto", time_limit=OPTIMUM_TIME)
+    optimum = None if best.plan is None else best.plan.makespan
+    if flight.known:
+        outcome = run_mission(whole, mode="online", planning_time=flight.planning_time)
+    else:
+        line = TARGET_ADD.format(1, *target_fields(target, mission.frame))
+        outcome = run_mission(mission, mode="online", planning_time=flight.planning_time, operator=[(at, line)])
+    return outcome.makespan, len(outcome.left), optimum, best.optimal
+
+
+def measure_added(futures: int = 200, mission: str = "default", jobs: int = 2, out: TextIO | None = None,
+                  planning_time: float = PLANNING_TIME) -> dict:
+    """``{"added/<mission>": {"added", "known", "optimum": {mean, p90, max, undone}, "ratio", "proven"}}``:
+    the makespan with the target added in flight, with it known at take-off (flown), and the optimum
+    planned with it known; ``ratio`` the mean added makespan over the mean optimum, ``proven`` the
+    share of optima proven. The target comes at a random time before the last task of a drone that
+    could do it ends in the optimum without it (later, every such drone may be on its way down, and
+    the reactive agent sends none up again)."""
+    out = out or sys.stderr
+    base = default_mission() if mission == "default" else generate(mission)
+    table = time_table(Problem.initial(base))
+    plan = solve(table, "auto", time_limit=OPTIMUM_TIME).plan
+    if plan is None:
+        raise ValueError(f"{mission}: no plan without the added target")
+    camera = [k for k, d in enumerate(table.drone_ids) if base.drone(d).camera]
+    horizon = max((table.route_cost(k, r) - table.land[k, r[-1]] for k, r in enumerate(plan.indices(table))
+                   if r and k in camera), default=0.0)
+    flights = [AddedFlight(mission, f"added/{mission}/{f}", float(horizon), known, planning_time)
+               for f in range(futures) for known in (False, True)]
+    results: dict[bool, list] = {False: [], True: []}
+    started = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        run: Callable[[Callable, list[AddedFlight]], Iterable] = map
+        if jobs > 1:
+            run = stack.enter_context(ProcessPoolExecutor(max_workers=jobs)).map
+        for n, (flight, result) in enumerate(zip(flights, run(fly_added, flights)), 1):
+            results[flight.known].append(result)
+            if n % 2 == 0:
+                print(f"\radded/{mission}: {n // 2}/{futures} futures ({time.perf_counter() - started:.0f} s)",
+                      end="", file=out, flush=True)
+    print(file=out)
+    optima = [(r[2], 0) for r in results[False]]
+    added, known, optimum = (_summary([r[:2] for r in results[False]]), _summary([r[:2] for r in results[True]]),
+                             _summary(optima))
+    ratio = None if added["mean"] is None or not optimum["mean"] else added["mean"] / optimum["mean"]
+    return {f"added/{mission}": {"added": added, "known": known, "optimum": optimum, "ratio": ratio,
+                                 "proven": sum(r[3] for r in results[False]) / max(1, futures)}}
+
+
+def paired(flown: dict, a: str = "failure-aware", b: str = "optimistic") -> dict[str, tuple[float, float, int]]:
+    """Per setting, (mean, standard error, futures) of ``a``'s makespan minus ``b``'s over the futures
+    both flew to the end: the difference of two approaches on the very same futures."""
+    out = {}
+    for key, by in flown.items():
+        d = [x[0] - y[0] for x, y in zip(by[a], by[b]) if x[0] is not None and y[0] is not None]
+        n = len(d)
+        mean = sum(d) / n if n else math.nan
+        error = math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else math.nan
+        out[key] = (mean, error, n)
+    return out
+
+
+def paired_table(figures: dict, flown: dict) -> str:
+    """Failure-aware minus optimistic online per setting: mean difference, its standard error, in s
+    and as a share of optimistic's mean."""
+    from ..tables import table as render
+
+    rows = []
+    if not {"failure-aware", "optimistic"} <= set(_flown(figures)):
+        return ""
+    for key, (mean, error, n) in paired(flown).items():
+        base = figures[key]["optimistic"]["mean"] or math.nan
+        rows.append((key, f"{mean:+.1f} ± {error:.1f}", f"{100 * mean / base:+.2f} ± {100 * error / base:.2f} %",
+                     str(n)))
+    return render(("setting", "failure-aware − optimistic (s)", "share", "futures"), rows, "lrrr")
+
+
+def _flown(figures: dict) -> list[str]:
+    """The approaches the figures hold, in the bench's order."""
+    return [a for a in APPROACHES if all(a in by for by in figures.values())]
 
 
 def table(figures: dict) -> str:
     """One row per setting: each approach's mean / p90 / max makespan and targets undone."""
     from ..tables import table as render
 
-    head = ("setting", *(f"{a} mean/p90/max (undone)" for a in APPROACHES))
+    here = _flown(figures)
+    head = ("setting", *(f"{a} mean/p90/max (undone)" for a in here))
     rows = []
     for key, by in figures.items():
         cells = []
-        for a in APPROACHES:
+        for a in here:
             s = by[a]
             cells.append("—" if s["mean"] is None else
                          f"{s['mean']:.0f}/{s['p90']:.0f}/{s['max']:.0f} ({s['undone']:.2f})")
         rows.append((key, *cells))
-    return render(head, rows, "l" + "r" * len(APPROACHES))
+    return render(head, rows, "l" + "r" * len(here))
+
+
+def added_table(figures: dict) -> str:
+    """One row per mission: mean / p90 / max makespan added in flight, known at take-off, the optimum."""
+    from ..tables import table as render
+
+    head = ("run", "added in flight mean/p90/max (undone)", "known at take-off", "optimum", "added / optimum",
+            "optima proven")
+    rows = []
+    for key, by in figures.items():
+        cells = [f"{by[w]['mean']:.0f}/{by[w]['p90']:.0f}/{by[w]['max']:.0f} ({by[w]['undone']:.2f})"
+                 if by[w]["mean"] is not None else "—" for w in ("added", "known", "optimum")]
+        ratio = "—" if by["ratio"] is None else f"{by['ratio']:.3f}"
+        rows.append((key, *cells, ratio, f"{100 * by['proven']:.0f} %"))
+    return render(head, rows, "lrrrrr")
 
 
 def plot(figures: dict, path: Path) -> None:
@@ -149,7 +311,7 @@ def plot(figures: dict, path: Path) -> None:
         here = sorted((k for k in keys if k.startswith(f"{name}/") and k.endswith(f"/{loss}")),
                       key=lambda k: float(k.split("/")[1][1:]))
         ps = [float(k.split("/")[1][1:]) for k in here]
-        for a in APPROACHES:
+        for a in _flown(figures):
             line, = ax.plot(ps, [figures[k][a]["mean"] for k in here], marker="o", label=f"{a} mean")
             ax.plot(ps, [figures[k][a]["p90"] for k in here], linestyle="--", color=line.get_color(), linewidth=1.0)
         ax.set_title(f"{name}, {loss.replace('loss', 'loss ')} / h")

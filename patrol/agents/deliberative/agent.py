@@ -32,7 +32,7 @@ from ..protocol import (PLAN, PLAN_REQUEST, PLAN_STOP, TARGET, BadMessage, decod
                         encode_routes)
 from ..timing import TimeTable, time_table
 from .result import Result
-from .robust import FUTURES, PLANNINGS, Futures, Recourse, beliefs_for, improve
+from .robust import BUDGET, PLANNINGS, SCENARIOS, Budget, Futures, Recourse, beliefs_for, improve, scenario_plans
 from .solve import solve
 
 log = logging.getLogger("patrol.deliberative")
@@ -61,24 +61,22 @@ def no_plan_reason(table: TimeTable, result: Result) -> str:
 
 ROBUST_SHARE = 0.3
 """Share of a request's budget left to the failure-aware search, after the optimistic one."""
-ROBUST_TIME = 0.25
-"""Most seconds the failure-aware search takes per request (in-process, every request waits for it)."""
 
 
 class Deliberative(AgentCore):
     """Plan requests in, plans out; ``planning="robust"`` judges plans on sampled futures of the
-    request's beliefs (:mod:`.robust`), at their mean or at ``quantile``."""
+    request's beliefs (:mod:`.robust`), at their mean or at ``quantile``, within ``budget``."""
 
     subscriptions = (PLAN_REQUEST.pattern(), PLAN_STOP.pattern(), TARGET.pattern())
 
     def __init__(self, mission: Mission, method: str = "auto", max_time: float = 10.0,
-                 planning: str = "optimistic", quantile: float | None = None) -> None:
+                 planning: str = "optimistic", quantile: float | None = None, budget: Budget = BUDGET) -> None:
         if planning not in PLANNINGS:
             raise ValueError(f"unknown planning {planning!r} (expected one of {', '.join(PLANNINGS)})")
         if quantile is not None and not 0 < quantile <= 1:
             raise ValueError(f"the quantile must be in (0, 1], got {quantile!r}")
         self.mission, self.method, self.max_time = mission, method, max_time
-        self.planning, self.quantile = planning, quantile
+        self.planning, self.quantile, self.budget = planning, quantile, budget
         self.beliefs: dict[int, tuple[dict[str, float], dict[int, float]]] = {}
         """The beliefs of the latest request, by version (only the latest is kept)."""
 
@@ -89,12 +87,19 @@ class Deliberative(AgentCore):
         if self.planning != "robust" or version not in self.beliefs or table.n_targets < 1:
             return None
         fail, loss = beliefs_for(table, *self.beliefs[version])
-        futures = Futures.sample(fail, loss, FUTURES, seed=version)
+        # The same draws for every request (not seeded by its version): requests in nearly the same
+        # situation then get the same answer, where fresh draws made the plan flip between the
+        # failure-aware and the optimistic one from one request to the next.
+        futures = Futures.sample(fail, loss, self.budget.futures, seed=0)
         if futures.certain:
             return None
-        routes, value, start = improve(Recourse.of(problem, table), plan.indices(table), futures, self.quantile,
-                                       time_limit=time_limit, seed=version,
-                                       should_stop=stop.is_set if stop is not None else lambda: False)
+        check = Futures.sample(fail, loss, self.budget.futures, seed=1)
+        rc = Recourse.of(problem, table)
+        known = Futures.sample(fail, loss, SCENARIOS, seed=2)
+        routes, value, start = improve(rc, plan.indices(table), futures, check, self.quantile,
+                                       time_limit=time_limit, evaluations=self.budget.evaluations,
+                                       should_stop=stop.is_set if stop is not None else lambda: False,
+                                       candidates=scenario_plans(rc, known))
         return Plan.from_indices(table, routes) if value < start else None
 
     def learn(self, line: str) -> None:
@@ -149,7 +154,7 @@ class Deliberative(AgentCore):
             if result.plan is None:
                 log.warning("request %s: no plan (%s)", version, no_plan_reason(table, result))
                 return []
-            robust = self.robust(version, problem, table, result.plan, min(ROBUST_TIME, self.max_time))
+            robust = self.robust(version, problem, table, result.plan, self.max_time)
             if robust is not None:
                 return [self.plan_line(version, robust, result.lower_bound, False)]
             return [self.plan_line(version, result.plan, result.lower_bound, result.optimal)]
