@@ -343,7 +343,9 @@ def test_two_requests_in_the_same_situation_get_the_same_plan_whatever_their_ver
     problem = Problem.initial(mission)
     table = time_table(problem)
     good = solve(table, "auto", time_limit=5.0).plan.indices(table)
-    plan = Plan.from_indices(table, [list(reversed(r)) for r in good])  # a poor start, so the search finds better
+    # A poor start, so the search finds a clearly better plan: each drone takes every third target of the
+    # good routes (with the drones' carrots, reversing the good routes is no longer clearly worse).
+    plan = Plan.from_indices(table, [sum((r[i::3] for r in good), []) for i in range(3)])
     core = Deliberative(mission, planning="robust", budget=robust.Budget(8, 30))
     answers = []
     for version in (3, 4):
