@@ -128,6 +128,7 @@ def verdicts(figures: dict, best: Result) -> list[str]:
             if best.plan is None or not best.optimal:
                 lines.append(f"scenario 0: the exact method proved no optimum in time ({best.message or 'no proof'})")
             else:
-                lines.append(f"scenario 0: online {on:.1f} s is {100 * (on / best.makespan - 1):.1f} % above the "
-                             f"proved optimum {best.makespan:.1f} s (exact method, before take-off, timing model)")
+                gap = 100 * (on / best.makespan - 1)
+                lines.append(f"scenario 0: online {on:.1f} s is {abs(gap):.1f} % {'above' if gap >= 0 else 'below'} "
+                             f"the proved optimum {best.makespan:.1f} s (exact method, before take-off, timing model)")
     return lines
