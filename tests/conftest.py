@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,21 @@ from patrol.agents.problem import Problem
 from patrol.agents.timing import TimeTable, time_table
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
+FAST_LOOP = "not bus"
+"""The fast loop's marker expression: its tests run on every core (pytest-xdist)."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """``pytest -m "not bus"`` runs on every core: those tests are CPU-bound and independent of one
+    another. The whole suite stays on one process: the bus tests start real processes and time them,
+    and sharing the cores with other tests would make them slower and less certain. ``-n`` given on
+    the command line (``-n 0`` for one process) wins."""
+    if config.option.markexpr.strip() != FAST_LOOP or config.pluginmanager.getplugin("xdist") is None:
+        return
+    if getattr(config.option, "numprocesses", None) is None and not os.environ.get("PYTEST_XDIST_WORKER"):
+        workers = os.cpu_count() or 1
+        config.option.numprocesses, config.option.dist, config.option.tx = workers, "load", ["popen"] * workers
 
 
 @pytest.fixture(scope="session")
