@@ -17,9 +17,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..agents.mission import Drone, Mission, Point, Wind
-from ..agents.timing import Arc, Line
-from ..agents.timing.legs import cut_corner
+from ..agents.timing import Arc
+from ..agents.timing.legs import route_one
 from ..agents.timing.paths import circle_time
+from ..sim.nav import CARROT
 from .flight import Flight
 from .stages import COURSE_CLOSE, StageEnd, course_off, stage_end, window
 
@@ -73,6 +74,9 @@ class Stretch:
     """A segment's shortest and longest durations the telemetry allows (its stage changes' windows)."""
     visit: tuple[float, float] | None = None
     """A segment's block visit (s): from entering the block to leaving it, its route flown on every course."""
+    before: Point | None = None
+    """A segment's previous waypoint: the stage before flew the route from it to ``p`` and ended a carrot
+    before ``p``, where this one begins (:func:`predict`)."""
 
     @property
     def duration(self) -> float:
@@ -182,7 +186,8 @@ def _route(flight: Flight) -> tuple[list[Stretch], dict[str, int]]:
                 excluded = OFF_LEG
         out.append(Stretch(SEGMENT, t0, t1, _mean_airspeed(flight, t0, t1), flight.wind_at(t0), Point(x1, y1),
                            Point(x2, y2), ground=ground_velocities(flight, t0, t1), excluded=excluded,
-                           bounds=(finish.lo - begin.hi, finish.hi - begin.lo), visit=_visit(flight, i)))
+                           bounds=(finish.lo - begin.hi, finish.hi - begin.lo), visit=_visit(flight, i),
+                           before=Point(*before[:2])))
     return out, counts
 
 
@@ -286,12 +291,17 @@ def ground_velocities(flight: Flight, start: float, end: float) -> tuple[tuple[f
 
 def predict(stretch: Stretch, drone: Drone, wind: Wind) -> float:
     """The timing model's duration of ``stretch`` for ``drone`` (at its airspeed) in ``wind``: a lap, the
-    whole circle of its radius (:func:`~patrol.agents.timing.paths.circle_time`); a segment, the leg from
-    its start waypoint to its end (a line, less the drone's corner cut)."""
+    whole circle of its radius (:func:`~patrol.agents.timing.paths.circle_time`); a segment, the route
+    stage as Paparazzi flies it (:func:`~patrol.agents.timing.legs.route_one`): begun where the stage
+    before, the route from ``before``, ended (a carrot before ``p``, on that leg's course), it turns
+    the corner onto the route to ``q`` and ends a carrot before ``q``; the carrot is ``drone.carrot``
+    s of ground speed on each leg, so the corner cut depends on the wind into and out of it."""
     if stretch.kind == LAP:
         return circle_time(drone, wind, Arc(stretch.p, stretch.radius, 0.0, stretch.sweep))
-    assert stretch.q is not None
-    return cut_corner(drone, Line(stretch.p, stretch.q).duration(drone.airspeed, wind))
+    b, p, q = stretch.before, stretch.p, stretch.q
+    assert b is not None and q is not None
+    _, x, y, course = route_one(drone, wind, b.x, b.y, None, b.x, b.y, p.x, p.y)
+    return route_one(drone, wind, x, y, course, p.x, p.y, q.x, q.y)[0]
 
 
 def as_logged(stretch: Stretch, drone: Drone | None = None) -> tuple[Drone, Wind]:
@@ -425,7 +435,7 @@ class Calibration:
 
 def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None) -> Calibration:
     """Fit a drone to ``flight``'s stretches ``found``: its true airspeed (the laps' wind triangles),
-    circle factor (real laps / the model's at that airspeed), carrot (:func:`_carrot`), climb and
+    circle factor (real laps / the model's at that airspeed), carrot (:func:`_carrot_of`), climb and
     descent rates, take-off and landing durations when the log shows them; excluded stretches are
     left out. ValueError when there is no lap (nothing gives the true airspeed)."""
     found = [s for s in found if not s.excluded]
@@ -439,25 +449,44 @@ def calibrate(flight: Flight, found: Sequence[Stretch], ac_id: int | None = None
     base = Drone(ident, airspeed, 3600.0, name=flight.name)
     factor = float(np.mean([s.duration / predict(s, *as_logged(s, base)) for s in lap_list]))
     segs = [s for s in found if s.kind == SEGMENT and s.true_wind is not None]
-    carrot = _carrot(segs, base) if segs else 0.0
-    notes = []
-    if not segs:
-        notes.append("no route segment: carrot left at 0")
+    carrot, how = _carrot_of(flight, segs, base)
+    notes = [f"carrot {carrot:.2f} s ({how})"]
     climb, descent, takeoff, landing, height, endurance, more = _vertical(flight)
     notes += more
-    drone = replace(base, circle_factor=min(max(factor, 0.5), 2.0), carrot=min(max(carrot, 0.0), 60.0),
+    drone = replace(base, circle_factor=min(max(factor, 0.5), 2.0), carrot=carrot,
                     climb_rate=climb, descent_rate=descent, takeoff=takeoff, landing=landing,
                     endurance=endurance)
     return Calibration(drone, tas, float(np.mean(pitot)) / airspeed if pitot else math.nan, len(lap_list), len(segs),
                        height, tuple(notes))
 
 
-def _carrot(segs: Sequence[Stretch], base: Drone) -> float:
+CARROT_STEP = 0.25
+"""s: the fitted carrot is searched on this grid over (0, 60 s], then to 0.01 s round the grid's best."""
+
+
+def _carrot_of(flight: Flight, segs: Sequence[Stretch], base: Drone) -> tuple[float, str]:
+    """s, and where it comes from: Paparazzi's CARROT, which the model's carrot is. The airframe's when
+    the log's ``.log`` gives it (what the aircraft flew, not a fit); else fitted to the route segments
+    (:func:`_fit_carrot`); else Paparazzi's default (``nav.h``): the aircraft flew Paparazzi's
+    navigation whatever its carrot, and a carrot of 0 would time it as the planner's paths."""
+    if flight.carrot is not None and 0 < flight.carrot <= 60:
+        return flight.carrot, "the airframe's CARROT"
+    if segs:
+        return _fit_carrot(segs, base), f"fitted to {len(segs)} route segments: the log gives no airframe CARROT"
+    return CARROT, "Paparazzi's default CARROT: the log gives no airframe CARROT and no route segment"
+
+
+def _fit_carrot(segs: Sequence[Stretch], base: Drone) -> float:
     """s: the carrot that minimises the segments' squared relative errors (the bench's % errors, where
-    a second counts more on a short stage), ((model - carrot) - real) / real, in closed form."""
-    d = np.array([predict(s, *as_logged(s, base)) - s.duration for s in segs])
-    w = 1.0 / np.array([s.duration for s in segs]) ** 2
-    return float((w * d).sum() / w.sum())
+    a second counts more on a short stage), searched on a grid (the model is not linear in it)."""
+
+    def cost(carrot: float) -> float:
+        drone = replace(base, carrot=carrot)
+        return sum(((predict(s, *as_logged(s, drone)) - s.duration) / s.duration) ** 2 for s in segs)
+
+    coarse = min(np.arange(CARROT_STEP, 60.0 + 1e-9, CARROT_STEP), key=cost)
+    fine = np.arange(max(coarse - CARROT_STEP, 0.01), min(coarse + CARROT_STEP, 60.0) + 1e-9, 0.01)
+    return round(float(min(fine, key=cost)), 2)
 
 
 def _vertical(flight: Flight) -> tuple[float, float, float | None, float | None, float | None, float, list[str]]:
