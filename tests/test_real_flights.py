@@ -17,8 +17,8 @@ from patrol.agents.timing.paths import flown_duration
 from patrol.cli import main
 from patrol.logs.flight import open_flight
 from patrol.logs.reader import Log
-from patrol.logs.realflights import (EXCLUSIONS, LAP, SEGMENT, calibrate, compare, course_span,
-                                     ground_velocities, route_counts, stretches, summary, wind_triangle)
+from patrol.logs.realflights import (EXCLUSIONS, LAP, SEGMENT, Stretch, calibrate, compare, course_span,
+                                     ground_velocities, predict, route_counts, stretches, summary, wind_triangle)
 from patrol.logs.report import make_log_report
 from patrol.logs.stages import stage_end, window
 
@@ -75,11 +75,12 @@ def test_calibrate_writes_a_drone_that_loads_and_beats_the_defaults(shared, tmp_
     out = tmp_path / "drone.toml"
     log = shared / "data" / "paparazzi" / "logs" / "14_07_20__18_46_01.data"
     assert main(["calibrate", str(log), "-o", str(out)]) == 0
+    assert "carrot 6.00 s (the airframe's CARROT)" in capsys.readouterr().out
     drone = load_mission(out).drones[0]
     assert drone.id == 217
     assert 14 < drone.airspeed < 20
     assert 1.0 < drone.circle_factor < 1.15
-    assert 0 <= drone.carrot < 6
+    assert drone.carrot == 6.0  # the .log's airframe: <define NAME="CARROT" VALUE="6."/>, written, not fitted
     assert 1 < drone.climb_rate < 6 and 1 < drone.descent_rate < 6
     assert drone.takeoff is not None and 10 < drone.takeoff < 120
     before = summary(compare(found))
@@ -208,8 +209,12 @@ def test_exclusions_are_physical_stated_and_out_of_the_means(flight, found, caps
     assert "exclusions ignored" in out
 
 
-def test_the_carrot_fit_minimises_the_segments_relative_errors(flight, found):
-    drone = calibrate(flight, found).drone
+def test_without_an_airframe_carrot_it_is_fitted_to_the_segments_else_paparazzis_default(flight, found):
+    assert flight.carrot == 6.0
+    calibration = calibrate(replace(flight, carrot=None), found)
+    drone = calibration.drone
+    assert calibration.notes[0] == f"carrot {drone.carrot:.2f} s (fitted to 2 route segments: the log gives no " \
+                                   "airframe CARROT)"
 
     def cost(carrot: float) -> float:
         rows = compare([s for s in found if s.kind == SEGMENT and not s.excluded], replace(drone, carrot=carrot))
@@ -217,6 +222,23 @@ def test_the_carrot_fit_minimises_the_segments_relative_errors(flight, found):
 
     assert drone.carrot > 0
     assert cost(drone.carrot) < cost(drone.carrot - 0.2) and cost(drone.carrot) < cost(drone.carrot + 0.2)
+    laps = [s for s in found if s.kind == LAP]
+    assert calibrate(replace(flight, carrot=None), laps).drone.carrot == 5.0  # nav.h's CARROT
+
+
+def test_a_segment_is_timed_as_paparazzi_flies_the_route_a_carrot_early():
+    """It begins a carrot (of the previous leg's ground speed) before its start waypoint and ends a
+    carrot (of its own) before its end: straight on, the leg's length at the ground speed, whatever
+    the carrot; round a corner, less (the turn cuts it) but no less than the straight line between
+    where it begins and ends."""
+    drone = Drone(1, 18.0, 1800.0, carrot=5.0)
+    line = Stretch(SEGMENT, 0.0, 1.0, 18.0, Wind(), Point(300, 0), Point(600, 0), before=Point(0, 0))
+    assert predict(line, drone, Wind()) == pytest.approx(300 / 18.0)
+    assert predict(line, replace(drone, carrot=8.0), Wind(4.0, 0.0)) == pytest.approx(300 / 22.0)
+    corner = replace(line, q=Point(300, 300))
+    cut = predict(corner, drone, Wind())
+    assert math.hypot(5 * 18.0, 300 - 5 * 18.0) / 18.0 < cut < 300 / 18.0 - 1.0
+    assert predict(corner, drone, Wind(4.0, 0.0)) != pytest.approx(predict(corner, drone, Wind(-4.0, 0.0)), abs=0.3)
 
 
 def test_segments_take_their_route_visits_wind_triangle(flight, found):
