@@ -466,10 +466,9 @@ CARROT_STEP = 0.25
 
 def _carrot_of(flight: Flight, segs: Sequence[Stretch], base: Drone) -> tuple[float, str]:
     """s, and where it comes from: Paparazzi's CARROT, which the model's carrot is. The airframe's when
-    the log's ``.log`` gives one a drone may have, in (0, 60] s (what the aircraft flew, not a fit); else
-    fitted to the route segments
-    (:func:`_fit_carrot`); else Paparazzi's default (``nav.h``): the aircraft flew Paparazzi's
-    navigation whatever its carrot, and a carrot of 0 would time it as the planner's paths."""
+    the log's ``.log`` gives one a drone may have, in (0, 60] s (what the aircraft flew, not a fit);
+    else fitted to the route segments (:func:`_fit_carrot`); else Paparazzi's default (``nav.h``): the
+    aircraft flew Paparazzi's navigation whatever its carrot, and 0 would time it as the planner's paths."""
     if flight.carrot is not None and 0 < flight.carrot <= 60:
         return flight.carrot, "the airframe's CARROT"
     if segs:
