@@ -186,8 +186,9 @@ class Drone:
     """How much longer than its geometry a circle takes the real aircraft (it circles wider than the
     radius asked): the time of every arc of a task is multiplied by it. 1: as the geometry says."""
     carrot: float = 0.0
-    """s: Paparazzi ends a route stage about a carrot before its waypoint (corners are cut), so each
-    leg takes this much less. 0: legs flown to their end."""
+    """s: Paparazzi's CARROT, its approaching time: a ``go`` ends this much flight time before its
+    waypoint, and the timing model times the drone's stages as Paparazzi's navigation flies them
+    (docs/design.md). 0: the planner's own paths, every leg flown to its end."""
     loss_rate: float = 0.0
     """Expected losses per hour of flight (0: it always comes home)."""
 

@@ -350,11 +350,7 @@ def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np
 
 
 def cut_corner(drone: Drone, time: float) -> float:
-    """A leg's time as the drone flies it: Paparazzi ends a stage about a carrot before its waypoint,
-    so a leg lasts ``drone.carrot`` seconds less (never below 0). The default carrot, 0, changes nothing."""
+    """A single go's time as the drone flies it, when only its length is known: Paparazzi ends the
+    stage when approaching its waypoint, ``drone.carrot`` (its CARROT) seconds of flight before it
+    (never below 0). A carrot of 0 (the planner's own paths) changes nothing."""
     return max(0.0, time - drone.carrot) if drone.carrot else time
-
-
-def cut_corners(drone: Drone, times: np.ndarray) -> np.ndarray:
-    """:func:`cut_corner` for an array of leg times (the same array when the carrot is 0)."""
-    return np.maximum(times - drone.carrot, 0.0) if drone.carrot else times
