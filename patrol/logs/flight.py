@@ -37,6 +37,12 @@ class Series:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[name]
 
+    @classmethod
+    def of_rows(cls, rows: list[tuple], names: tuple[str, ...]) -> Series:
+        """From rows ``(t, value of each name...)``, as the readers of .data and .tlog collect them."""
+        a = np.array(rows, float).reshape(-1, len(names) + 1)
+        return cls(a[:, 0], {n: a[:, i + 1] for i, n in enumerate(names)})
+
     def __len__(self) -> int:
         return len(self.t)
 
@@ -52,11 +58,6 @@ def extend_spans(spans: list[tuple[float, float, str]], t: float, value: str) ->
         spans[-1] = (spans[-1][0], t, value)
     else:
         spans.append((t, t, value))
-
-
-def _series(rows: list[tuple], names: tuple[str, ...]) -> Series:
-    a = np.array(rows, float).reshape(-1, len(names) + 1)
-    return Series(a[:, 0], {n: a[:, i + 1] for i, n in enumerate(names)})
 
 
 @dataclass
@@ -238,9 +239,9 @@ def read_flight(log: Log, ac_id: str | None = None) -> Flight:
     ground_alt = refs[-1][4] if refs and refs[-1][4] is not None else (conf.ground_alt if conf else None)
     flight = Flight(
         ac_id=ac, name=conf.name if conf else "", origin=origin,
-        gps=_series(gps_local, ("x", "y", "alt", "speed", "course", "climb")),
-        estimator=_series(est, ("z", "z_dot")), airspeed=_series(air, ("airspeed", "airspeed_sp")),
-        power=_series(power, ("voltage", "current", "energy")), modes=modes, blocks=blocks,
+        gps=Series.of_rows(gps_local, ("x", "y", "alt", "speed", "course", "climb")),
+        estimator=Series.of_rows(est, ("z", "z_dot")), airspeed=Series.of_rows(air, ("airspeed", "airspeed_sp")),
+        power=Series.of_rows(power, ("voltage", "current", "energy")), modes=modes, blocks=blocks,
         circles=circles, segments=segments, takeoff=takeoff, ground_alt=ground_alt, plan=plan,
         waypoints=waypoints, start=counts.first or 0.0, end=counts.last or 0.0, navigation=np.array(nav_times),
         carrot=carrot_of(section) if section is not None else None)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from ..agents.geo import LocalFrame, utm_zone
 from ..agents.mavmission import MAVLinkMessage, datagram, parser
-from .flight import Flight, Series, _series, extend_spans
+from .flight import Flight, Series, extend_spans
 
 SUFFIX = ".tlog"
 MAGIC_V1, MAGIC_V2 = 0xFE, 0xFD
@@ -160,7 +160,7 @@ class TlogFlight(Flight):
     positions metres east/north of home (its last HOME_POSITION, else the first fix), modes
     ``(time, mode, armed/disarmed)``, "blocks" the mission item current ``(time, seq, 0)``."""
 
-    relative_alt: Series = field(default_factory=lambda: _series([], ("alt",)))
+    relative_alt: Series = field(default_factory=lambda: Series.of_rows([], ("alt",)))
     """Height above home (GLOBAL_POSITION_INT relative_alt, m)."""
     mission: dict[int, MissionItem] = field(default_factory=dict)
     """The mission the vehicle sent in the log (after its last MISSION_COUNT), by seq."""
@@ -231,13 +231,13 @@ def read_flight(tlog: Tlog, system: int | None = None) -> TlogFlight:
                  if i.lat or i.lon}
     return TlogFlight(
         ac_id=str(system), name="MAVLink system", origin=(east, north, utm_zone(lon0)),
-        gps=_series(gps, ("x", "y", "alt", "speed", "course", "climb")),
-        estimator=_series([(t, alt, climb) for t, _, _, alt, _, _, climb in gps], ("z", "z_dot")),
-        airspeed=_series(rows["air"], ("airspeed", "airspeed_sp")),
-        power=_series(rows["power"], ("voltage", "current", "energy")), modes=modes, blocks=current,
+        gps=Series.of_rows(gps, ("x", "y", "alt", "speed", "course", "climb")),
+        estimator=Series.of_rows([(t, alt, climb) for t, _, _, alt, _, _, climb in gps], ("z", "z_dot")),
+        airspeed=Series.of_rows(rows["air"], ("airspeed", "airspeed_sp")),
+        power=Series.of_rows(rows["power"], ("voltage", "current", "energy")), modes=modes, blocks=current,
         circles=[], segments=[], ground_alt=alt0, waypoints=waypoints,
         start=0.0, end=(tlog.counts.last or t0) - t0,
-        relative_alt=_series(rows["relative"], ("alt",)),
+        relative_alt=Series.of_rows(rows["relative"], ("alt",)),
         mission=mission, mission_count=count, reached=reached, started=t0)
 
 
