@@ -12,20 +12,20 @@ import pytest
 
 from patrol.agents import mavmission as mm
 from patrol.agents.environment.core import Environment
-from patrol.agents.shell import MissionClock
 from patrol.agents.environment.mavlink import GCS, LINE, MavlinkLink, mission_items
 from patrol.agents.environment.tracker import Command
 from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.mavmission import Ack, Count, Item, ItemMessage, Request, Result, State, mavlink
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER
+from patrol.agents.shell import MissionClock
 from patrol.agents.vocabulary import Event, Order
 from patrol.bench.instances import generate
 from patrol.sim.mavlink import Vehicles, shape_of
 from patrol.sim.shell import save_state
 from patrol.sim.simulator import Simulator
+from tests.processes import ROOT, free_udp_port, patrol_process
 
-ROOT = Path(__file__).resolve().parents[1]
 VEHICLE, OTHER = (1, 1), (2, 1)
 
 
@@ -366,30 +366,14 @@ def test_the_vehicles_answer_transfers_at_once_and_keep_commands_for_the_sims_st
 
 # -- over loopback UDP, with the simulator in its own process ----------------------------------------
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def sim_vehicles(tmp_path):
     """``patrol sim --link mavlink`` sending to a free port of ours; stopped whatever happens."""
     port = free_udp_port()
     log = tmp_path / "sim.err"
-    with open(log, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "--link", "mavlink", "--endpoint",
-                                 f"udpout:127.0.0.1:{port}", "--speed", "5", "--status", "0", "--insecure"],
-                                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)
-    try:
+    with patrol_process(["sim", "--link", "mavlink", "--endpoint", f"udpout:127.0.0.1:{port}", "--speed", "5",
+                         "--status", "0", "--insecure"], log) as proc:
         yield port, proc, log
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 class Ground:

@@ -22,30 +22,14 @@ from patrol.agents.environment.mavlink import LINE, MavlinkLink
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER
 from patrol.agents.vocabulary import Event, Order
+from tests.processes import ROOT, free_udp_port, stop
 
-ROOT = Path(__file__).resolve().parents[1]
 PASSPHRASE = "patrol-test"
 KEY = mavlink_key(PASSPHRASE)
 DRONE = 3
 MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) or shutil.which("mavproxy.py")
 
 pytestmark = [pytest.mark.bus, pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (test extra)")]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 class Output:

@@ -12,11 +12,8 @@ its own, stopped by its fixture whatever happens.
 import asyncio
 import contextlib
 import socket
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
@@ -28,6 +25,7 @@ from patrol.agents.missionfile import default_mission
 from patrol.agents.problem import Problem
 from patrol.agents.vocabulary import Order
 from patrol.export import PLAIN_FRAMES, drone_missions, export
+from tests.processes import free_udp_port, patrol_process
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4")
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -35,14 +33,8 @@ from mavsdk.asyncio import Mavsdk as AsyncMavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync  # noqa: E402
 from mavsdk.plugins.mission_raw_server import MissionRawServer  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.bus
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def fields(item) -> tuple:
@@ -139,20 +131,10 @@ def sim_vehicles(tmp_path):
     """``patrol sim --link mavlink`` sending to a free port of ours; stopped whatever happens."""
     port = free_udp_port()
     log = tmp_path / "sim.err"
-    with open(log, "w") as err:
-        # --insecure: MAVSDK's ground station here signs nothing (signing is tested with MAVProxy)
-        proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "--link", "mavlink", "--insecure",
-                                 "--endpoint", f"udpout:127.0.0.1:{port}", "--speed", "5", "--status", "0"],
-                                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)
-    try:
+    # --insecure: MAVSDK's ground station here signs nothing (signing is tested with MAVProxy)
+    with patrol_process(["sim", "--link", "mavlink", "--insecure", "--endpoint", f"udpout:127.0.0.1:{port}",
+                         "--speed", "5", "--status", "0"], log):
         yield port, log
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 async def connected(sdk: AsyncMavsdk, url: str, sysid: int):

@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -17,10 +16,10 @@ from patrol.agents.flightplan import read_flight_plan
 from patrol.agents.missionfile import default_mission
 from patrol.sim.shell import AGENT_NAME
 from patrol.sim.simulator import EPOCH
+from tests.processes import ROOT, patrol_process
 
 pytestmark = pytest.mark.bus  # real processes on a real Ivy bus
 
-ROOT = Path(__file__).resolve().parents[1]
 GROUND = r"^ground +(NEW_AIRCRAFT|FLIGHT_PARAM|NAV_STATUS|AP_STATUS|ENGINE_STATUS|WAYPOINT_MOVED|WIND)( .*|$)"
 
 
@@ -29,18 +28,8 @@ def sim_process(tmp_path):
     """``patrol sim`` at 10x on a bus of its own; stopped (then killed if need be) whatever happens."""
     bus = free_bus()
     log = tmp_path / "sim.err"
-    with open(log, "w") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "patrol", "sim", "-b", bus, "--speed", "10", "--status", "0"],
-                                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)
-    try:
+    with patrol_process(["sim", "-b", bus, "--speed", "10", "--status", "0"], log) as proc:
         yield bus, proc, log
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
 
 
 class Agent:
