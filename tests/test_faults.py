@@ -31,7 +31,7 @@ from patrol.agents.protocol import (CONFIG, EVENT, FLIGHT_PARAM, NAV_STATUS, PLA
                                     format_answer)
 from patrol.agents.reactive.journal import Journal
 from patrol.agents.vocabulary import Event
-from patrol.launch import BUS_TAKEN, Patrol, watch
+from patrol.launch import BUS_TAKEN, MONITOR, Patrol, watch
 
 pytestmark = pytest.mark.bus
 
@@ -149,9 +149,7 @@ def _inject(intruder: Intruder, plan, run_dir: Path, notes: dict[str, object]) -
     second = threading.Thread(target=_second_launcher, args=(intruder.bus.bus, run_dir.parent / "second", notes))
     second.start()
     order = intruder.until(lambda l: l.split()[1] == "PATROL_ORDER", 120, "a first order")
-    # The second launcher joins as patrol_run too: refused, and gone, before the intruder speaks (two
-    # peers of one name at once made ivy-python deliver the intruder's lines to our monitor twice).
-    second.join(timeout=60)
+    second.join(timeout=60)  # refused, and gone, before the intruder speaks
     t = _mission_time(intruder)
     # An order heard, sent again as it was (replay), then with its seq changed (the MAC no longer fits).
     intruder.send(order)
@@ -227,8 +225,12 @@ def stranger_run(tmp_path_factory) -> Run:
     script = None
     started = time.monotonic()
     try:
-        intruder.bus.start()
         patrol.start(["deliberative", "reactive"])
+        # The intruder joins once the launcher's monitor is on the bus, and waits to be heard: two Ivy
+        # peers that start at the same moment each answer the other's broadcast, and every line
+        # between them then travels twice over two connections (ivy-python 4.0 keeps both).
+        intruder.bus.start()
+        assert intruder.bus.wait_for(MONITOR, "patrol_reactive", "patrol_deliberative"), intruder.bus.peers
         os.mkfifo(run_dir / "fifo.xml")  # in a folder flight plans are read from
         patrol.start(["environment"])
         # The server's answers, forged before the simulator is there: aircraft 1 flies a FIFO's plan,
