@@ -75,7 +75,12 @@ class IvyBus:
         self._signing, self._checking = threading.Lock(), threading.Lock()
         self.bus = check_bus(bus or default_bus())
         self.inbox: queue.Queue[tuple[float, str]] = queue.Queue()  # (monotonic time received, line)
-        self._peers: set[str] = set()
+        self._links: dict[tuple[str, str], list] = {}
+        """Each peer's connections, oldest first, by (name, host): two peers that start at the same
+        moment each answer the other's broadcast, and ivy-python keeps both connections, so every
+        line comes twice. Only the oldest connection's lines are taken (:meth:`receive`)."""
+        self.duplicates = 0
+        """Lines dropped because they came over a peer's second connection."""
         self.peer_changes = 0
         """How many times an agent joined or left: a cheap way for a loop to notice."""
         self._peers_changed = threading.Condition()
@@ -85,24 +90,43 @@ class IvyBus:
     def _on_peer(self, agent, event) -> None:
         if event == IvyApplicationConnected:
             _no_delay(agent)
+        key = (agent.agent_name, agent.ip)
         with self._peers_changed:
+            links = self._links.setdefault(key, [])
             if event == IvyApplicationConnected:
-                self._peers.add(agent.agent_name)
+                links.append(agent)
+                if len(links) > 1:
+                    log.info("%s: %s is connected twice (we both started at once): the second connection's "
+                             "lines are dropped", self.name, agent.agent_name)
             elif event == IvyApplicationDisconnected:
-                self._peers.discard(agent.agent_name)
+                links[:] = [a for a in links if a is not agent]
+            if not links:
+                del self._links[key]
             self.peer_changes += 1
             self._peers_changed.notify_all()
+
+    def _second(self, agent) -> bool:
+        """Whether ``agent`` is a peer's second connection (see ``_links``); counts it if so."""
+        with self._peers_changed:
+            links = self._links.get((agent.agent_name, agent.ip), [])
+            second = bool(links) and links[0] is not agent
+            self.duplicates += second
+            return second
 
     def subscribe(self, pattern: str) -> None:
         """Receive every line matching ``pattern`` (anchored with ``^``; it should name the sender)."""
         if not pattern.startswith("^"):
             raise ValueError(f"Ivy patterns must be anchored with ^: {pattern!r}")
-        self._server.bind_msg(lambda agent, line, *groups: self.receive(line), "^(" + pattern[1:] + ")")
+        self._server.bind_msg(lambda agent, line, *groups: self.receive(line, agent), "^(" + pattern[1:] + ")")
 
-    def receive(self, line: str) -> None:
-        """What the bus does with a line that matched a subscription: verified if it is ours (and a
-        key is given), without its trailer, into the inbox; a rejected line is counted and dropped."""
+    def receive(self, line: str, agent=None) -> None:
+        """What the bus does with a line that matched a subscription (from ``agent``, ivy-python's
+        client): dropped if it came over a peer's second connection (counted in ``duplicates``);
+        verified if it is ours (and a key is given), without its trailer, into the inbox; a rejected
+        line is counted and dropped."""
         received = time.monotonic()
+        if agent is not None and self._second(agent):
+            return
         accepted: str | None = line
         if self.verifier is not None:
             with self._checking:
@@ -133,15 +157,20 @@ class IvyBus:
             return self._server.send_msg(self.signer.sign(line))
 
     @property
+    def server(self) -> IvyServer:
+        """ivy-python's server under this shell (for diagnostics and tests, not for agents)."""
+        return self._server
+
+    @property
     def peers(self) -> set[str]:
         with self._peers_changed:
-            return set(self._peers)
+            return {name for name, _ in self._links}
 
     def wait_for(self, *names: str, timeout: float = 10.0) -> bool:
         """Block until every named agent is connected (Ivy drops what is sent before the handshake)."""
         deadline = time.monotonic() + timeout
         with self._peers_changed:
-            while not set(names) <= self._peers:
+            while not set(names) <= {name for name, _ in self._links}:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
@@ -170,6 +199,8 @@ class IvyBus:
             if self.verifier is not None and self.rejected:
                 with self._checking:
                     log.warning("%s: lines of ours rejected: %s", self.name, self.verifier.summary())
+            if self.duplicates:
+                log.info("%s: %d line(s) heard twice over a second connection, dropped", self.name, self.duplicates)
             try:
                 self._server.stop()
             except Exception as e:  # already gone: nothing left to release

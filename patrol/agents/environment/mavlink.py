@@ -582,8 +582,8 @@ class MavlinkBus(IvyBus):
         self._woken.setblocking(False)
         self._wake.setblocking(False)
 
-    def receive(self, line: str) -> None:
-        super().receive(line)
+    def receive(self, line: str, agent=None) -> None:
+        super().receive(line, agent)
         try:
             self._wake.send(b"!")
         except OSError:  # BlockingIOError: woken already (bytes are waiting); else stopped

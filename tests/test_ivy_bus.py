@@ -1,0 +1,56 @@
+"""IvyBus over ivy-python itself: a peer connected twice is heard once."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+from ivy.ivy import PROTOCOL_VERSION
+
+from patrol.agents.bus import IvyBus, free_bus
+
+pytestmark = pytest.mark.bus
+
+KEY = bytes(range(32))
+
+
+def _connect_twice(a: IvyBus, b: IvyBus) -> None:
+    """Make ``b`` open a second connection to ``a``, as when both start at the same moment: ``a``'s
+    broadcast (which ``b`` missed, being later) is sent again, and ``b`` answers it."""
+    addr, port = a.bus.rsplit(":", 1)
+    server = a.server
+    hello = f"{PROTOCOL_VERSION} {server.port} {server.agent_id} {a.name}\n".encode()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+        s.sendto(hello, (addr, int(port)))
+    _until(lambda: len(b.server.get_client_with_name(a.name)) == 2, "b connected to a a second time")
+
+
+def _until(condition, what: str, timeout: float = 10.0) -> None:
+    """Poll ``condition()`` until it holds (what it waits for happens in ivy-python's threads)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"never: {what}"
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("key", [None, KEY], ids=["unsigned", "signed"])
+def test_a_line_over_two_connections_to_one_peer_is_taken_once(key):
+    bus = free_bus()
+    with IvyBus("sender", bus, key=key) as a, IvyBus("listener", bus, key=key) as b:
+        b.subscribe(r"^sender +HELLO( .*|$)")
+        assert a.wait_for("listener") and b.wait_for("sender")
+        _connect_twice(a, b)
+        # ``a`` now sends each line over both connections once b's subscriptions came over the second.
+        sent = [a.send("sender HELLO 0")]
+        _until(lambda: sent.append(a.send(f"sender HELLO {len(sent)}")) or sent[-1] == 2, "two subscriptions")
+        copies = sum(sent) - len(sent)
+        assert copies >= 1
+        _until(lambda: b.duplicates == copies and b.waiting() == len(sent), "every line heard, once")
+        lines = [b.get(timeout=0) for _ in range(len(sent))]
+        assert lines == [f"sender HELLO {i}" for i in range(len(sent))]
+        assert b.rejected == {}  # the copies were not taken for replays
+        assert b.peers == {"sender"}
+        a.stop()
+        _until(lambda: b.peers == set(), "both connections gone with the sender")
