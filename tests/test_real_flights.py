@@ -12,7 +12,6 @@ import pytest
 from patrol.agents.mission import Drone, MissionError, Point, Wind
 from patrol.agents.missionfile import load_mission
 from patrol.agents.timing import Eight, task_path
-from patrol.agents.timing.legs import cut_corner, leg_duration
 from patrol.agents.timing.paths import flown_duration
 from patrol.cli import main
 from patrol.logs.flight import open_flight
@@ -106,19 +105,15 @@ def test_default_drone_fields_change_no_time(mission):
     wind = Wind(3.0, 1.0)
     path = task_path(mission.targets[0], wind)
     assert flown_duration(drone, wind, path) == path.duration(drone.airspeed, wind)
-    assert cut_corner(drone, 12.5) == 12.5
 
 
-def test_circle_factor_and_carrot_act_where_they_should():
+def test_the_circle_factor_lengthens_the_arcs_of_a_task_only():
     wind = Wind(2.0, 0.0)
     drone = Drone(1, 18.0, 1800.0)
     slow = replace(drone, circle_factor=1.1, carrot=2.0)
     eight = task_path_of_eight(wind)
     arcs = sum(s.duration(18.0, wind) for s in eight.segments if hasattr(s, "sweep"))
     assert flown_duration(slow, wind, eight) == pytest.approx(eight.duration(18.0, wind) + 0.1 * arcs)
-    p, q = Point(0, 0), Point(500, 0)
-    assert leg_duration(slow, wind, p, None, q, None) == pytest.approx(leg_duration(drone, wind, p, None, q, None) - 2)
-    assert cut_corner(slow, 1.0) == 0.0
 
 
 def task_path_of_eight(wind):

@@ -31,7 +31,7 @@ from enum import Enum
 
 from ..core import count_rejection
 from ..mission import Kind, Mission, Point, Target, Wind
-from ..timing import finish_time, flown_duration, landing_path, leg_duration, takeoff_path, task_path
+from ..timing import finish_time, flown_duration, landing_path, takeoff_path, task_path
 from ..vocabulary import Event, Order, Phase, Verdict
 
 log = logging.getLogger("patrol.environment")
@@ -227,8 +227,7 @@ class Tracker:
         """Before the mission: the frame's transformer and the timing model's first calls."""
         self.frame.to_xy(self.mission.lat0, self.mission.lon0)
         for drone in self.mission.drones:
-            lp = landing_path(self.mission, drone, self.wind)
-            leg_duration(drone, self.wind, self.mission.home, 0.0, lp.entry, lp.entry_course)
+            finish_time(drone, self.wind, self.mission.home, 0.0, landing_path(self.mission, drone, self.wind))
         for target in self.mission.targets:
             task_path(target, self.wind)
 

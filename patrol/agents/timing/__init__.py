@@ -10,8 +10,10 @@ A fixed-wing cannot turn on the spot: a task ends with a course (the drop's head
 the last sweep's) and the next one starts with one. A leg is therefore the shortest path of the
 kind turn - straight - turn (a CSC Dubins path on the ground, the turns at the drone's turn radius
 in this wind), flown at the ground speed of each of its courses; it is a straight line when
-neither end has a course (point tasks, the mTSP mapping). The simulator flies these very paths, so
-planned and flown times agree.
+neither end has a course (point tasks, the mTSP mapping). A drone with a carrot (Paparazzi's
+``CARROT``) is timed as Paparazzi's navigation flies: its gos end when approaching their waypoint
+(:func:`~.legs.go_one`, :func:`~.legs.route_one`), its eight and survey as Paparazzi's routines fly
+them; the simulator's ``nav="model"`` flies the planner's own paths for a drone without one.
 
 Layers, each using only the ones above it: :mod:`.legs` (ground speed, the time along lines, arcs
 and legs, for arrays and for single values), :mod:`.paths` (the segments of tasks and legs),

@@ -234,12 +234,12 @@ def turn_radius(drone: Drone, wind: Wind) -> float:
 
 def leg_duration(drone: Drone, wind: Wind, p: Point, course0: float | None, q: Point,
                  course1: float | None) -> float:
-    """Flight time of the leg from p (leaving on course0) to q (arriving on course1): the time
-    :func:`dubins_one` gives the path :func:`~patrol.agents.timing.paths.leg_path` builds, less the
-    drone's corner cut (:func:`cut_corner`)."""
+    """Flight time of the planner's leg from p (leaving on course0) to q (arriving on course1): the
+    time :func:`dubins_one` gives the path :func:`~patrol.agents.timing.paths.leg_path` builds. A
+    drone with a carrot flies a go instead (:func:`go_one`, which Paparazzi ends early)."""
     time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), p.x, p.y, dubins_course(course0), q.x, q.y,
                          dubins_course(course1))
-    return cut_corner(drone, time)
+    return time
 
 
 def go_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None, wx: float,
@@ -348,9 +348,3 @@ def go_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np
     eh = np.where(in_turn, eh, gamma)
     return np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, eh)
 
-
-def cut_corner(drone: Drone, time: float) -> float:
-    """A single go's time as the drone flies it, when only its length is known: Paparazzi ends the
-    stage when approaching its waypoint, ``drone.carrot`` (its CARROT) seconds of flight before it
-    (never below 0). A carrot of 0 (the planner's own paths) changes nothing."""
-    return max(0.0, time - drone.carrot) if drone.carrot else time
