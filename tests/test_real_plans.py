@@ -4,6 +4,7 @@ The mission is placed on each plan's field (lat0/lon0, ground_alt, HOME), the pl
 its own blocks are selected by JUMP_TO_BLOCK, as an operator would, or it runs from its first block.
 """
 
+import math
 from dataclasses import replace
 
 import pytest
@@ -107,3 +108,41 @@ def test_basic_path_block_flies_its_routes(shared):
     sim.advance(sim.now + 600.0)
     stages = [d[1] for _, k, what, d in sim.journal if what == "stage" and d[0] == block]
     assert stages[:3] == [1, 2, 3]  # the four go stages of the two paths, one after the other
+
+
+
+@pytest.mark.parametrize("name, baseleg", [
+    ("recent/basic.xml", "_BASELEG"),
+    ("recent/versatile.xml", "BASELEG"),
+    ("EMAV2008.xml", "BASELEG"),  # its final's exceptions are commented out: shortfinal, then flare
+])
+def test_a_landing_by_nav_compute_baseleg_circles_the_base_leg_glides_flares_and_lands(shared, name, baseleg):
+    """nav.c's ``nav_compute_baseleg`` places the base leg's circle beside AF, ``NavQdrCloseTo`` leaves
+    it for the final on ``baseleg_out_qdr``, the final glides (its altitude a carrot ahead) until the
+    exception 10 m above the ground (or the final's end, a carrot before TD) sends it to the flare,
+    which lands it, engine off. Before, the circle never
+    ended (the helper and the macro were unknown), and a glide ended a carrot early dropped the
+    aircraft to the ground at once."""
+    sim, fp = _sim(shared / PLANS / name)
+    sim.advance(11.0)
+    _takeoff_then_standby(sim, fp, "Takeoff", "Standby", 25)
+    a = sim.aircraft["1"].aircraft
+    af, td = fp.waypoint("AF"), fp.waypoint("TD")
+    _jump(sim, fp, "Land Right AF-TD")
+    t0, flare_alt, lowest_step = sim.now, None, 0.0
+    while sim.now < t0 + 600.0 and not a.on_ground:
+        alt = a.air.alt
+        sim.advance(sim.now + 0.1)
+        lowest_step = max(lowest_step, alt - a.air.alt)
+        if flare_alt is None and sim.plan.blocks[a.block].name == "flare":
+            flare_alt = a.air.alt - fp.ground_alt
+    assert a.on_ground, _blocks(sim)[-5:]
+    assert [what for _, _, what, _ in sim.journal if what in ("landed", "crash")] == ["landed"]
+    names = [n for t, n in _blocks(sim) if t >= t0]
+    assert names.index("land") < names.index("final") < names.index("flare"), names
+    base, d = a.waypoints[fp.waypoint_id(baseleg)], math.hypot(td.x - af.x, td.y - af.y)
+    radius = a.variables["nav_radius"]
+    beside = (af.x + (td.y - af.y) / d * radius, af.y - (td.x - af.x) / d * radius)
+    assert math.hypot(base[0] - beside[0], base[1] - beside[1]) < 1e-6 and base[2] == pytest.approx(af.alt)
+    assert lowest_step < 1.0  # m per 0.1 s: it glides down, it never drops
+    assert 0.0 < flare_alt < af.alt - fp.ground_alt  # flared in the air, on the way down

@@ -249,8 +249,9 @@ def test_battery_runs_out(mission, plan_path):
 def test_what_a_real_plan_has_that_the_simulator_cannot_fly_is_listed(shared):
     compiled = CompiledPlan(read_flight_plan(shared / "data/paparazzi/flight_plans/EMAV2008.xml"))
     text = "\n".join(compiled.unsupported)
-    assert "nav_compute_baseleg() is not simulated: taken as FALSE" in text
-    assert text.count("nav_compute_baseleg") == 1  # listed once, however often the plan calls it
+    assert "nav_line_run() is not simulated: taken as FALSE" in text
+    assert text.count("nav_line_run") == 1  # listed once, however often the plan calls it
+    assert "nav_compute_baseleg" not in text  # nav.c's landing helpers are simulated
     assert not any(k in text for k in ("<while>", "<oval>", "<eight>", "<survey_rectangle>", "cannot parse"))
     mav07 = CompiledPlan(read_flight_plan(shared / "data/paparazzi/flight_plans/mav07.xml"))
     assert not any("InsideFonsorbes" in u for u in mav07.unsupported)  # its sector

@@ -72,11 +72,13 @@ ON_ROUTE = 5.0
 FUNCTIONS = ("GetPosAlt", "GetAltRef", "GetPosX", "GetPosY", "WaypointAlt", "WaypointX", "WaypointY",
              "NavBlockTime", "NavCircleCount", "fabs", "Min", "Max", "LessThan", "DegOfRad", "RadOfDeg",
              "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere", "And", "Or",
-             "NavSetGroundReferenceHere", "NavSetAltitudeReferenceHere", "NavKillThrottle", "PowerVoltage")
+             "NavSetGroundReferenceHere", "NavSetAltitudeReferenceHere", "NavKillThrottle", "PowerVoltage",
+             "NavQdrCloseTo", "NavCourseCloseTo", "NavCircleQdr", "nav_compute_baseleg", "nav_compute_final_from_glide")
 BUILTIN_NAMES = ("ground_alt", "stage_time", "block_time", "datalink_time", "TRUE", "FALSE", "kill_throttle",
                  "nav_radius", "DEFAULT_CIRCLE_RADIUS", "CARROT", "autopilot.kill_throttle",
                  "autopilot.flight_time", "autopilot_flight_time", "estimator_z", "estimator_x", "estimator_y",
-                 "estimator_flight_time", "estimator_hspeed_mod", "estimator_hspeed_dir", "nav_block", "nav_stage")
+                 "estimator_flight_time", "estimator_hspeed_mod", "estimator_hspeed_dir", "nav_block", "nav_stage",
+                 "baseleg_out_qdr")
 """Names plans read, the older ones (``estimator_z``...) as the 2000s firmware called them."""
 LOOPS = ("for_init", "while", "for", "goto")
 INSTANT = ("set", "call", "call_once", "deroute", "return", "exit_block") + LOOPS
@@ -85,6 +87,12 @@ UNKNOWN_VALUE = 0.0
 the next stage, a condition on it never holds)."""
 _EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "throttle", "roll", "value", "fun",
                 "approaching_time")
+
+
+def _close_degrees(a: float, b: float) -> bool:
+    """``CloseDegAngles``: two bearings (degrees) within 10 degrees of each other."""
+    diff = (a - b) % 360.0
+    return diff > 350.0 or diff < 10.0
 
 
 @dataclass
@@ -217,7 +225,8 @@ class Aircraft:
         self.on_ground = True
         self.flight_time = 0.0
         self.balls = drone.balls
-        self.variables: dict[str, float] = {"kill_throttle": 0.0, "nav_radius": self.circle_radius}
+        self.variables: dict[str, float] = {"kill_throttle": 0.0, "nav_radius": self.circle_radius,
+                                            "baseleg_out_qdr": 0.0}
         for v in plan.plan.variables:
             try:
                 self.variables[v.name] = float(v.init)
@@ -237,6 +246,7 @@ class Aircraft:
         self.events: list[FlightEvent] = []
         self.now = 0.0
         self._warned: set = set()
+        self._last_centre: Point | None = None
         self._functions = {
             "GetPosAlt": lambda: self.air.alt, "GetAltRef": lambda: self.ground_alt,
             "GetPosX": lambda: self.air.x, "GetPosY": lambda: self.air.y,
@@ -251,6 +261,9 @@ class Aircraft:
             "Or": lambda a, b: bool(a or b), "NavSetGroundReferenceHere": self._ground_here,
             "NavSetAltitudeReferenceHere": self._ground_here, "NavKillThrottle": self._kill,
             "PowerVoltage": lambda: self.volts,
+            "NavCircleQdr": self._circle_qdr, "NavQdrCloseTo": lambda deg: _close_degrees(deg, self._circle_qdr()),
+            "NavCourseCloseTo": lambda deg: _close_degrees(deg, 90.0 - math.degrees(self._course())),
+            "nav_compute_baseleg": self._baseleg, "nav_compute_final_from_glide": self._final_from_glide,
             **{sector_function(s.name): self._inside(s.corners) for s in plan.plan.sectors},
         }
         self._env = (self._functions, self._value)
@@ -289,6 +302,51 @@ class Aircraft:
 
     def _set_here(self, wp_id) -> float:
         self.waypoints[int(wp_id)][:2] = [self.air.x, self.air.y]
+        return 0.0
+
+    def _circle_qdr(self) -> float:
+        """``NavCircleQdr()``: the bearing (degrees clockwise from north) of the aircraft from the centre
+        of the circle it flies (from the last one it flew when it flies none, as the firmware keeps it)."""
+        follower = self.motion.follower if self.motion else None
+        arc = follower.segment if follower is not None else None
+        if isinstance(arc, Arc):  # a circle (or an eight's, as nav_eight circles) in either navigation
+            self._last_centre = arc.center
+        c = self._last_centre
+        if c is None:
+            return 0.0
+        return (90.0 - math.degrees(math.atan2(self.air.y - c.y, self.air.x - c.x))) % 360.0
+
+    def _course(self) -> float:
+        return self.air.course_and_speed(self.wind)[0]
+
+    def _baseleg(self, wp_af, wp_td, wp_baseleg, radius=None) -> float:
+        """``nav_compute_baseleg(AF, TD, _BASELEG[, radius])`` (nav.c): the centre of the circle that ends
+        on the final AF -> TD, a radius to its side (left of the final for a negative radius), at AF's
+        altitude, and ``baseleg_out_qdr``, the bearing from it at which the circle leaves for AF. The
+        older firmware's three-argument form takes ``DEFAULT_CIRCLE_RADIUS``."""
+        r = self.circle_radius if radius is None else float(radius)
+        self.variables["nav_radius"] = r
+        af, td = self._wp(wp_af), self._wp(wp_td)
+        d = math.hypot(td[0] - af[0], td[1] - af[1])
+        if d <= 0:
+            return 0.0
+        ux, uy = (td[0] - af[0]) / d, (td[1] - af[1]) / d
+        base = self._wp(wp_baseleg)
+        base[:] = [af[0] + uy * r, af[1] - ux * r, af[2]]
+        qdr = math.pi - math.atan2(-uy, -ux)
+        self.variables["baseleg_out_qdr"] = qdr + math.pi if r < 0 else qdr
+        return 0.0
+
+    def _final_from_glide(self, wp_af, wp_td, glide) -> float:
+        """``nav_compute_final_from_glide(AF, TD, glide)`` (nav.c): AF moved on the line TD -> AF to
+        where a glide of slope 1 : ``glide`` from its altitude ends at TD."""
+        af, td = self._wp(wp_af), self._wp(wp_td)
+        d = math.hypot(td[0] - af[0], td[1] - af[1])
+        if d <= 0:
+            return 0.0
+        ux, uy = (td[0] - af[0]) / d, (td[1] - af[1]) / d
+        h = td[2] - af[2]
+        af[:2] = [td[0] + ux * h * float(glide), td[1] + uy * h * float(glide)]
         return 0.0
 
     def _ground_here(self) -> float:
@@ -731,9 +789,19 @@ class Aircraft:
         if m.vmode == "glide" and m.glide is not None:
             assert m.follower is not None  # a glide is along a route: go_motion gives it a follower
             route, a0, a1 = m.glide
-            along = 1.0 if m.follower.finished else m.follower.along(route)
+            along = m.follower.along(route)
             if along is not None:
-                air.alt = a0 + (a1 - a0) * along
+                if isinstance(m.follower, Goto):
+                    # NavGlide: the altitude of the carrot's progress (a carrot ahead of the aircraft's),
+                    # caught up over the first carrot of the route; so the aircraft is at the route's
+                    # end altitude when it approaches its end, a carrot early, and not above it.
+                    lead = self.nav_params.carrot_distance / max(route.length, 1e-9)
+                    along = min(1.0, along + min(lead, along))
+                # Towards the glide's altitude, at the climb rate or twice the glide's sink at most (an
+                # aircraft that begins it off its altitude, the catching up of the carrot's lead).
+                sink = max(drone.descent_rate, 2.0 * abs(a1 - a0) / max(route.length, 1e-9)
+                           * air.course_and_speed(wind)[1])
+                air.alt = max(alt0 - sink * dt, min(alt0 + drone.climb_rate * dt, a0 + (a1 - a0) * along))
             else:
                 air.alt = max(air.alt - drone.descent_rate * dt, min(air.alt + drone.climb_rate * dt, a0))
             air.climb = (air.alt - alt0) / dt
