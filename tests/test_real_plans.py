@@ -118,9 +118,9 @@ def test_basic_path_block_flies_its_routes(shared):
 ])
 def test_a_landing_by_nav_compute_baseleg_circles_the_base_leg_glides_flares_and_lands(shared, name, baseleg):
     """nav.c's ``nav_compute_baseleg`` places the base leg's circle beside AF, ``NavQdrCloseTo`` leaves
-    it for the final on ``baseleg_out_qdr``, the final glides (its altitude a carrot ahead) until the
-    exception 10 m above the ground (or the final's end, a carrot before TD) sends it to the flare,
-    which lands it, engine off. Before, the circle never
+    it for the final on ``baseleg_out_qdr``, the final glides until the exception 10 m above the
+    ground (or the final's end, a carrot before TD) sends it to the flare, which lands it, engine
+    off. Before, the circle never
     ended (the helper and the macro were unknown), and a glide ended a carrot early dropped the
     aircraft to the ground at once."""
     sim, fp = _sim(shared / PLANS / name)

@@ -791,14 +791,10 @@ class Aircraft:
             route, a0, a1 = m.glide
             along = m.follower.along(route)
             if along is not None:
-                if isinstance(m.follower, Goto):
-                    # NavGlide: the altitude of the carrot's progress (a carrot ahead of the aircraft's),
-                    # caught up over the first carrot of the route; so the aircraft is at the route's
-                    # end altitude when it approaches its end, a carrot early, and not above it.
-                    lead = self.nav_params.carrot_distance / max(route.length, 1e-9)
-                    along = min(1.0, along + min(lead, along))
-                # Towards the glide's altitude, at the climb rate or twice the glide's sink at most (an
-                # aircraft that begins it off its altitude, the catching up of the carrot's lead).
+                # NavGlide: the altitude of the aircraft's progress along the route (today's nav.c; the
+                # firmware of the 2000s took the carrot's), reached at the climb rate or twice the glide's
+                # sink at most when the aircraft begins it off that altitude. A go ended a carrot early
+                # leaves the aircraft that high above the route's end: the next stage brings it down.
                 sink = max(drone.descent_rate, 2.0 * abs(a1 - a0) / max(route.length, 1e-9)
                            * air.course_and_speed(wind)[1])
                 air.alt = max(alt0 - sink * dt, min(alt0 + drone.climb_rate * dt, a0 + (a1 - a0) * along))

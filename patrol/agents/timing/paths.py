@@ -197,8 +197,8 @@ def glide_excess(drone: Drone, wind: Wind, path: TaskPath) -> float:
     """How much longer (< 0: shorter) the task's glide (its last go, ``glide`` m down from its start)
     takes than at the drone's airspeed: Paparazzi's auto-throttle flies it at the airspeed it settles
     to in the descent the glide makes at that airspeed (a few rounds of it converge), reached from
-    the level airspeed with the drag's time constant; and it touches down where its altitude, a
-    carrot ahead, reaches the end's. 0 without a carrot (the planner's paths)."""
+    the level airspeed with the drag's time constant; and it touches down once the height left when
+    the go ends, a carrot early, is lost. 0 without a carrot (the planner's paths)."""
     if not (path.glide and drone.carrot and len(path.goes) >= 2):
         return 0.0
     a, w = path.goes[-2], path.goes[-1]
@@ -210,10 +210,10 @@ def glide_excess(drone: Drone, wind: Wind, path: TaskPath) -> float:
         speed = settled_airspeed(drone, -path.glide * gs / length)
         gs = ground_speed_one(speed, wind, ux, uy)
     lag = (speed - drone.airspeed) * drone.airspeed / (9.81 * DRAG_SLOPE) / gs
-    # NavGlide's altitude is that of the carrot, a carrot of airspeed ahead on the route: the aircraft is
-    # down there, before the go ends (a carrot of ground speed before, nearer into the wind).
-    touchdown = drone.carrot * max(0.0, drone.airspeed - level) / gs
-    return length / gs - length / level + lag - touchdown
+    # The go ends a carrot early, that much of the glide's height still to lose, engine off (the
+    # flight plan's Landed block) at the drone's descent rate.
+    left = path.glide * min(1.0, drone.carrot * gs / length)
+    return length / gs - length / level + lag + left / drone.descent_rate
 
 
 def flown_exit(drone: Drone, wind: Wind, path: TaskPath, home: Point | None = None) -> tuple[Point, float | None]:
