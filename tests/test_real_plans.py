@@ -111,12 +111,14 @@ def test_basic_path_block_flies_its_routes(shared):
 
 
 
-@pytest.mark.parametrize("name, baseleg", [
-    ("recent/basic.xml", "_BASELEG"),
-    ("recent/versatile.xml", "BASELEG"),
-    ("EMAV2008.xml", "BASELEG"),  # its final's exceptions are commented out: shortfinal, then flare
+@pytest.mark.parametrize("name, baseleg, takeoff, standby, land", [
+    ("recent/basic.xml", "_BASELEG", "Takeoff", "Standby", "Land Right AF-TD"),
+    ("recent/versatile.xml", "BASELEG", "Takeoff", "Standby", "Land Right AF-TD"),
+    ("EMAV2008.xml", "BASELEG", "Takeoff", "Standby", "Land Right AF-TD"),  # exceptions commented out
+    ("mav07.xml", "BASELEG", "takeoff", "standby", "Land Right"),  # compute_TOD, upwind, engine off
 ])
-def test_a_landing_by_nav_compute_baseleg_circles_the_base_leg_glides_flares_and_lands(shared, name, baseleg):
+def test_a_landing_by_nav_compute_baseleg_circles_the_base_leg_glides_flares_and_lands(shared, name, baseleg, takeoff,
+                                                                                     standby, land):
     """nav.c's ``nav_compute_baseleg`` places the base leg's circle beside AF, ``NavQdrCloseTo`` leaves
     it for the final on ``baseleg_out_qdr``, the final glides until the exception 10 m above the
     ground (or the final's end, a carrot before TD) sends it to the flare, which lands it, engine
@@ -124,11 +126,11 @@ def test_a_landing_by_nav_compute_baseleg_circles_the_base_leg_glides_flares_and
     ended (the helper and the macro were unknown), and a glide ended a carrot early dropped the
     aircraft to the ground at once."""
     sim, fp = _sim(shared / PLANS / name)
-    sim.advance(11.0)
-    _takeoff_then_standby(sim, fp, "Takeoff", "Standby", 25)
+    sim.advance(20.0)  # mav07's init holds 10 s
+    _takeoff_then_standby(sim, fp, takeoff, standby, 25)
     a = sim.aircraft["1"].aircraft
     af, td = fp.waypoint("AF"), fp.waypoint("TD")
-    _jump(sim, fp, "Land Right AF-TD")
+    _jump(sim, fp, land)
     t0, flare_alt, lowest_step = sim.now, None, 0.0
     while sim.now < t0 + 600.0 and not a.on_ground:
         alt = a.air.alt

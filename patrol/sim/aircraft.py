@@ -73,12 +73,13 @@ FUNCTIONS = ("GetPosAlt", "GetAltRef", "GetPosX", "GetPosY", "WaypointAlt", "Way
              "NavBlockTime", "NavCircleCount", "fabs", "Min", "Max", "LessThan", "DegOfRad", "RadOfDeg",
              "GpsFixValid", "NavDropShoot", "NavDropCloseHatch", "NavSetWaypointHere", "And", "Or",
              "NavSetGroundReferenceHere", "NavSetAltitudeReferenceHere", "NavKillThrottle", "PowerVoltage",
-             "NavQdrCloseTo", "NavCourseCloseTo", "NavCircleQdr", "nav_compute_baseleg", "nav_compute_final_from_glide")
+             "NavQdrCloseTo", "NavCourseCloseTo", "NavCircleQdr", "nav_compute_baseleg", "nav_compute_final_from_glide",
+             "compute_TOD")
 BUILTIN_NAMES = ("ground_alt", "stage_time", "block_time", "datalink_time", "TRUE", "FALSE", "kill_throttle",
                  "nav_radius", "DEFAULT_CIRCLE_RADIUS", "CARROT", "autopilot.kill_throttle",
                  "autopilot.flight_time", "autopilot_flight_time", "estimator_z", "estimator_x", "estimator_y",
                  "estimator_flight_time", "estimator_hspeed_mod", "estimator_hspeed_dir", "nav_block", "nav_stage",
-                 "baseleg_out_qdr")
+                 "baseleg_out_qdr", "NOMINAL_AIRSPEED", "GLIDE_AIRSPEED", "GLIDE_VSPEED", "GLIDE_PITCH")
 """Names plans read, the older ones (``estimator_z``...) as the 2000s firmware called them."""
 LOOPS = ("for_init", "while", "for", "goto")
 INSTANT = ("set", "call", "call_once", "deroute", "return", "exit_block") + LOOPS
@@ -216,6 +217,12 @@ class Aircraft:
         self.auto_throttle = AutoThrottle.of(drone, airframe)
         self.circle_radius = (airframe or {}).get("DEFAULT_CIRCLE_RADIUS", DEFAULT_CIRCLE_RADIUS)
         """m: ``nav_radius``'s start value and the default radius (the airframe's, as the firmware's)."""
+        a = airframe or {}
+        self.constants = {"NOMINAL_AIRSPEED": self.nav_params.airspeed,
+                          "GLIDE_AIRSPEED": a.get("GLIDE_AIRSPEED", drone.airspeed),
+                          "GLIDE_VSPEED": a.get("GLIDE_VSPEED", drone.descent_rate),
+                          "GLIDE_PITCH": a.get("GLIDE_PITCH", 0.0)}
+        """The airframe's constants plans read (the drone's airspeed and descent rate where it has none)."""
         self.last_wp: Point | None = None
         """The waypoint the last ``go`` reached (Paparazzi's ``last_wp``, a route's default start)."""
         self.waypoints = {k: list(v) for k, v in waypoints.items()}
@@ -264,6 +271,7 @@ class Aircraft:
             "NavCircleQdr": self._circle_qdr, "NavQdrCloseTo": lambda deg: _close_degrees(deg, self._circle_qdr()),
             "NavCourseCloseTo": lambda deg: _close_degrees(deg, 90.0 - math.degrees(self._course())),
             "nav_compute_baseleg": self._baseleg, "nav_compute_final_from_glide": self._final_from_glide,
+            "compute_TOD": self._top_of_descent,
             **{sector_function(s.name): self._inside(s.corners) for s in plan.plan.sectors},
         }
         self._env = (self._functions, self._value)
@@ -281,7 +289,7 @@ class Aircraft:
             "ground_alt": self.ground_alt, "stage_time": self.now - self.stage_start,
             "block_time": self.now - self.block_start, "TRUE": 1.0, "FALSE": 0.0,
             "datalink_time": self.now - self.link_lost_at if self.link_lost_at is not None else 0.0,
-            "DEFAULT_CIRCLE_RADIUS": self.circle_radius, "CARROT": self.nav_params.carrot,
+            "DEFAULT_CIRCLE_RADIUS": self.circle_radius, "CARROT": self.nav_params.carrot, **self.constants,
         }[name]
 
     def _wp(self, wp_id) -> list[float]:
@@ -347,6 +355,18 @@ class Aircraft:
         ux, uy = (td[0] - af[0]) / d, (td[1] - af[1]) / d
         h = td[2] - af[2]
         af[:2] = [td[0] + ux * h * float(glide), td[1] + uy * h * float(glide)]
+        return 0.0
+
+    def _top_of_descent(self, wp_af, wp_td, wp_tod, glide_airspeed, glide_vspeed) -> float:
+        """``compute_TOD(AF, TD, TOD, airspeed, vspeed)`` (nav.c, an upwind landing): TOD on the line TD ->
+        AF, at AF's altitude, where a descent at ``vspeed`` and ``airspeed`` into the wind ends at TD.
+        Nothing moves without a descent speed (an airframe constant the simulator was not given)."""
+        af, td, tod = self._wp(wp_af), self._wp(wp_td), self._wp(wp_tod)
+        d = math.hypot(af[0] - td[0], af[1] - td[1])
+        if d <= 0 or float(glide_vspeed) <= 0:
+            return 0.0
+        run = (af[2] - td[2]) / float(glide_vspeed) * (float(glide_airspeed) - self.wind.speed)
+        tod[:] = [td[0] + (af[0] - td[0]) / d * run, td[1] + (af[1] - td[1]) / d * run, af[2]]
         return 0.0
 
     def _ground_here(self) -> float:
