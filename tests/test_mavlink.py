@@ -18,12 +18,12 @@ from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.mavmission import Ack, Count, Item, ItemMessage, Request, Result, State, mavlink
 from patrol.agents.missionfile import default_mission
 from patrol.agents.protocol import EVENT, ORDER
-from patrol.agents.shell import MissionClock
 from patrol.agents.vocabulary import Event, Order
 from patrol.bench.instances import generate
 from patrol.sim.mavlink import Vehicles, shape_of
 from patrol.sim.shell import save_state
 from patrol.sim.simulator import Simulator
+from tests.ground import Ground
 from tests.processes import ROOT, free_udp_port, patrol_process
 
 VEHICLE, OTHER = (1, 1), (2, 1)
@@ -376,50 +376,12 @@ def sim_vehicles(tmp_path):
         yield port, proc, log
 
 
-class Ground:
-    """The environment core on a real udpin socket, lines in and out as its shell passes them."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.env = Environment(default_mission(), link="mavlink")
-        self.clock = MissionClock()  # as the shell has it: telemetry's time, moved on by wall time between
-        self.peer: tuple[str, int] | None = None
-        self.events: list = []
-
-    def send(self, lines: list[str]) -> None:
-        for line in lines:
-            if line.startswith(LINE) and self.peer is not None:
-                self.sock.sendto(bytes.fromhex(line.split()[2]), self.peer)
-            elif not line.startswith(LINE) and line.split()[1] == EVENT.name:
-                self.events.append(EVENT.parse(line))
-
-    def until(self, done, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if done():
-                return True
-            try:
-                data, self.peer = self.sock.recvfrom(65535)
-                self.send(self.env.handle(f"{LINE} {self.peer[0]}:{self.peer[1]} {data.hex()}", self.clock.now()))
-            except TimeoutError:
-                pass
-            if self.env.clock:
-                self.clock.observe(self.env.clock)
-            self.send(self.env.tick(self.clock.now()))
-        return done()
-
-    def close(self) -> None:
-        self.sock.close()
-
-
 @pytest.mark.bus
 def test_over_udp_an_upload_is_accepted_and_read_back_and_silence_is_lost_ac(sim_vehicles):
     port, proc, log = sim_vehicles
     ground = Ground(port)
     try:
-        link: MavlinkLink = ground.env.link  # type: ignore[assignment]
+        link = ground.link
         assert ground.until(lambda: any(e.event == Event.READY and e.ac_id == 3 for e in ground.events), 30.0), \
             log.read_text()
         ground.send(ground.env.handle(ORDER.format(1, 3, Order.TOFF, "-", 0, 0, 0, 0, 0, ground.env.clock), 0.0))

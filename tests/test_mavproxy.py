@@ -6,7 +6,6 @@ import hashlib
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -17,11 +16,9 @@ import pytest
 
 from patrol.agents import mavmission as mm
 from patrol.agents.auth import mavlink_key
-from patrol.agents.environment.core import Environment
-from patrol.agents.environment.mavlink import LINE, MavlinkLink
-from patrol.agents.missionfile import default_mission
-from patrol.agents.protocol import EVENT, ORDER
+from patrol.agents.protocol import ORDER
 from patrol.agents.vocabulary import Event, Order
+from tests.ground import Ground
 from tests.processes import ROOT, free_udp_port, stop
 
 PASSPHRASE = "patrol-test"
@@ -126,37 +123,6 @@ def mavproxy(request, tmp_path, vehicles):
         stop(proc)
 
 
-class Ground:
-    """The environment core, signed, on a real udpin socket (MAVProxy's output sends there)."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.1)
-        self.env = Environment(default_mission(), link="mavlink", mavlink_key=KEY)
-        self.link: MavlinkLink = self.env.link  # type: ignore[assignment]
-        self.peer: tuple[str, int] | None = None
-        self.events: list = []
-
-    def send(self, lines: list[str]) -> None:
-        for line in lines:
-            if line.startswith(LINE) and self.peer is not None:
-                self.sock.sendto(bytes.fromhex(line.split()[2]), self.peer)
-            elif not line.startswith(LINE) and line.split()[1] == EVENT.name:
-                self.events.append(EVENT.parse(line))
-
-    def until(self, done, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not done():
-            try:
-                data, self.peer = self.sock.recvfrom(65535)
-                self.send(self.env.handle(f"{LINE} {self.peer[0]}:{self.peer[1]} {data.hex()}", self.env.clock))
-            except TimeoutError:
-                pass
-            self.send(self.env.tick(self.env.clock))
-        return done()
-
-
 def qgc_items(path: Path) -> list[list[str]]:
     """The items of a QGC WPL 110 file (MAVProxy's ``wp save``), each its tab-separated fields."""
     lines = path.read_text().splitlines()
@@ -178,7 +144,7 @@ def test_through_mavproxy_an_upload_is_accepted_listed_and_saved_by_it_and_a_for
         tmp_path, vehicles, mavproxy):
     _, sim, sim_log = vehicles
     out, output, command = mavproxy
-    ground = Ground(out)
+    ground = Ground(out, mavlink_key=KEY)
     try:
         uploaded = take_off(ground, sim_log, output)  # (a) the router
         # (b), (c) A second ground station, signing with the same passphrase: it lists and saves that mission.
@@ -217,7 +183,7 @@ def test_through_mavproxy_an_upload_is_accepted_listed_and_saved_by_it_and_a_for
 def test_a_router_needs_no_key_but_a_ground_station_without_it_is_refused(vehicles, mavproxy):
     _, sim, sim_log = vehicles
     out, output, command = mavproxy
-    ground = Ground(out)
+    ground = Ground(out, mavlink_key=KEY)
     try:
         take_off(ground, sim_log, output)  # our signed frames pass through a router that has no key
         assert output.wait_for(f"Detected vehicle {DRONE}:1", 10.0), output.text()
