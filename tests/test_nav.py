@@ -61,6 +61,28 @@ def test_survey_starts_on_the_nearest_sweep_and_turns_at_the_edge():
     assert s.uturn and s.x0 == 200.0 and not s.going_north
 
 
+def test_a_survey_that_can_never_cover_its_rectangle_ends_once_it_would_fly_its_sweeps_again():
+    """119 m wide on a 60 m grid, begun at the east: Paparazzi sweeps 30 m and 60 m inside the east
+    edge, and its half-grid returns bring it back to them for ever (the western 29 m never swept).
+    The simulator's survey ends its lap there, and the timing model's sweeps are the same ones;
+    before, the simulator flew on until its battery ran out while the model counted 40 sweeps."""
+    from patrol.agents.timing import Survey as ModelSurvey
+
+    sw, ne = Point(-595.4, -406.6), Point(-476.4, -241.7)
+    xs, south = ModelSurvey(sw, ne, 60.0).flown_from(-480.0, -450.0, math.pi / 2, P.carrot_distance)
+    assert xs == pytest.approx([-506.4, -536.4]) and not south
+    s = Survey(P, sw, ne, 60.0, -480.0, -450.0, math.pi / 2)
+    swept = []
+    for _ in range(6):  # each sweep flown edge to edge, the U-turn left to the course
+        swept.append(s.x0)
+        assert s.update(s.x0, sw.y + 1 if s.going_north else ne.y - 1) in ([], [("entry", 1.0)])
+        events = s.update(s.x0, ne.y + 1 if s.going_north else sw.y - 1)
+        if ("lap", 1.0) in events:
+            break
+        s.uturn = False
+    assert swept == pytest.approx(xs) and s.laps == 1
+
+
 @pytest.fixture
 def flown(tmp_path):
     from patrol.bench.fidelity import fly, plan_default

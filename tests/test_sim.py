@@ -349,3 +349,17 @@ def test_move_waypoint_is_checked_against_the_plans_field(shared, mission):
     assert sim.handle(f"x MOVE_WAYPOINT 1 2 {lat:.7f} {lon:.7f} 150") != []  # echoed: accepted
     lat, lon = fp.frame.to_latlon(home.x + 40000.0, home.y)
     assert sim.handle(f"x MOVE_WAYPOINT 1 2 {lat:.7f} {lon:.7f} 150") == []  # 40 km: off its field
+
+
+def test_a_drone_without_a_carrot_is_planned_for_the_navigation_it_flies():
+    """Paparazzi's navigation flies its default CARROT (5 s) for a drone the mission file gives none;
+    the patrol plans it so (with ``model``, the planner's paths, none). A generated MAV4-16 mission
+    planned without one timed the planner's survey, and its scans ran past their outcome's grace."""
+    from patrol.sim.aircraft import mission_for
+    from patrol.sim.nav import CARROT
+
+    mission = default_mission()
+    bare = replace(mission, drones=(replace(mission.drones[0], carrot=0.0), *mission.drones[1:]))
+    assert [d.carrot for d in mission_for(bare, "paparazzi").drones] == [CARROT] + [d.carrot for d in
+                                                                                   mission.drones[1:]]
+    assert {d.carrot for d in mission_for(mission, "model").drones} == {0.0}

@@ -39,7 +39,7 @@ from ..agents.mission import Drone, Mission, Point, Wind
 from ..agents.timing import Arc, Eight, Line, Segment, Survey, dubins, leg_path
 from .expr import ExprError, compile_expr, for_variable
 from .flight import Airframe, Follower, circle_arc, wrap
-from .nav import AutoThrottle, Circle, Goto, NavParams, Navigator
+from .nav import CARROT, AutoThrottle, Circle, Goto, NavParams, Navigator
 from .nav import Eight as EightNav
 from .nav import Oval as OvalNav
 from .nav import Survey as SurveyNav
@@ -57,11 +57,14 @@ NAVS = ("model", "paparazzi")
 or Paparazzi's own navigation (``paparazzi``, the default: carrots, approaching times, its eight and survey)."""
 def mission_for(mission: Mission, nav: str) -> Mission:
     """The mission as the patrol must plan it for the simulator's ``nav``: with ``model`` the aircraft
-    fly the planner's own paths, which are those of drones without a carrot (the timing model of a
-    drone with one is Paparazzi's navigation)."""
-    if nav != "model":
-        return mission
-    return replace(mission, drones=tuple(replace(d, carrot=0.0) for d in mission.drones))
+    fly the planner's own paths, which are those of drones without a carrot; with ``paparazzi`` they
+    fly Paparazzi's navigation, which the timing model times for a drone with a carrot: one without
+    flies Paparazzi's default ``CARROT`` (a mission file's drones have none unless it says so; the
+    planner timed the planner's surveys and eights against Paparazzi's, and a scan flown longer than
+    its outcome's grace was counted as failed)."""
+    if nav == "model":
+        return replace(mission, drones=tuple(replace(d, carrot=0.0) for d in mission.drones))
+    return replace(mission, drones=tuple(d if d.carrot else replace(d, carrot=CARROT) for d in mission.drones))
 
 
 NAV_HELP = ("how the simulated aircraft navigate: paparazzi, Paparazzi's fixed-wing navigation (default); model, "

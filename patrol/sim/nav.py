@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..agents.mission import Drone, Point
-from ..agents.timing.paths import AIRSPEED_BOUNDS, CLIMB_THROTTLE_INCREMENT, CRUISE_THROTTLE, DRAG_SLOPE
+from ..agents.timing.paths import AIRSPEED_BOUNDS, CLIMB_THROTTLE_INCREMENT, CRUISE_THROTTLE, DRAG_SLOPE, sweep_state
 from ..agents.timing import Arc, Line, Segment
 
 G = 9.81
@@ -393,6 +393,7 @@ class Survey(Navigator):
         self.turn_radius = grid / 2
         self.entered = False
         self._sweeps = _Sweeps(self.west, self.east, grid)
+        self._states = {sweep_state(x0, self.shift)}
 
     @property
     def going_north(self) -> bool:
@@ -437,16 +438,21 @@ class Survey(Navigator):
             events.append(("entry", 1.0))
         if (north and y < self.north) or (not north and y > self.south):
             return events
-        if self.entered and self._sweeps.add(self.x0):
-            self.laps += 1
-            events.append(("lap", 1.0))
-            self._sweeps = _Sweeps(self.west, self.east, self.grid)
+        covered = self.entered and self._sweeps.add(self.x0)
         x0 = self.x0
         if not self.west <= x0 + self.shift <= self.east:
             x0 += self.shift / 2
             self.shift = -self.shift
         x0 += self.shift
         self.x0 = x0
+        state = sweep_state(x0, self.shift)
+        # Covered, or the next sweep is one flown already (so all it ever sweeps is swept): a lap.
+        if covered or (self.entered and state in self._states):
+            self.laps += 1
+            events.append(("lap", 1.0))
+            self._sweeps = _Sweeps(self.west, self.east, self.grid)
+            self._states = set()
+        self._states.add(state)
         self.from_y, self.to_y = self.to_y, self.from_y
         self.turn_center = Point(x0 - self.shift / 2, self.from_y)
         self.turn_radius = abs(self.shift) / 2

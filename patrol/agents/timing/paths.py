@@ -403,7 +403,9 @@ class Survey:
 
     def flown_from(self, x: float, y: float, course: float | None, reach: float) -> tuple[list[float], bool]:
         """The sweeps Paparazzi's ``survey_rectangle`` flies begun with the aircraft at (x, y) on
-        ``course``, until they cover the rectangle, and whether the first goes south: it starts on
+        ``course``, until they cover the rectangle or the next would be one flown already (its
+        half-grid returns skip the sweeps next to the edges, so a rectangle between one and two
+        grids wide is never covered: its uncovered strip stays so), and whether the first goes south: it starts on
         the sweep through the aircraft (held grid/2 inside the edges), towards the far edge, shifts a
         grid each time and, at an edge, half a grid back the other way. An aircraft between the edges
         but away from that sweep heads for its carrot, ``reach`` metres past the far edge: when it
@@ -420,9 +422,12 @@ class Survey:
             if abs(crossing - x0) >= g / 2:
                 x0, shift = _next_sweep(x0, shift, west, east)
                 south = not south
-        xs = [x0]
+        xs, seen = [x0], {sweep_state(x0, shift)}
         while not _covered(xs, west, east, g) and len(xs) < MAX_SWEEPS:
             x0, shift = _next_sweep(x0, shift, west, east)
+            if sweep_state(x0, shift) in seen:
+                break  # it would fly its sweeps again: all it ever sweeps is swept
+            seen.add(sweep_state(x0, shift))
             xs.append(x0)
         return xs, south
 
@@ -488,7 +493,13 @@ def uturn_radius(drone: Drone, radius: float) -> float:
 
 
 MAX_SWEEPS = 40
-"""Sweeps after which a survey that never covers its rectangle is counted done (Paparazzi flies on)."""
+"""Sweeps after which a survey that has not covered its rectangle is counted done (a guard: it comes
+back to a sweep it flew long before)."""
+
+
+def sweep_state(x0: float, shift: float) -> tuple[float, float]:
+    """A survey's sweep and shift, to the centimetre: the same twice, and it flies on in a loop."""
+    return round(x0, 2), round(shift, 2)
 
 
 def _next_sweep(x0: float, shift: float, west: float, east: float) -> tuple[float, float]:
