@@ -350,3 +350,22 @@ def test_a_u_turn_narrower_than_half_a_carrot_is_flown_wider():
     assert held_radius(d, 50.0) == 50.0  # within a carrot: pre-banked, held
     assert 30.0 < held_radius(d, 25.0) < 45.0  # the course loop alone holds about 38 m
     assert held_radius(Drone(1, 14.0, 1800), 25.0) == 25.0
+
+
+def test_a_free_leg_to_the_point_it_leaves_from_is_none_in_the_table_and_the_schedule_alike():
+    """Found by the solvers' property test: an identify of duration 0, then an eight over the same
+    point. The leg between them starts where it ends (course free, arrival fixed): the circles of
+    the turn touch, and asin's rounding there made the array version fly a whole circle (12 s)
+    where the float one flew none, so the table and the schedule disagreed."""
+    wind = Wind(4.285014710786285, 3.778577195529141)
+    drone = Drone(1, 16.0, 400.0)
+    radius = drone.turn_radius(wind)
+    course = 1.2462738736913574
+    array, _ = dubins(16.0, wind, radius, 0.0, 40.0, math.nan, np.array([0.0]), np.array([40.0]), np.array([course]))
+    one, _ = dubins_one(16.0, wind, radius, 0.0, 40.0, math.nan, 0.0, 40.0, course)
+    assert array.tolist() == [0.0] and one == 0.0
+    zero = Target("C", Kind.IDENTIFY, position=Point(0.0, 40.0), duration=0.0)
+    eight = Target("D", Kind.IDENTIFY, position=Point(0.0, 40.0))
+    mission = Mission(lat0=43.5, lon0=1.2, home=Point(0.0, 0.0), drones=(drone,), targets=(zero, eight), wind=wind)
+    problem = Problem.initial(mission)
+    assert time_table(problem).route_cost(0, [0, 1]) == pytest.approx(route_time(problem, 1, ["C", "D"]), rel=1e-9)

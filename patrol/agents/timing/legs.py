@@ -21,6 +21,10 @@ QUADRATURE = 16
 """Gauss-Legendre nodes per arc: the time along an arc in wind is an integral of 1 / ground speed."""
 TURN_SLACK = 1e-9
 """rad: a turn this little short of a whole circle is none (the course came back a rounding off)."""
+TANGENT = 1e-9
+"""A word's (r1 - r0) / distance this close to +-1 is +-1: its two circles touch, and the line between
+them is none. asin turns a rounding of 1e-16 there into 1e-8 rad, which the array and the float
+versions round apart (a whole circle in one, none in the other)."""
 WORD_TIE = 1e-9
 """m: words this close in length are a tie, and the first one tried wins (mirror-image legs are
 exact ties: rounding must not pick one in one version and the other in the other)."""
@@ -161,6 +165,7 @@ def dubins(airspeed: float, wind: Wind, radius: float, px: ArrayLike, py: ArrayL
         same = dist < 1e-9
         with np.errstate(divide="ignore", invalid="ignore"):
             x = np.where(same, 0.0, (r1 - r0) / np.where(same, 1.0, dist))
+        x = np.where(np.abs(np.abs(x) - 1.0) < TANGENT, np.sign(x), x)
         ok = (np.abs(x) <= 1.0) & ~(same & (np.abs(r1 - r0) > 1e-9)) & (~fixed1 | (np.sign(et) == s1))
         xc = np.clip(x, -1.0, 1.0)
         gamma = np.where(same, h1z, beta - np.arcsin(xc))
@@ -205,6 +210,8 @@ def dubins_one(airspeed: float, wind: Wind, radius: float, px: float, py: float,
             x, gamma, line = 0.0, h1z, 0.0
         else:
             x = (r1 - r0) / dist
+            if abs(abs(x) - 1.0) < TANGENT:
+                x = math.copysign(1.0, x)
             if abs(x) > 1.0:
                 continue
             gamma, line = math.atan2(dy, dx) - math.asin(x), dist * math.sqrt(1.0 - x * x)
