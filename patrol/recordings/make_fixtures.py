@@ -15,6 +15,9 @@ from .record import record_run
 
 SCENARIOS = ("scenario0", "scenario3")
 FOLDER = Path(__file__).resolve().parents[2] / "tests" / "data"
+START = 1_797_000_000.0
+"""The Unix time (2026-12-11) the fixtures say their runs began: the same every time they are made,
+so a fixture changes only when the run does."""
 
 
 def fixture(scenario: str, folder: Path = FOLDER) -> Path:
@@ -26,7 +29,7 @@ def main(folder: Path = FOLDER) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     for scenario in SCENARIOS:
         path = fixture(scenario, folder)
-        n = record_run(default_mission(), scenario, path, heard_only=True)
+        n = record_run(default_mission(), scenario, path, heard_only=True, start=START)
         print(f"{path}: {n} lines, {path.stat().st_size // 1024} kB", file=sys.stderr)
     return 0
 

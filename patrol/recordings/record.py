@@ -92,13 +92,14 @@ def heard_patterns(mission: Mission) -> list[re.Pattern]:
 
 
 def record_run(mission: Mission, scenario: str, path: str | Path, mode: str = "online", heard_only: bool = False,
-               compress: bool | None = None, planning_time: float = 10.0) -> int:
+               compress: bool | None = None, planning_time: float = 10.0, start: float | None = None) -> int:
     """Fly ``mission`` in-process (patrol.runner) under ``scenario`` and record every line of the run;
     with ``heard_only``, only the lines some part subscribes to (the rest, such as WAYPOINT_MOVED
-    echoes, changed nothing). Returns the number of lines written."""
+    echoes, changed nothing). ``start``: the Unix time the recording says the run began (now by
+    default). Returns the number of lines written."""
     sc = load_scenario(scenario, mission)
     seen: list[tuple[float, str]] = []
-    start = time.time()
+    start = time.time() if start is None else start
     run_mission(mission, sc, mode, planning_time=planning_time, seen=seen)
     keep = heard_patterns(mission) if heard_only else None
     header = Header("in-process", start, run={"scenario": sc.name, "mode": mode, "step": repr(STEP),
