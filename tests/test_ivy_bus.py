@@ -54,3 +54,19 @@ def test_a_line_over_two_connections_to_one_peer_is_taken_once(key):
         assert b.peers == {"sender"}
         a.stop()
         _until(lambda: b.peers == set(), "both connections gone with the sender")
+
+
+def test_an_agent_named_with_a_space_knows_its_own_broadcast():
+    """ivy-python's broadcast is "<id> <name>" and the id began with the name: "Paparazzi server"
+    (our simulator, named as Paparazzi's server is) took "Paparazzi" for the id of another agent,
+    connected to itself and heard its own lines."""
+    bus = free_bus()
+    with IvyBus("Paparazzi server", bus) as a, IvyBus("listener", bus) as b:
+        assert " " not in a.server.agent_id
+        assert a.wait_for("listener") and b.wait_for("Paparazzi server")
+        _connect_twice(a, b)  # a's broadcast again: b answers it, a must not
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:  # nothing to wait on: a connection to itself would come now
+            assert a.server.get_client_with_name("Paparazzi server") == []
+            time.sleep(0.02)
+        assert a.peers == {"listener"}

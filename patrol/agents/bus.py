@@ -85,6 +85,10 @@ class IvyBus:
         """How many times an agent joined or left: a cheap way for a loop to notice."""
         self._peers_changed = threading.Condition()
         self._server = IvyServer(name, ready or "", app_callback=self._on_peer, usesDaemons=True)
+        # ivy-python makes the agent's id of its name, and its broadcast says "<id> <name>": a name with
+        # a space ("Paparazzi server") cut the id short, so the agent did not know its own broadcast
+        # and connected to itself (hearing its own lines).
+        self._server.agent_id = self._server.agent_id.replace(" ", "_")
         self._started = False
 
     def _on_peer(self, agent, event) -> None:
