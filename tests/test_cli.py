@@ -86,3 +86,19 @@ def test_bench_latency_counts_one_order_per_event_that_calls_for_one():
     assert figures["events"] + figures["holds"] + figures["unseen"] == 3 + 3 + 4 and figures["events"] >= 6
     assert 0 <= figures["p50_ms"] <= figures["p99_ms"] <= figures["max_ms"] and figures["max_ms"] > 0
     assert "after SUCCESS" in run.stderr
+
+
+def test_bench_fidelity_flies_a_generated_mission_or_a_file_and_refuses_a_bad_one(tmp_path):
+    run = patrol("bench", "fidelity", "--mission", "MAV2-08", "--json")
+    assert run.returncode == 0, run.stderr
+    tasks = [words for words in map(str.split, run.stderr.splitlines())
+             if len(words) > 2 and words[2] in ("identify", "drop", "scan")]
+    assert len(tasks) == 8 and "MAV2-08" in run.stderr, run.stderr  # every target flown and compared
+    assert json.loads(run.stdout)["task"]["n"] >= 7  # (a drop whose gos all end at once has no proportion)
+    mission = tmp_path / "m.toml"
+    patrol("generate", "MAV2-06", "-o", str(mission))
+    run = patrol("bench", "fidelity", "--mission", str(mission), "--json")
+    assert run.returncode == 0 and json.loads(run.stdout)["task"]["n"] >= 5, run.stderr
+    for bad in ("MAV0-3", str(tmp_path / "none.toml")):
+        run = patrol("bench", "fidelity", "--mission", bad)
+        assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr

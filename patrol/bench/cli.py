@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
-from ..args import UsageError, output_file, seconds
+from ..args import UsageError, load, output_file, seconds
 
 CACHE_HELP = "JSON file of OR-Tools' makespans by instance and budget: read if there, else run and written"
 
@@ -52,8 +53,10 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (
     p.add_argument("--ortools-cache", type=Path, metavar="FILE", help=CACHE_HELP)
     p.set_defaults(func=cmd_mtsplib)
 
-    p = bsub.add_parser("fidelity", help="the default mission flown in the simulator: each take-off, leg, task and "
-                                         "landing against the timing model")
+    p = bsub.add_parser("fidelity", help="a mission flown in the simulator: each take-off, leg, task and landing "
+                                         "against the timing model")
+    p.add_argument("--mission", help="a mission file, or a generated MAV{M}-{N} (default: the embedded default "
+                                     "mission)")
     p.add_argument("--nav", choices=("model", "paparazzi"), default="paparazzi",
                    help="how the simulator navigates: Paparazzi's carrots (default) or the timing model's paths")
     p.add_argument("--json", action="store_true")
@@ -377,7 +380,18 @@ def cmd_mtsplib(args: argparse.Namespace) -> int:
 def cmd_fidelity(args: argparse.Namespace) -> int:
     from .fidelity import bench_fidelity
 
-    return _report(bench_fidelity(out=sys.stderr if args.json else sys.stdout, nav=args.nav), args.json)
+    mission = None
+    if args.mission is not None and re.fullmatch(r"MAV\d+-\d+", args.mission):
+        from .instances import generate
+
+        try:
+            mission = generate(args.mission)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    elif args.mission is not None:
+        mission = load(args.mission)
+    return _report(bench_fidelity(out=sys.stderr if args.json else sys.stdout, nav=args.nav, mission=mission),
+                   args.json)
 
 
 def cmd_sim_lag(args: argparse.Namespace) -> int:

@@ -146,15 +146,17 @@ def fly(mission: Mission, routes: Mapping[int, Sequence[str]], plan_path: Path, 
                   max((d.carrot for d in mission.drones), default=0.0))
 
 
-def plan_default(time_limit: float = 5.0, nav: str = "paparazzi") -> tuple[Mission, Plan]:
+def plan_default(time_limit: float = 5.0, nav: str = "paparazzi",
+                 mission: Mission | None = None) -> tuple[Mission, Plan]:
+    """``mission`` (the default mission when None) as the patrol plans it for ``nav``, and its plan."""
     from ..agents.deliberative import solve
     from ..agents.missionfile import default_mission
     from ..agents.problem import Problem
 
-    mission = mission_for(default_mission(), nav)
+    mission = mission_for(mission or default_mission(), nav)
     result = solve(Problem.initial(mission), method="auto", time_limit=time_limit)
     if result.plan is None:
-        raise RuntimeError(f"no plan for the default mission: {result.message}")
+        raise RuntimeError(f"no plan for {mission.name or 'the mission'}: {result.message}")
     return mission, result.plan
 
 
@@ -190,11 +192,14 @@ def report(flight: Flight, out: TextIO = sys.stdout) -> dict:
     return figures
 
 
-def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: str = "paparazzi") -> dict:
+def bench_fidelity(out: TextIO = sys.stdout, workdir: Path | None = None, nav: str = "paparazzi",
+                   mission: Mission | None = None) -> dict:
+    """Plan ``mission`` (the default mission when None), fly it in the simulator, print the table."""
     import tempfile
 
-    mission, plan = plan_default(nav=nav)
-    print(f"navigation {nav}; default mission, wind {mission.wind.east:+.1f} {mission.wind.north:+.1f} m/s; "
+    mission, plan = plan_default(nav=nav, mission=mission)
+    print(f"navigation {nav}; {mission.name or 'default mission'}, wind {mission.wind.east:+.1f} "
+          f"{mission.wind.north:+.1f} m/s; "
           f"plan makespan {plan.makespan:.1f} s: " + "; ".join(f"{d}: {','.join(r)}" for d, r in plan.routes.items()),
           file=out)
     with tempfile.TemporaryDirectory() as tmp:
