@@ -70,3 +70,16 @@ def test_an_agent_named_with_a_space_knows_its_own_broadcast():
             assert a.server.get_client_with_name("Paparazzi server") == []
             time.sleep(0.02)
         assert a.peers == {"listener"}
+
+
+def test_two_agents_of_one_name_are_both_heard():
+    """Two Paparazzi links on one machine are both "link": not one peer connected twice."""
+    bus = free_bus()
+    with IvyBus("listener", bus) as b:
+        b.subscribe(r"^link +HELLO( .*|$)")
+        with IvyBus("link", bus) as one, IvyBus("link", bus) as two:
+            _until(lambda: len(b.server.get_client_with_name("link")) == 2, "both links connected")
+            assert one.wait_for("listener") and two.wait_for("listener")  # with its subscription
+            assert one.send("link HELLO 1") == 1 and two.send("link HELLO 2") == 1
+            lines = [b.get(timeout=5.0), b.get(timeout=5.0)]
+        assert sorted(lines) == ["link HELLO 1", "link HELLO 2"] and b.duplicates == 0

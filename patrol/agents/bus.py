@@ -63,6 +63,10 @@ def check_bus(bus: str) -> str:
     return bus
 
 
+COPY_WINDOW = 2.0
+"""s: a line over a name's other connection this soon after is its copy (both come at once)."""
+
+
 class IvyBus:
     """An agent on an Ivy bus: subscribe to anchored patterns, send lines, read what arrived."""
 
@@ -76,11 +80,16 @@ class IvyBus:
         self.bus = check_bus(bus or default_bus())
         self.inbox: queue.Queue[tuple[float, str]] = queue.Queue()  # (monotonic time received, line)
         self._links: dict[tuple[str, str], list] = {}
-        """Each peer's connections, oldest first, by (name, host): two peers that start at the same
-        moment each answer the other's broadcast, and ivy-python keeps both connections, so every
-        line comes twice. Only the oldest connection's lines are taken (:meth:`receive`)."""
+        """Each peer's connections by (name, host): two peers that start at the same moment each
+        answer the other's broadcast, and ivy-python keeps both connections, so every line comes
+        twice. Where a name has two, a line that came over the other within ``COPY_WINDOW`` s is a
+        copy, and dropped (:meth:`_copy`); two agents of one name (two Paparazzi links on one
+        machine) say different things, and are both heard."""
+        self._recent: dict[tuple[str, str], dict[str, list[tuple[object, float]]]] = {}
+        """For a name connected twice, the lines heard in the last ``COPY_WINDOW`` s whose copy has not
+        come yet, and over which connection each came."""
         self.duplicates = 0
-        """Lines dropped because they came over a peer's second connection."""
+        """Copies dropped: lines that came over a peer's second connection."""
         self.peer_changes = 0
         """How many times an agent joined or left: a cheap way for a loop to notice."""
         self._peers_changed = threading.Condition()
@@ -100,22 +109,37 @@ class IvyBus:
             if event == IvyApplicationConnected:
                 links.append(agent)
                 if len(links) > 1:
-                    log.info("%s: %s is connected twice (we both started at once): the second connection's "
-                             "lines are dropped", self.name, agent.agent_name)
+                    log.info("%s: %s is connected twice (we both started at once, or two agents have its "
+                             "name): the copy of each line is dropped", self.name, agent.agent_name)
             elif event == IvyApplicationDisconnected:
                 links[:] = [a for a in links if a is not agent]
+            if len(links) < 2:
+                self._recent.pop(key, None)
             if not links:
                 del self._links[key]
             self.peer_changes += 1
             self._peers_changed.notify_all()
 
-    def _second(self, agent) -> bool:
-        """Whether ``agent`` is a peer's second connection (see ``_links``); counts it if so."""
+    def _copy(self, line: str, agent, now: float) -> bool:
+        """Whether ``line`` from ``agent`` is the copy of one its name's other connection brought
+        within ``COPY_WINDOW`` s (see ``_links``); counts it if so."""
+        key = (agent.agent_name, agent.ip)
         with self._peers_changed:
-            links = self._links.get((agent.agent_name, agent.ip), [])
-            second = bool(links) and links[0] is not agent
-            self.duplicates += second
-            return second
+            if len(self._links.get(key, ())) < 2:
+                return False
+            recent = self._recent.setdefault(key, {})
+            for text in list(recent):
+                recent[text] = [(a, t) for a, t in recent[text] if now - t <= COPY_WINDOW]
+                if not recent[text]:
+                    del recent[text]
+            waiting = recent.setdefault(line, [])
+            for i, (other, _) in enumerate(waiting):
+                if other is not agent:  # the copy of a line the other connection brought: each has one
+                    del waiting[i]
+                    self.duplicates += 1
+                    return True
+            waiting.append((agent, now))
+            return False
 
     def subscribe(self, pattern: str) -> None:
         """Receive every line matching ``pattern`` (anchored with ``^``; it should name the sender)."""
@@ -125,11 +149,11 @@ class IvyBus:
 
     def receive(self, line: str, agent=None) -> None:
         """What the bus does with a line that matched a subscription (from ``agent``, ivy-python's
-        client): dropped if it came over a peer's second connection (counted in ``duplicates``);
+        client): dropped if it is the copy a peer's second connection brought (``duplicates``);
         verified if it is ours (and a key is given), without its trailer, into the inbox; a rejected
         line is counted and dropped."""
         received = time.monotonic()
-        if agent is not None and self._second(agent):
+        if agent is not None and self._copy(line, agent, received):
             return
         accepted: str | None = line
         if self.verifier is not None:
