@@ -198,6 +198,32 @@ def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeyp
         (f"default/p0.3/loss1/{n}", a) for n in (3, 4) for a in uncertainty.APPROACHES)
 
 
+def test_a_run_extended_with_first_and_its_flown_file_reports_every_future(capsys, monkeypatch, tmp_path):
+    """Futures 0-1, then 2-3 with --first 2 and the same --flown file: the second run reports the four
+    (a run of 200 futures can be flown in parts); a file of another length is refused, by name."""
+    from patrol.bench import uncertainty
+    from patrol.cli import main
+
+    def made_up(flight):
+        return 600.0 + 100 * int(flight.seed.rsplit("/", 1)[1]), 0
+
+    monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
+    monkeypatch.setattr(uncertainty, "LOSS_RATES", (0.0,))
+    monkeypatch.setattr(uncertainty, "fly", made_up)
+    flown = tmp_path / "flown.json"
+    common = ["--missions", "default", "--no-paper", "--jobs", "1", "--json", "--flown", str(flown),
+              "-o", str(tmp_path / "u.png")]
+    assert main(["bench", "uncertainty", "--futures", "2", *common]) == 0
+    capsys.readouterr()
+    assert main(["bench", "uncertainty", "--futures", "2", "--first", "2", *common]) == 0
+    figures = json.loads(capsys.readouterr().out)["default/p0.3/loss0"]
+    assert figures["optimistic"]["mean"] == 750.0 and figures["optimistic"]["max"] == 900.0  # 600..900
+    assert [m for m, _ in json.loads(flown.read_text())["default/p0.3/loss0"]["reactive"]] == [600, 700, 800, 900]
+    assert main(["bench", "uncertainty", "--futures", "2", "--first", "2", *common]) == 2  # the file holds 4
+    assert "holds 4 futures" in capsys.readouterr().err
+    assert len(json.loads(flown.read_text())["default/p0.3/loss0"]["reactive"]) == 4  # left as it was
+
+
 def test_a_failure_aware_flight_of_the_bench_flies_in_process():
     from patrol.bench.uncertainty import Flight, fly
 

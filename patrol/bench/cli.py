@@ -157,7 +157,8 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
                                             "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
     p.add_argument("--futures", type=int, default=200, help="futures per setting (default 200)")
     p.add_argument("--first", type=int, default=0, metavar="N",
-                   help="number of the first future (default 0; 20 extends a run of 20 with 20 new ones)")
+                   help="number of the first future (default 0; 20 extends a run of 20 with new ones, and with "
+                        "--flown the run's file: its futures and the new ones are reported together)")
     p.add_argument("--missions", nargs="+", default=list(MISSIONS), help="default, MAV{M}-{N} names (default: "
                                                                          f"{' '.join(MISSIONS)})")
     p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
@@ -175,7 +176,8 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
                         "optimum with it known at take-off")
     p.add_argument("-o", "--output", type=output_file, help="PNG to write (default bench-out/uncertainty.png)")
     p.add_argument("--flown", type=output_file, metavar="FILE",
-                   help="JSON file to write every future's (makespan, undone) per setting and approach")
+                   help="JSON file to write every future's (makespan, undone) per setting and approach (with "
+                        "--first N, the file of futures 0..N-1, extended)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_uncertainty)
 
@@ -183,7 +185,8 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
 def cmd_uncertainty(args: argparse.Namespace) -> int:
     from ..agents.deliberative.robust import Budget
     from .instances import parse_name
-    from .uncertainty import APPROACHES, added_table, measure, measure_added, paired_table, plot, table
+    from .uncertainty import (APPROACHES, added_table, extend, measure, measure_added, paired_table, plot, summaries,
+                              table)
 
     if args.futures < 1:
         raise UsageError("--futures must be at least 1")
@@ -208,10 +211,29 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
         if not args.json:
             print(added_table(figures))
         return _report(figures, args.json)
+    earlier = None
+    if args.flown and args.first > 0:  # a run extended: its file holds the futures before --first
+        try:
+            earlier = json.loads(args.flown.read_text())
+        except (OSError, ValueError) as e:
+            raise UsageError(f"--first {args.first} extends the run in {args.flown}, which cannot be read: "
+                             f"{e}") from None
+        if not isinstance(earlier, dict) or not all(isinstance(by, dict) for by in earlier.values()):
+            raise UsageError(f"{args.flown}: not a file --flown wrote")
+        counts = {len(results) for by in earlier.values() for results in by.values()}
+        if counts != {args.first}:  # before flying anything
+            raise UsageError(f"{args.flown}: the file holds {'/'.join(map(str, sorted(counts)))} futures per setting, "
+                             f"so --first should be that, not {args.first}")
     flown: dict = {}
     figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
                       planning_time=args.planning_time, budget=budget, flown=flown, first=args.first,
                       approaches=[a for a in APPROACHES if a in args.approaches])
+    if earlier is not None:
+        try:
+            flown = extend(earlier, flown, args.first)
+        except ValueError as e:
+            raise UsageError(f"{args.flown}: {e}") from None
+        figures.update(summaries(flown))  # every future of the file, the new ones with them
     plot(figures, args.output or Path("bench-out/uncertainty.png"))
     if args.flown:
         args.flown.write_text(json.dumps(flown))

@@ -113,6 +113,27 @@ def _summary(results: list[tuple[float | None, int]]) -> dict:
             "undone": sum(u for _, u in results) / max(1, len(results))}
 
 
+def extend(earlier: dict, later: dict, first: int) -> dict:
+    """``earlier``'s flights (a ``flown`` of futures 0..first-1, as ``--flown`` writes it) with
+    ``later``'s (futures from ``first`` on) after them, per setting and approach; a ValueError when
+    ``earlier`` does not hold exactly ``first`` futures of each setting and approach ``later`` has."""
+    merged = {key: {a: [list(r) for r in results] for a, results in by.items()} for key, by in earlier.items()}
+    for key, by in later.items():
+        for approach, results in by.items():
+            had = merged.setdefault(key, {}).setdefault(approach, [])
+            if len(had) != first:
+                raise ValueError(f"{key} {approach}: the file holds {len(had)} futures, so the next is {len(had)}, "
+                                 f"not --first {first}")
+            had.extend(list(r) for r in results)
+    return merged
+
+
+def summaries(flown: dict) -> dict:
+    """The figures of every setting of ``flown`` (as :func:`measure` gives them)."""
+    return {key: {a: _summary([(m, u) for m, u in results]) for a, results in by.items()}
+            for key, by in flown.items()}
+
+
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
             out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET,
             flown: dict | None = None, first: int = 0, approaches: Sequence[str] = APPROACHES) -> dict:
