@@ -301,6 +301,22 @@ def test_a_plan_is_clearly_better_only_beyond_the_noise():
     assert routes == good and value == start
 
 
+def test_a_plan_that_ends_much_later_when_nothing_goes_wrong_is_never_clearly_better(monkeypatch):
+    """Even when the held-out futures favour it, a plan more than NOMINAL_REGRET later than the
+    optimistic one when nothing fails is not sent (on MAV4-16 such plans lost 9 % in every future
+    without a loss and won nothing back)."""
+    rc, _ = _two_drone_recourse()
+    table = rc.table
+    good = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    bad = [list(reversed(good[0])), good[1]]
+    assert robust.nominal(rc, bad) > robust.nominal(rc, good) * (1 + robust.NOMINAL_REGRET)
+    check = Futures.sample([0.3] * table.n_targets, [0.0, 0.0], 16, seed=5)
+    monkeypatch.setattr(robust, "costs", lambda rc_, routes, futures: np.full(16, 100.0 if routes == bad else 200.0))
+    assert not robust.clearly_better(rc, bad, good, check)  # the futures say it gains 100 s: not enough
+    monkeypatch.setattr(robust, "NOMINAL_REGRET", 10.0)
+    assert robust.clearly_better(rc, bad, good, check)
+
+
 def test_a_futures_own_plan_pays_for_its_retries():
     rc, ids = _two_drone_recourse()
     n = rc.table.n_targets

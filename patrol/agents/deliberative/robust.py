@@ -69,6 +69,11 @@ CLEAR = 2.0
 """Standard errors of the paired differences by which a failure-aware plan must beat the optimistic
 one on the held-out futures to be sent instead (a gain within the noise is no gain; at 1, plans the
 model found better lost in flight: paper scenario 2 took 854 s instead of 781)."""
+NOMINAL_REGRET = 0.02
+"""How much later a failure-aware plan may end than the optimistic one when nothing goes wrong (the
+likeliest single future), as a share of its makespan: on MAV4-16 at a loss rate of 1 an hour, plans
+the held-out check passed ended 9 % later in every future without a loss and gained nothing in the
+others (the recourse model's re-plan after a loss is not the optimistic planner's)."""
 MAX_FAILS = 30
 """Failed attempts drawn at most per target (at the highest probability, 0.95, a rare tail)."""
 SCENARIOS = 8
@@ -370,11 +375,19 @@ def _at(costs: np.ndarray, quantile: float | None) -> float:
     return float(s[max(0, math.ceil(quantile * len(s)) - 1)])
 
 
+def nominal(rc: Recourse, routes: Sequence[Sequence[int]]) -> float:
+    """The makespan of ``routes`` when nothing fails and no drone is lost (the time table's)."""
+    return max((rc.table.route_cost(k, list(r)) for k, r in enumerate(routes) if r), default=0.0)
+
+
 def clearly_better(rc: Recourse, candidate: Sequence[Sequence[int]], incumbent: Sequence[Sequence[int]],
                    check: Futures, quantile: float | None = None) -> bool:
     """Whether ``candidate`` beats ``incumbent`` on ``check``, futures the search never saw (on its own
     futures the best of many candidates looks better than it is): at the mean, by more than ``CLEAR``
-    standard errors of the paired differences; at a quantile, below it with the mean no worse."""
+    standard errors of the paired differences; at a quantile, below it with the mean no worse; and
+    never ending more than ``NOMINAL_REGRET`` later when nothing goes wrong."""
+    if nominal(rc, candidate) > nominal(rc, incumbent) * (1.0 + NOMINAL_REGRET) + 1e-9:
+        return False
     a, b = costs(rc, incumbent, check), costs(rc, candidate, check)
     gain = a - b
     if quantile is not None:
