@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import queue
+from collections import deque
 import re
 import socket
 import threading
@@ -85,9 +86,10 @@ class IvyBus:
         twice. Where a name has two, a line that came over the other within ``COPY_WINDOW`` s is a
         copy, and dropped (:meth:`_copy`); two agents of one name (two Paparazzi links on one
         machine) say different things, and are both heard."""
-        self._recent: dict[tuple[str, str], dict[str, list[tuple[object, float]]]] = {}
+        self._recent: dict[tuple[str, str], tuple[deque, dict[str, list[tuple[float, str, object]]]]] = {}
         """For a name connected twice, the lines heard in the last ``COPY_WINDOW`` s whose copy has not
-        come yet, and over which connection each came."""
+        come yet, (time, line, connection): in the order they came (to forget them) and by line (to
+        match a copy)."""
         self.duplicates = 0
         """Copies dropped: lines that came over a peer's second connection."""
         self.peer_changes = 0
@@ -127,18 +129,25 @@ class IvyBus:
         with self._peers_changed:
             if len(self._links.get(key, ())) < 2:
                 return False
-            recent = self._recent.setdefault(key, {})
-            for text in list(recent):
-                recent[text] = [(a, t) for a, t in recent[text] if now - t <= COPY_WINDOW]
-                if not recent[text]:
-                    del recent[text]
-            waiting = recent.setdefault(line, [])
-            for i, (other, _) in enumerate(waiting):
+            order, by_line = self._recent.setdefault(key, (deque(), {}))
+            while order and now - order[0][0] > COPY_WINDOW:
+                heard = order.popleft()
+                waiting = by_line.get(heard[1], [])
+                if any(h is heard for h in waiting):  # (one whose copy came has left its list already)
+                    waiting[:] = [h for h in waiting if h is not heard]
+                    if not waiting:
+                        del by_line[heard[1]]
+            waiting = by_line.setdefault(line, [])
+            for i, (_, _, other) in enumerate(waiting):
                 if other is not agent:  # the copy of a line the other connection brought: each has one
                     del waiting[i]
+                    if not waiting:
+                        del by_line[line]
                     self.duplicates += 1
                     return True
-            waiting.append((agent, now))
+            heard = (now, line, agent)
+            waiting.append(heard)
+            order.append(heard)
             return False
 
     def subscribe(self, pattern: str) -> None:
@@ -189,16 +198,19 @@ class IvyBus:
         """ivy-python's server under this shell (for diagnostics and tests, not for agents)."""
         return self._server
 
+    def _names(self) -> set[str]:
+        return {name for name, _ in self._links}
+
     @property
     def peers(self) -> set[str]:
         with self._peers_changed:
-            return {name for name, _ in self._links}
+            return self._names()
 
     def wait_for(self, *names: str, timeout: float = 10.0) -> bool:
         """Block until every named agent is connected (Ivy drops what is sent before the handshake)."""
         deadline = time.monotonic() + timeout
         with self._peers_changed:
-            while not set(names) <= {name for name, _ in self._links}:
+            while not set(names) <= self._names():
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
