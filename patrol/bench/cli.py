@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -402,8 +401,10 @@ def cmd_mtsplib(args: argparse.Namespace) -> int:
 def cmd_fidelity(args: argparse.Namespace) -> int:
     from .fidelity import bench_fidelity
 
+    from .instances import NAME
+
     mission = None
-    if args.mission is not None and re.fullmatch(r"MAV\d+-\d+", args.mission):
+    if args.mission is not None and NAME.match(args.mission):
         from .instances import generate
 
         try:

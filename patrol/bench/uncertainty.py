@@ -130,8 +130,7 @@ def extend(earlier: dict, later: dict, first: int) -> dict:
 
 def summaries(flown: dict) -> dict:
     """The figures of every setting of ``flown`` (as :func:`measure` gives them)."""
-    return {key: {a: _summary([(m, u) for m, u in results]) for a, results in by.items()}
-            for key, by in flown.items()}
+    return {key: {a: _summary(results) for a, results in by.items()} for key, by in flown.items()}
 
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
