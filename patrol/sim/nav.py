@@ -26,11 +26,12 @@ planner's geometry:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..agents.mission import Drone, Point
-from ..agents.timing.paths import AIRSPEED_BOUNDS, CLIMB_THROTTLE_INCREMENT, CRUISE_THROTTLE, DRAG_SLOPE, sweep_state
+from ..agents.timing.paths import (AIRSPEED_BOUNDS, CLIMB_THROTTLE_INCREMENT, CRUISE_THROTTLE, DRAG_SLOPE, covered,
+                                   next_sweep, sweep_state)
 from ..agents.timing import Arc, Line, Segment
 
 G = 9.81
@@ -355,25 +356,6 @@ class Eight(Navigator):
         return events
 
 
-@dataclass
-class _Sweeps:
-    """Which sweeps of a survey have been flown: the survey is whole once they cover the rectangle
-    (every point within grid/2 of a sweep)."""
-
-    west: float
-    east: float
-    grid: float
-    flown: list[float] = field(default_factory=list)
-
-    def add(self, x: float) -> bool:
-        self.flown.append(x)
-        xs = sorted(self.flown)
-        half = self.grid / 2 + 0.5
-        if xs[0] - half > self.west or xs[-1] + half < self.east:
-            return False
-        return all(b - a <= self.grid + 1.0 for a, b in zip(xs, xs[1:]))
-
-
 class Survey(Navigator):
     """``survey_rectangle wp1 wp2 grid`` (NS) as ``nav_survey_rectangle``; the task's entry is the
     first sweep's start edge, each lap the moment the sweeps flown cover the rectangle."""
@@ -392,7 +374,8 @@ class Survey(Navigator):
         self.turn_center = Point(x0, self.from_y)
         self.turn_radius = grid / 2
         self.entered = False
-        self._sweeps = _Sweeps(self.west, self.east, grid)
+        self._swept: list[float] = []
+        """The sweeps flown since the last lap."""
         self._states = {sweep_state(x0, self.shift)}
 
     @property
@@ -438,19 +421,17 @@ class Survey(Navigator):
             events.append(("entry", 1.0))
         if (north and y < self.north) or (not north and y > self.south):
             return events
-        covered = self.entered and self._sweeps.add(self.x0)
-        x0 = self.x0
-        if not self.west <= x0 + self.shift <= self.east:
-            x0 += self.shift / 2
-            self.shift = -self.shift
-        x0 += self.shift
+        if self.entered:
+            self._swept.append(self.x0)
+        whole = self.entered and covered(self._swept, self.west, self.east, self.grid)
+        x0, self.shift = next_sweep(self.x0, self.shift, self.west, self.east)
         self.x0 = x0
         state = sweep_state(x0, self.shift)
         # Covered, or the next sweep is one flown already (so all it ever sweeps is swept): a lap.
-        if covered or (self.entered and state in self._states):
+        if whole or (self.entered and state in self._states):
             self.laps += 1
             events.append(("lap", 1.0))
-            self._sweeps = _Sweeps(self.west, self.east, self.grid)
+            self._swept = []
             self._states = set()
         self._states.add(state)
         self.from_y, self.to_y = self.to_y, self.from_y

@@ -420,11 +420,11 @@ class Survey:
             aim = to_y - reach if south else to_y + reach
             crossing = x + (x0 - x) * (to_y - y) / (aim - y)
             if abs(crossing - x0) >= g / 2:
-                x0, shift = _next_sweep(x0, shift, west, east)
+                x0, shift = next_sweep(x0, shift, west, east)
                 south = not south
         xs, seen = [x0], {sweep_state(x0, shift)}
-        while not _covered(xs, west, east, g) and len(xs) < MAX_SWEEPS:
-            x0, shift = _next_sweep(x0, shift, west, east)
+        while not covered(xs, west, east, g) and len(xs) < MAX_SWEEPS:
+            x0, shift = next_sweep(x0, shift, west, east)
             if sweep_state(x0, shift) in seen:
                 break  # it would fly its sweeps again: all it ever sweeps is swept
             seen.add(sweep_state(x0, shift))
@@ -502,7 +502,7 @@ def sweep_state(x0: float, shift: float) -> tuple[float, float]:
     return round(x0, 2), round(shift, 2)
 
 
-def _next_sweep(x0: float, shift: float, west: float, east: float) -> tuple[float, float]:
+def next_sweep(x0: float, shift: float, west: float, east: float) -> tuple[float, float]:
     """Paparazzi's next sweep: a shift on, or half a shift back the other way at an edge."""
     if not west <= x0 + shift <= east:
         x0 += shift / 2
@@ -510,7 +510,7 @@ def _next_sweep(x0: float, shift: float, west: float, east: float) -> tuple[floa
     return x0 + shift, shift
 
 
-def _covered(xs: list[float], west: float, east: float, grid: float) -> bool:
+def covered(xs: list[float], west: float, east: float, grid: float) -> bool:
     """The sweeps cover the rectangle: every point within grid/2 of one (half a metre of slack)."""
     s = sorted(xs)
     half = grid / 2 + 0.5
