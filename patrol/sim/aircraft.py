@@ -93,6 +93,12 @@ _EXPRESSIONS = ("cond", "until", "radius", "grid", "alt", "height", "climb", "th
                 "approaching_time")
 
 
+def _unit(a: list[float], b: list[float]) -> tuple[float, float] | None:
+    """The unit vector from waypoint a to waypoint b (None when they coincide)."""
+    d = math.hypot(b[0] - a[0], b[1] - a[1])
+    return ((b[0] - a[0]) / d, (b[1] - a[1]) / d) if d > 0 else None
+
+
 def _close_degrees(a: float, b: float) -> bool:
     """``CloseDegAngles``: two bearings (degrees) within 10 degrees of each other."""
     diff = (a - b) % 360.0
@@ -338,10 +344,9 @@ class Aircraft:
         r = self.circle_radius if radius is None else float(radius)
         self.variables["nav_radius"] = r
         af, td = self._wp(wp_af), self._wp(wp_td)
-        d = math.hypot(td[0] - af[0], td[1] - af[1])
-        if d <= 0:
+        if (u := _unit(af, td)) is None:
             return 0.0
-        ux, uy = (td[0] - af[0]) / d, (td[1] - af[1]) / d
+        ux, uy = u
         base = self._wp(wp_baseleg)
         base[:] = [af[0] + uy * r, af[1] - ux * r, af[2]]
         qdr = math.pi - math.atan2(-uy, -ux)
@@ -352,10 +357,9 @@ class Aircraft:
         """``nav_compute_final_from_glide(AF, TD, glide)`` (nav.c): AF moved on the line TD -> AF to
         where a glide of slope 1 : ``glide`` from its altitude ends at TD."""
         af, td = self._wp(wp_af), self._wp(wp_td)
-        d = math.hypot(td[0] - af[0], td[1] - af[1])
-        if d <= 0:
+        if (u := _unit(af, td)) is None:
             return 0.0
-        ux, uy = (td[0] - af[0]) / d, (td[1] - af[1]) / d
+        ux, uy = u
         h = td[2] - af[2]
         af[:2] = [td[0] + ux * h * float(glide), td[1] + uy * h * float(glide)]
         return 0.0
@@ -365,11 +369,10 @@ class Aircraft:
         AF, at AF's altitude, where a descent at ``vspeed`` and ``airspeed`` into the wind ends at TD.
         Nothing moves without a descent speed (an airframe constant the simulator was not given)."""
         af, td, tod = self._wp(wp_af), self._wp(wp_td), self._wp(wp_tod)
-        d = math.hypot(af[0] - td[0], af[1] - td[1])
-        if d <= 0 or float(glide_vspeed) <= 0:
+        if (u := _unit(td, af)) is None or float(glide_vspeed) <= 0:
             return 0.0
         run = (af[2] - td[2]) / float(glide_vspeed) * (float(glide_airspeed) - self.wind.speed)
-        tod[:] = [td[0] + (af[0] - td[0]) / d * run, td[1] + (af[1] - td[1]) / d * run, af[2]]
+        tod[:] = [td[0] + u[0] * run, td[1] + u[1] * run, af[2]]
         return 0.0
 
     def _ground_here(self) -> float:
