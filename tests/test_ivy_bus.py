@@ -27,11 +27,12 @@ def _connect_twice(a: IvyBus, b: IvyBus) -> None:
     _until(lambda: len(b.server.get_client_with_name(a.name)) == 2, "b connected to a a second time")
 
 
-def _until(condition, what: str, timeout: float = 10.0) -> None:
-    """Poll ``condition()`` until it holds (what it waits for happens in ivy-python's threads)."""
+def _until(condition, what, timeout: float = 10.0) -> None:
+    """Poll ``condition()`` until it holds (what it waits for happens in ivy-python's threads);
+    ``what`` says what was awaited, or is called to say what was seen instead."""
     deadline = time.monotonic() + timeout
     while not condition():
-        assert time.monotonic() < deadline, f"never: {what}"
+        assert time.monotonic() < deadline, f"never: {what() if callable(what) else what}"
         time.sleep(0.02)
 
 
@@ -77,9 +78,30 @@ def test_two_agents_of_one_name_are_both_heard():
     bus = free_bus()
     with IvyBus("listener", bus) as b:
         b.subscribe(r"^link +HELLO( .*|$)")
-        with IvyBus("link", bus) as one, IvyBus("link", bus) as two:
-            _until(lambda: len(b.server.get_client_with_name("link")) == 2, "both links connected")
-            assert one.wait_for("listener") and two.wait_for("listener")  # with its subscription
-            assert one.send("link HELLO 1") == 1 and two.send("link HELLO 2") == 1
-            lines = [b.get(timeout=5.0), b.get(timeout=5.0)]
+        links = lambda: [(c.agent_name, c.port) for c in b.server.get_client_with_name("link")]  # noqa: E731
+        # One after the other: two agents that start at the same moment connect to each other twice.
+        with IvyBus("link", bus) as one:
+            _until(lambda: len(links()) == 1, lambda: f"the first link connected, but {links()}")
+            with IvyBus("link", bus) as two:
+                _until(lambda: len(links()) == 2, lambda: f"both links connected, but {links()}")
+                assert one.wait_for("listener") and two.wait_for("listener")  # with its subscription
+                assert one.send("link HELLO 1") == 1 and two.send("link HELLO 2") == 1, links()
+                lines = [b.get(timeout=5.0), b.get(timeout=5.0)]
         assert sorted(lines) == ["link HELLO 1", "link HELLO 2"] and b.duplicates == 0
+
+
+def test_start_returns_once_the_broadcast_is_out():
+    """An agent started after another's ``start()`` must not hear that one's broadcast (it would
+    answer it and the two be connected twice): ``start()`` waits for it to be sent."""
+    bus = free_bus()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ear:
+        ear.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        ear.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        ear.bind(("", int(bus.rsplit(":", 1)[1])))
+        with IvyBus("early", bus) as a:
+            ear.setblocking(False)
+            assert f" {a.server.agent_id} early".encode() in ear.recv(1024)
+            with IvyBus("late", bus) as b:
+                assert a.wait_for("late") and b.wait_for("early")
+                assert len(a.server.get_client_with_name("late")) == 1
+                assert len(b.server.get_client_with_name("early")) == 1

@@ -180,9 +180,37 @@ class IvyBus:
             return dict(self.verifier.rejected)
 
     def start(self) -> IvyBus:
-        self._server.start(self.bus)
-        self._started = True
+        """Join the bus; returns once our broadcast is out. ivy-python sends it from a thread of its
+        own, late on a loaded machine: an agent started after this returns would otherwise hear it
+        too, answer it, and be connected to us twice (as two agents started at once are)."""
+        addr, port = self.bus.rsplit(":", 1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ear:
+            ear.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if hasattr(socket, "SO_REUSEPORT"):
+                ear.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            ear.bind(("", int(port)))
+            if 224 <= int(addr.split(".")[0]) <= 239:  # a multicast bus: its group's datagrams
+                group = socket.inet_aton(addr) + socket.inet_aton("0.0.0.0")
+                ear.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, group)
+            self._server.start(self.bus)
+            self._started = True
+            self._hear_own_broadcast(ear)
         return self
+
+    def _hear_own_broadcast(self, ear: socket.socket, timeout: float = 5.0) -> None:
+        ours = f" {self._server.agent_id} ".encode()
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            ear.settimeout(left)
+            try:
+                if ours in ear.recv(1024):
+                    return
+            except TimeoutError:
+                break
+            except OSError as e:
+                log.debug("%s: listening for our broadcast: %s", self.name, e)
+                break
+        log.debug("%s: our broadcast was not heard within %.0f s", self.name, timeout)
 
     def send(self, line: str) -> int:
         """Send one line; returns how many subscriptions received it (0: nobody listening)."""
