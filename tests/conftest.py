@@ -13,20 +13,24 @@ from patrol.agents.problem import Problem
 from patrol.agents.timing import TimeTable, time_table
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-FAST_LOOP = "not bus"
-"""The fast loop's marker expression: its tests run on every core (pytest-xdist)."""
+BUS_WORKERS = 4
+"""At most this many workers when bus tests are in the run: each real-process mission takes about
+40 % of a core (its clocks wait), so two run side by side on 2 cores as fast as one alone."""
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_configure(config: pytest.Config) -> None:
-    """``pytest -m "not bus"`` runs on every core: those tests are CPU-bound and independent of one
-    another. The whole suite stays on one process: the bus tests start real processes and time them,
-    and sharing the cores with other tests would make them slower and less certain. ``-n`` given on
-    the command line (``-n 0`` for one process) wins."""
-    if config.option.markexpr.strip() != FAST_LOOP or config.pluginmanager.getplugin("xdist") is None:
+    """Tests run on the machine's cores (pytest-xdist), one worker each, up to ``BUS_WORKERS`` for a
+    run with bus tests (its missions are timed on wall clocks, and a starved one is slower and less
+    certain); ``-m "not bus"`` (CPU-bound, independent tests) takes every core. On one core, one
+    process. ``-n`` given on the command line (``-n 0`` for one process) wins."""
+    if config.pluginmanager.getplugin("xdist") is None or os.environ.get("PYTEST_XDIST_WORKER"):
         return
-    if getattr(config.option, "numprocesses", None) is None and not os.environ.get("PYTEST_XDIST_WORKER"):
-        workers = os.cpu_count() or 1
+    if getattr(config.option, "numprocesses", None) is not None:
+        return
+    cores = os.cpu_count() or 1
+    workers = cores if config.option.markexpr.strip() == "not bus" else min(cores, BUS_WORKERS)
+    if workers > 1:
         config.option.numprocesses, config.option.dist, config.option.tx = workers, "load", ["popen"] * workers
 
 
