@@ -31,7 +31,7 @@ def pytest_configure(config: pytest.Config) -> None:
     cores = os.cpu_count() or 1
     workers = cores if config.option.markexpr.strip() == "not bus" else min(cores, BUS_WORKERS)
     if workers > 1:
-        config.option.numprocesses, config.option.dist, config.option.tx = workers, "load", ["popen"] * workers
+        config.option.numprocesses, config.option.dist, config.option.tx = workers, "worksteal", ["popen"] * workers
 
 
 @pytest.fixture(scope="session")
