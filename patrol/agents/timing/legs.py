@@ -290,28 +290,34 @@ def route_one(drone: Drone, wind: Wind, px: float, py: float, course: float | No
     the aircraft joins the line and flies it (turn-straight-turn onto it), leaving it a carrot before
     ``w``; at once when it is that near already. Returns (time, x, y, course) where the go ends: on
     the line whatever the way in."""
-    d = math.atan2(wy - ay, wx - ax)
+    d, ex, ey = _route_end(drone, wind, ax, ay, wx, wy)
     now = d if course is None else course
     if math.hypot(wx - px, wy - py) < drone.carrot * ground_speed_one(drone.airspeed, wind, math.cos(now),
                                                                         math.sin(now)):
         return 0.0, px, py, now
-    ux, uy = math.cos(d), math.sin(d)
-    back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
-    ex, ey = wx - back * ux, wy - back * uy
     time, _ = dubins_one(drone.airspeed, wind, turn_radius(drone, wind), px, py, dubins_course(course), ex, ey, d)
     return time, ex, ey, d
 
 
-def route_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, ax: float, ay: float,
-               wx: float, wy: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`route_one` for arrays of starts (a NaN course is free)."""
+def _route_end(drone: Drone, wind: Wind, ax: float, ay: float, wx: float, wy: float) -> tuple[float, float, float]:
+    """The course of the segment a -> w and where a route go along it ends: a carrot before w."""
     d = math.atan2(wy - ay, wx - ax)
-    px, py, course = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float), np.asarray(course, float))
-    now = np.where(np.isnan(course), d, course)
-    near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
     ux, uy = math.cos(d), math.sin(d)
     back = drone.carrot * ground_speed_one(drone.airspeed, wind, ux, uy)
-    ex, ey = wx - back * ux, wy - back * uy
+    return d, wx - back * ux, wy - back * uy
+
+
+def route_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course: np.ndarray, ax: ArrayLike,
+               ay: ArrayLike, wx: ArrayLike, wy: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`route_one` for arrays of starts (a NaN course is free), broadcasting; the segment a -> w
+    may be one per task (arrays along the starts' last axis: every task's chain at once)."""
+    segment = np.broadcast_arrays(*(np.asarray(v, float) for v in (ax, ay, wx, wy)))
+    ends = [_route_end(drone, wind, *(float(c) for c in one)) for one in zip(*(v.ravel() for v in segment))]
+    d, ex, ey = (np.reshape([e[i] for e in ends], segment[0].shape) for i in range(3))
+    px, py, course = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float), np.asarray(course, float))
+    now = np.where(np.isnan(course), d, course)
+    near = (np.hypot(segment[2] - px, segment[3] - py)
+            < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now)))
     time, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), px, py, course, ex, ey, d)
     return (np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, d))
 

@@ -7,6 +7,8 @@ landing's glide, and the turn-straight-turn leg between two of them; each knows 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -575,17 +577,25 @@ APPROACH_SAMPLES = 32
 """Points along a leg's straight where Paparazzi's eight may find itself in its exit window."""
 
 
-def approach_legs(drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike, oh: ArrayLike, path: TaskPath) -> np.ndarray:
-    """Legs from the origins (course NaN: free) into a task entered round an approach circle: the
-    turn-straight-turn onto the circle, round it and on to the entry; or, when the aircraft meets
-    the circle's exit window on its way in (at its start or along the straight), from there
-    straight to the entry on its course, as Paparazzi's eight cuts across to its crossing."""
-    a = path.approach
-    assert a is not None and path.entry_course is not None
+def approach_legs(drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike, oh: ArrayLike,
+                  paths: Sequence[TaskPath]) -> np.ndarray:
+    """Legs from the origins (course NaN: free) into tasks entered round an approach circle, the last
+    axis of the origins going with ``paths`` (all the tasks at once: the agents ask at every
+    decision): the turn-straight-turn onto the circle, round it and on to the entry; or, when the
+    aircraft meets the circle's exit window on its way in (at its start or along the straight), from
+    there straight to the entry on its course, as Paparazzi's eight cuts across to its crossing."""
+    approaches = [p.approach for p in paths]
+    assert all(a is not None for a in approaches) and all(p.entry_course is not None for p in paths)
+
+    def each(value) -> np.ndarray:
+        return np.array([value(a, p) for a, p in zip(approaches, paths)], float)
+
     va, radius = drone.airspeed, turn_radius(drone, wind)
-    ox, oy, oh = np.broadcast_arrays(*(np.asarray(v, float) for v in (ox, oy, oh)))
-    full, geo = dubins(va, wind, radius, ox, oy, oh, a.point.x, a.point.y, a.course, a.turn)
-    full = full + _path_duration(a.segments, va, wind)
+    ox, oy, oh = np.broadcast_arrays(*(np.asarray(v, float) for v in (ox, oy, oh)), np.empty(len(paths)))[:3]
+    loop_x, loop_y, window = each(lambda a, p: a.loop.x), each(lambda a, p: a.loop.y), each(lambda a, p: a.window)
+    full, geo = dubins(va, wind, radius, ox, oy, oh, each(lambda a, p: a.point.x), each(lambda a, p: a.point.y),
+                       each(lambda a, p: a.course), each(lambda a, p: a.turn))
+    full = full + each(lambda a, p: _path_duration(a.segments, va, wind))
     r0, gamma, line, sweep0 = geo["r0"], geo["gamma"], geo["line"], geo["sweep0"]
     h0 = np.where(np.isnan(oh), gamma, oh)
     arc0 = arc_times(va, wind, np.abs(r0), h0, sweep0)
@@ -593,18 +603,19 @@ def approach_legs(drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike, oh: Ar
     ux, uy = np.cos(gamma), np.sin(gamma)
     gs = ground_speed(va, wind, ux, uy)
     hx, hy, hh, to_h = ox.copy(), oy.copy(), h0.copy(), np.zeros(full.shape)
-    found = np.abs(_wrap(np.arctan2(oy - a.loop.y, ox - a.loop.x) - a.window)) < CLOSE
+    found = np.abs(_wrap(np.arctan2(oy - loop_y, ox - loop_x) - window)) < CLOSE
     for i in range(1, APPROACH_SAMPLES + 1):
         d = line * i / APPROACH_SAMPLES
         x, y = ax_ + d * ux, ay_ + d * uy
-        hit = ~found & (np.abs(_wrap(np.arctan2(y - a.loop.y, x - a.loop.x) - a.window)) < CLOSE)
+        hit = ~found & (np.abs(_wrap(np.arctan2(y - loop_y, x - loop_x) - window)) < CLOSE)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = arc0 + np.where(gs > 0, d / np.where(gs > 0, gs, 1.0), np.inf)
         hx, hy, hh, to_h = np.where(hit, x, hx), np.where(hit, y, hy), np.where(hit, gamma, hh), np.where(hit, t, to_h)
         found |= hit
     if not found.any():
         return full
-    across, _ = dubins(va, wind, radius, hx, hy, hh, path.entry.x, path.entry.y, path.entry_course)
+    across, _ = dubins(va, wind, radius, hx, hy, hh, each(lambda a, p: p.entry.x), each(lambda a, p: p.entry.y),
+                       each(lambda a, p: p.entry_course))
     return np.where(found, np.minimum(full, to_h + across), full)
 
 
@@ -631,7 +642,7 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
         time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), path.entry.x, path.entry.y,
                              dubins_course(path.entry_course))
     else:
-        time = float(approach_legs(drone, wind, p.x, p.y, dubins_course(course), path))
+        time = float(approach_legs(drone, wind, p.x, p.y, dubins_course(course), (path,))[0])
     return time
 
 

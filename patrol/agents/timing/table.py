@@ -208,17 +208,20 @@ def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, o
     if loops:
         legs = np.array(legs)
         ox_, oy_, oh_ = (np.broadcast_to(np.asarray(a, float), legs.shape) for a in (ox, oy, oh))
-        for j in loops:
-            legs[..., j] = approach_legs(drone, wind, ox_[..., j], oy_[..., j], oh_[..., j], ends.paths[j])
+        legs[..., loops] = approach_legs(drone, wind, ox_[..., loops], oy_[..., loops], oh_[..., loops],
+                                         [ends.paths[j] for j in loops])
     chained = [j for j, goes in enumerate(ends.goes) if goes]
     surveys = [j for j, path in enumerate(ends.paths) if path.survey is not None] if drone.carrot else []
     if chained or surveys:
         legs = np.array(legs)
         shape = legs.shape
         ox, oy, oh = (np.broadcast_to(np.asarray(a, float), shape) for a in (ox, oy, oh))
-        for j in chained:
-            chain = _go_chain(drone, wind, ox[..., j], oy[..., j], oh[..., j], ends.goes[j])
-            legs[..., j] = chain - ends.durations[k, j]
+        for length in sorted({len(ends.goes[j]) for j in chained}):  # the chains of one length at once
+            cols = [j for j in chained if len(ends.goes[j]) == length]
+            goes = [(np.array([ends.goes[j][i].x for j in cols]), np.array([ends.goes[j][i].y for j in cols]))
+                    for i in range(length)]
+            chain = _go_chain(drone, wind, ox[..., cols], oy[..., cols], oh[..., cols], goes)
+            legs[..., cols] = chain - ends.durations[k, cols]
         for j in surveys:
             path = ends.paths[j]
             for i in np.ndindex(shape[:-1]):
@@ -231,12 +234,13 @@ def leg_times(ends: TaskEnds, k: int, drone: Drone, wind: Wind, ox: ArrayLike, o
 
 
 def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray,
-              goes: tuple[Point, ...]) -> np.ndarray:
-    """Leg + task of a task flown by ``goes`` from the origins (the vectorised leg_into + flown_task,
-    the glide's excess aside)."""
-    total, x, y, h = go_many(drone, wind, ox, oy, oh, goes[0].x, goes[0].y)
+              goes: Sequence[tuple[ArrayLike, ArrayLike]]) -> np.ndarray:
+    """Leg + task of a task flown by gos to the waypoints ``goes`` (x, y), from the origins (the
+    vectorised leg_into + flown_task, the glide's excess aside); the waypoints may be one per task
+    (arrays along the origins' last axis)."""
+    total, x, y, h = go_many(drone, wind, ox, oy, oh, *goes[0])
     for a, w in zip(goes, goes[1:]):
-        t, x, y, h = route_many(drone, wind, x, y, h, a.x, a.y, w.x, w.y)
+        t, x, y, h = route_many(drone, wind, x, y, h, *a, *w)
         total = total + t
     return total
 
@@ -244,7 +248,7 @@ def _go_chain(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.n
 def _legs_into(drone: Drone, wind: Wind, ox: np.ndarray, oy: np.ndarray, oh: np.ndarray, path: TaskPath) -> np.ndarray:
     """Leg + task into one task (the landing) from many origins, less its duration."""
     if path.goes and drone.carrot:
-        return (_go_chain(drone, wind, ox, oy, oh, path.goes) + glide_excess(drone, wind, path)
+        return (_go_chain(drone, wind, ox, oy, oh, [(p.x, p.y) for p in path.goes]) + glide_excess(drone, wind, path)
                 - flown_duration(drone, wind, path))
     legs, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), ox, oy, oh, path.entry.x, path.entry.y,
                      dubins_course(path.entry_course))
