@@ -670,6 +670,7 @@ class _Flown:
         return flown_duration(drone, wind, TaskPath(self.segments[0].start, self.segments[-1].end, self.segments))
 
 
+@lru_cache(maxsize=4096)  # the leg into a survey and the survey itself both ask, for the same start
 def _survey_path(drone: Drone, survey: Survey, p: Point, course: float | None) -> tuple[Point | None, float, _Flown]:
     """The entry (None: the aircraft is on its first sweep already), entry course and sweeps of
     ``survey`` begun at p by ``drone`` (its carrot, ``carrot`` s of airspeed ahead)."""
