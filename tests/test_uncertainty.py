@@ -177,11 +177,9 @@ def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeyp
         f = int(flight.seed.rsplit("/", 1)[1]) - 3  # futures 3 and 4
         return 600.0 + 100 * f + 10 * uncertainty.APPROACHES.index(flight.approach), f
 
-    monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
-    monkeypatch.setattr(uncertainty, "LOSS_RATES", (1.0,))
     monkeypatch.setattr(uncertainty, "fly", made_up)
     assert main(["bench", "uncertainty", "--futures", "2", "--first", "3", "--missions", "default", "--no-paper",
-                 "--jobs", "1",
+                 "--jobs", "1", "--failures", "0.3", "--losses", "1",
                  "--planning-time", "0.5", "--samples", "4", "--evaluations", "7",
                  "--json", "-o", str(tmp_path / "uncertainty.png")]) == 0
     out, err = capsys.readouterr()
@@ -207,11 +205,10 @@ def test_a_run_extended_with_first_and_its_flown_file_reports_every_future(capsy
     def made_up(flight):
         return 600.0 + 100 * int(flight.seed.rsplit("/", 1)[1]), 0
 
-    monkeypatch.setattr(uncertainty, "PROBABILITIES", (0.3,))
-    monkeypatch.setattr(uncertainty, "LOSS_RATES", (0.0,))
     monkeypatch.setattr(uncertainty, "fly", made_up)
     flown = tmp_path / "flown.json"
-    common = ["--missions", "default", "--no-paper", "--jobs", "1", "--json", "--flown", str(flown),
+    common = ["--missions", "default", "--no-paper", "--jobs", "1", "--failures", "0.3", "--losses", "0", "--json",
+              "--flown", str(flown),
               "-o", str(tmp_path / "u.png")]
     assert main(["bench", "uncertainty", "--futures", "2", *common]) == 0
     capsys.readouterr()
@@ -230,6 +227,17 @@ def test_a_failure_aware_flight_of_the_bench_flies_in_process():
     makespan, undone = fly(Flight("MAV2-3", 0.3, 0.0, "t", "failure-aware", planning_time=0.2,
                                   budget=robust.Budget(4, 5)))
     assert makespan is not None and makespan > 0 and undone == 0
+
+
+@pytest.mark.parametrize("option, value", [("--failures", "1"), ("--failures", "-0.1"), ("--losses", "-1"),
+                                           ("--losses", "inf")])
+def test_settings_out_of_range_are_refused_before_anything_flies(option, value, capsys, monkeypatch):
+    from patrol.bench import uncertainty
+    from patrol.cli import main
+
+    monkeypatch.setattr(uncertainty, "fly", lambda flight: pytest.fail("flew"))
+    assert main(["bench", "uncertainty", "--futures", "1", "--missions", "default", option, value]) == 2
+    assert option in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("futures, evaluations", [(0, 5), (4, 0), (2.5, 5)])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -150,7 +151,7 @@ def _rows(rows: list) -> list[dict]:
 
 def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
     from ..agents.deliberative.robust import EVALUATIONS, FUTURES
-    from .uncertainty import APPROACHES, MISSIONS, PLANNING_TIME
+    from .uncertainty import APPROACHES, LOSS_RATES, MISSIONS, PLANNING_TIME, PROBABILITIES
 
     p = bsub.add_parser("uncertainty", help="reactive, offline, optimistic and failure-aware online in sampled "
                                             "futures of failures (p 0..0.3) and losses (0, 1 an hour)")
@@ -161,6 +162,11 @@ def _add_uncertainty(bsub: argparse._SubParsersAction) -> None:  # noqa: SLF001
     p.add_argument("--missions", nargs="+", default=list(MISSIONS), help="default, MAV{M}-{N} names (default: "
                                                                          f"{' '.join(MISSIONS)})")
     p.add_argument("--no-paper", action="store_true", help="leave out the paper's scenarios 2 and 5")
+    p.add_argument("--failures", nargs="+", type=float, default=list(PROBABILITIES), metavar="P",
+                   help=f"failure probabilities per attempt to fly, in [0, 1) (default "
+                        f"{' '.join(map(str, PROBABILITIES))})")
+    p.add_argument("--losses", nargs="+", type=float, default=list(LOSS_RATES), metavar="R",
+                   help=f"drone loss rates per hour to fly, 0 or more (default {' '.join(map(str, LOSS_RATES))})")
     p.add_argument("--approaches", nargs="+", choices=APPROACHES, default=list(APPROACHES),
                    help="those to fly (default: all; a change to one needs only its flights again)")
     p.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
@@ -197,6 +203,10 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
                 parse_name(name)
             except ValueError as e:
                 raise UsageError(str(e)) from None
+    if not all(0.0 <= p < 1.0 for p in args.failures):
+        raise UsageError("--failures: each probability must be in [0, 1)")
+    if not all(0.0 <= r < math.inf for r in args.losses):
+        raise UsageError("--losses: each rate must be 0 or more (and finite)")
     try:
         budget = Budget(args.samples, args.evaluations)
     except ValueError as e:
@@ -226,7 +236,8 @@ def cmd_uncertainty(args: argparse.Namespace) -> int:
     flown: dict = {}
     figures = measure(args.futures, args.missions, _jobs(args), paper=not args.no_paper,
                       planning_time=args.planning_time, budget=budget, flown=flown, first=args.first,
-                      approaches=[a for a in APPROACHES if a in args.approaches])
+                      approaches=[a for a in APPROACHES if a in args.approaches],
+                      probabilities=sorted(set(args.failures)), loss_rates=sorted(set(args.losses)))
     if earlier is not None:
         try:
             flown = extend(earlier, flown, args.first)

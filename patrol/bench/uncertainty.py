@@ -135,16 +135,18 @@ def summaries(flown: dict) -> dict:
 
 def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 2, paper: bool = True,
             out: TextIO | None = None, planning_time: float = PLANNING_TIME, budget: Budget = BUDGET,
-            flown: dict | None = None, first: int = 0, approaches: Sequence[str] = APPROACHES) -> dict:
+            flown: dict | None = None, first: int = 0, approaches: Sequence[str] = APPROACHES,
+            probabilities: Sequence[float] = PROBABILITIES, loss_rates: Sequence[float] = LOSS_RATES) -> dict:
     """``{"<mission>/p<probability>/loss<rate>": {approach: {mean, p90, max, undone}}}``, and
     ``paper/<scenario>`` for the paper's scenarios; progress on ``out`` (standard error by default).
     ``planning_time``: the optimistic planner's seconds per request; ``budget``: the failure-aware one's
     (both small in tests). One job flies in this process, more in a pool of processes. ``flown``, if
     given, gets each setting's (makespan, undone) per approach and future, in the futures' order.
     ``first``: the number of the first future (a run from 20 extends one of 20 with new futures);
-    ``approaches``: those to fly (the others' figures are left out)."""
+    ``approaches``: those to fly (the others' figures are left out); ``probabilities`` and
+    ``loss_rates``: the settings flown (all of the issue's by default)."""
     out = out or sys.stderr
-    settings = [(name, p, loss) for name in missions for p in PROBABILITIES for loss in LOSS_RATES]
+    settings = [(name, p, loss) for name in missions for p in probabilities for loss in loss_rates]
     figures: dict = {}
     started = time.perf_counter()
     with contextlib.ExitStack() as stack:
