@@ -77,6 +77,26 @@ def test_dump_and_load_round_trip():
     assert again.targets == m.targets and again.drones == m.drones and again.wind == m.wind
 
 
+def test_a_drones_link_reads_back_and_the_rest_take_the_runs():
+    m = default_mission()
+    assert all(d.link is None for d in m.drones) and m.links() == {1: "paparazzi", 2: "paparazzi", 3: "paparazzi"}
+    assert m.links("mavlink") == {1: "mavlink", 2: "mavlink", 3: "mavlink"}  # --link mavlink: every drone
+    text = dumps_mission(m)
+    assert "link" not in text  # a link left to the run is not written out
+    mixed = loads_mission(text.replace("id = 2\n", 'id = 2\nlink = "mavlink"\n', 1))
+    assert mixed.drone(2).link == "mavlink" and mixed.drone(1).link is None
+    assert mixed.links() == {1: "paparazzi", 2: "mavlink", 3: "paparazzi"}
+    assert mixed.links("mavlink") == {1: "mavlink", 2: "mavlink", 3: "mavlink"}  # the mission's wins
+    assert mixed.links("paparazzi") == mixed.placed("paparazzi").links("mavlink")  # placed: --link changes nothing
+    again = loads_mission(dumps_mission(mixed.placed()))
+    assert again.drones == mixed.placed().drones and [d.link for d in again.drones] == ["paparazzi", "mavlink",
+                                                                                       "paparazzi"]
+    with pytest.raises(ValueError, match="unknown link 'pigeon'"):
+        m.links("pigeon")
+    with pytest.raises(MissionError, match="link: must be paparazzi or mavlink"):
+        Drone(1, 14.0, 1800.0, link="MAVLink")
+
+
 def test_paparazzi_wind_convention():
     w = Wind.from_paparazzi(270.0, 4.0)  # from the west: the air moves east
     assert abs(w.east - 4.0) < 1e-9 and abs(w.north) < 1e-9
@@ -119,6 +139,8 @@ BAD = [
     ("both xy and latlon", ("x = 100\ny = 200", "x = 100\ny = 200\nlat = 43.5\nlon = 1.2"), "targets[1] (A)",
      "not both"),
     ("no drones", ("[[drones]]", "[[nodrones]]"), "nodrones", "unknown field"),
+    ("unknown link", ("balls = 1", 'balls = 1\nlink = "pigeon"'), "drones[1].link", "paparazzi or mavlink"),
+    ("link not a word", ("balls = 1", "balls = 1\nlink = 2"), "drones[1].link", "paparazzi or mavlink"),
 ]
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
 from collections.abc import Iterable
@@ -61,6 +61,10 @@ MAX_FAIL = 0.95
 """Highest probability that one attempt at a target fails (at 1 it could never be done)."""
 MAX_LOSS_RATE = 60.0
 """Losses per hour of flight (once a minute: far beyond any patrol worth flying)."""
+
+LINKS = ("paparazzi", "mavlink")
+"""How the environment reaches a drone: Paparazzi's ground messages on the Ivy bus, or MAVLink
+(docs/mavlink.md)."""
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
 """Target ids travel in bus messages, separated by spaces: letters, digits, ``_ . -`` only."""
@@ -191,6 +195,9 @@ class Drone:
     (docs/design.md). 0: the planner's own paths, every leg flown to its end."""
     loss_rate: float = 0.0
     """Expected losses per hour of flight (0: it always comes home)."""
+    link: str | None = None
+    """The link it is on (one of :data:`LINKS`); None: the run's (``--link``, default paparazzi). A
+    patrol may mix the two (docs/mavlink.md, "A mixed patrol")."""
 
     def __post_init__(self) -> None:
         problems: list[tuple[str, str]] = []
@@ -217,6 +224,8 @@ class Drone:
         if isinstance(self.carrot, (int, float)) and self.carrot > 60:
             problems.append(("carrot", f"must be at most 60 s, got {self.carrot!r}"))
         _finite(problems, "loss_rate", self.loss_rate, nonnegative=True, maximum=MAX_LOSS_RATE)
+        if self.link is not None and self.link not in LINKS:
+            problems.append(("link", f"must be {' or '.join(LINKS)}, got {self.link!r}"))
         _raise_if(problems)
 
     def turn_radius(self, wind: Wind) -> float:
@@ -378,6 +387,19 @@ class Mission:
             if d.id == drone_id:
                 return d
         raise KeyError(f"no drone {drone_id} in the mission")
+
+    def links(self, default: str = "paparazzi") -> dict[int, str]:
+        """Each drone's link: its own, else ``default`` (the run's ``--link``); ValueError for a
+        default that is no link."""
+        if default not in LINKS:
+            raise ValueError(f"unknown link {default!r} (expected {' or '.join(LINKS)})")
+        return {d.id: d.link or default for d in self.drones}
+
+    def placed(self, default: str = "paparazzi") -> Mission:
+        """The same mission with every drone's link written out (``default`` for those it leaves to
+        the run): what every process of a run reads, so that they agree on each drone's link."""
+        links = self.links(default)
+        return replace(self, drones=tuple(replace(d, link=links[d.id]) for d in self.drones))
 
     def target(self, target_id: str) -> Target:
         for t in self.targets:

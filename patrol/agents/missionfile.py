@@ -111,7 +111,7 @@ class Reader:
 
 _TOP_KEYS = {"name", "lat0", "lon0", "ground_alt", "height", "home", "wind", "failures", "drones", "targets"}
 _DRONE_KEYS = {"id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-               "climb_rate", "descent_rate", "max_bank", "circle_factor", "carrot", "loss_rate"}
+               "climb_rate", "descent_rate", "max_bank", "circle_factor", "carrot", "loss_rate", "link"}
 _TARGET_KEYS = {"id", "kind", "x", "y", "lat", "lon", "sw", "ne", "radius", "grid", "duration", "fail"}
 _POSITION_KEYS = {"x", "y", "lat", "lon"}
 
@@ -147,6 +147,7 @@ def _drone(r: Reader) -> Drone | None:
         climb_rate=r.real("climb_rate", 2.0), descent_rate=r.real("descent_rate", 1.5),
         max_bank=r.real("max_bank", 60.0), name=r.string("name", ""),
         circle_factor=r.real("circle_factor", 1.0), carrot=r.real("carrot", 0.0), loss_rate=r.real("loss_rate", 0.0),
+        link=r.value("link", None),
     )
     return r.build(lambda: Drone(**values))
 
@@ -313,7 +314,7 @@ def dumps_mission(mission: Mission) -> str:
     for d in mission.drones:
         lines += ["", "[[drones]]"]
         for key in ("id", "name", "airspeed", "endurance", "camera", "balls", "takeoff", "landing",
-                    "climb_rate", "descent_rate", "max_bank", "circle_factor", "carrot", "loss_rate"):
+                    "climb_rate", "descent_rate", "max_bank", "circle_factor", "carrot", "loss_rate", "link"):
             v = getattr(d, key)
             if v is not None and v != "" and (key, v) not in _QUIET_DEFAULTS:
                 lines.append(f"{key} = {_toml_value(v)}")
