@@ -91,21 +91,22 @@ def key(text: str) -> bytes:
 def add_signing(p: argparse.ArgumentParser) -> None:
     """The MAVLink signing options of a command with ``--link mavlink`` (docs/mavlink.md "Signing")."""
     p.add_argument("--mavlink-key", type=key, metavar="FILE",
-                   help="with --link mavlink: the MAVLink 2 signing key (patrol key mavlink): sign every frame, "
+                   help="for the drones on MAVLink: the MAVLink 2 signing key (patrol key mavlink): sign every frame, "
                         "refuse those not rightly signed")
     p.add_argument("--insecure", action="store_true",
-                   help="with --link mavlink: no signing, for vehicles that lack it (anyone on the link can "
+                   help="for the drones on MAVLink: no signing, for vehicles that lack it (anyone on the link can "
                         "command them)")
 
 
-def signing(args: argparse.Namespace) -> bytes | None:
-    """The MAVLink key, or None with a warning for ``--insecure``; signing is on unless turned off."""
-    if args.link != "mavlink":
+def signing(args: argparse.Namespace, on_mavlink: bool) -> bytes | None:
+    """The MAVLink key, or None with a warning for ``--insecure``; signing is on unless turned off.
+    ``on_mavlink``: whether any drone is on MAVLink (else no key is needed: None)."""
+    if not on_mavlink:
         return None
     if args.insecure and args.mavlink_key is not None:
         raise UsageError("--mavlink-key and --insecure exclude each other")
     if not args.insecure and args.mavlink_key is None:
-        raise UsageError("--link mavlink signs its frames: give --mavlink-key FILE (made by patrol key mavlink), "
+        raise UsageError("MAVLink frames are signed: give --mavlink-key FILE (made by patrol key mavlink), "
                          "or --insecure for vehicles without signing")
     if args.insecure:
         import logging

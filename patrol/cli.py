@@ -136,10 +136,12 @@ def cmd_environment(args: argparse.Namespace) -> int:
     # Default: the patrol's own plan's folder and the run folder (the mission file's, else here).
     folders = [Path(d) for d in args.flight_plans] if args.flight_plans else [
         patrol_plan_path().parent, Path(args.mission).resolve().parent if args.mission else Path.cwd()]
+    mission = load(args.mission)
     try:
-        serve(load(args.mission), args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
+        serve(mission, args.bus or default_bus(), speed=args.speed, lost_after=args.lost_after,
               flight_plans=folders, journal=Path(args.journal) if args.journal else None, key=_key(args),
-              endpoint=args.endpoint if args.link == "mavlink" else None, mavlink_key=signing(args))
+              link=args.link, endpoint=args.endpoint,
+              mavlink_key=signing(args, "mavlink" in mission.links(args.link).values()))
     except ValueError as e:
         raise UsageError(str(e)) from None
     return 0
@@ -332,9 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nav", choices=NAVS, default="paparazzi", help=NAV_HELP)
     p.add_argument("--planning", choices=PLANNINGS, default="optimistic", help=PLANNING_HELP)
     p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
-                   help="how the environment reaches the simulated aircraft: paparazzi (the simulator as "
-                        "Paparazzi's server on the bus, default) or mavlink (ArduPlane-like vehicles on a free "
-                        "loopback UDP port; docs/mavlink.md)")
+                   help="how the environment reaches the simulated aircraft the mission does not place (a "
+                        "drone's link): paparazzi (the simulator as Paparazzi's server on the bus, default) or "
+                        "mavlink (ArduPlane-like vehicles on a free loopback UDP port); a mission that mixes "
+                        "them starts both simulators (docs/mavlink.md)")
     p.set_defaults(func=cmd_run)
 
     for name, func, what in (("environment", cmd_environment, "the environment agent"),
@@ -357,10 +360,11 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--journal", metavar="FILE",
                            help="the reactive agent's journal, read-only: a restarted agent resumes the patrol")
             p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
-                           help="how the aircraft are reached: paparazzi (ground messages on the bus, default) or "
-                                "mavlink (--endpoint; docs/mavlink.md)")
+                           help="how the aircraft the mission does not place (a drone's link) are reached: "
+                                "paparazzi (ground messages on the bus, default) or mavlink (--endpoint; "
+                                "docs/mavlink.md)")
             p.add_argument("--endpoint", default="udpin:127.0.0.1:14550",
-                           help="with --link mavlink: udpin:HOST:PORT (listen, the vehicles send there; default "
+                           help="for the drones on MAVLink: udpin:HOST:PORT (listen, the vehicles send there; default "
                                 "udpin:127.0.0.1:14550) or udpout:HOST:PORT (we speak first)")
             add_signing(p)
         elif name == "reactive":

@@ -28,7 +28,7 @@ class Ground:
 
     @property
     def link(self) -> MavlinkLink:
-        link = self.env.link
+        link = self.env.links["mavlink"]
         assert isinstance(link, MavlinkLink)
         return link
 

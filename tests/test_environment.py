@@ -33,7 +33,7 @@ def env(tmp_path):
         ac = line.split()[-1]
         e.handle(format_answer(f"42_{i}", "ground", CONFIG, ac, f"file://{plan}", "file:///dev/null",
                                "file:///dev/null", "file:///dev/null", "#ff0000", f"ac{ac}"), 0.0)
-    assert all(e.link.carries_out(n) for n in (1, 2, 3))
+    assert all(e.carries_out(n) for n in (1, 2, 3))
     return e
 
 

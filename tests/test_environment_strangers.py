@@ -111,7 +111,7 @@ def env(tmp_path):
     e.start(0.0)
     e.handle("42_1 ground AIRCRAFTS 1,", 0.0)
     e.handle(format_answer("42_2", "ground", CONFIG, "1", plan.as_uri(), "x", "x", "x", "#ff0000", "ac1"), 0.0)
-    assert e.link.carries_out(1)
+    assert e.links["paparazzi"].carries_out(1)
     return e
 
 
@@ -121,7 +121,7 @@ def fix(e, t, block):
 
 
 def test_a_strangers_jump_to_another_task_block_is_answered_with_our_lines(env):
-    fp = env.link.aircraft[1].flight_plan
+    fp = env.links["paparazzi"].aircraft[1].flight_plan
     fix(env, 0.0, fp.block_id("Standby"))
     env.tracker.aircraft[1].phase = Phase.FLYING
     sent = env.handle(ORDER.format(5, 1, "EIGHT", "T1", *MISSION.frame.to_latlon(MISSION.target("T1").center.x,
@@ -195,7 +195,7 @@ def test_a_restarted_environment_resumes_from_the_journal(tmp_path):
     e.start(40.0)
     e.handle("43_1 ground AIRCRAFTS 1,", 40.0)
     e.handle(format_answer("43_2", "ground", CONFIG, "1", plan.as_uri(), "x", "x", "x", "#f00", "a"), 40.0)
-    fp = e.link.aircraft[1].flight_plan
+    fp = e.links["paparazzi"].aircraft[1].flight_plan
     out = fix(e, 40.0, fp.block_id("Identify"))
     assert e.tracker.aircraft[1].phase is Phase.TASK and e.tracker.aircraft[1].target == "T1"
     assert [l for l in out if l.split()[1] == EVENT.name] == []

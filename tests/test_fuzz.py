@@ -130,7 +130,7 @@ ENV_LINES = [*GROUND_LINES, ORDER, TASK_RESULT]
 
 def env_snapshot(e: Environment) -> tuple:
     """Everything a line may change: the tracker's aircraft and clock, the link's aircraft."""
-    t, link = e.tracker, e.link
+    t, link = e.tracker, e.links["paparazzi"]
     return (t.clock, t.seq, t.wind, copy.deepcopy({i: vars(a) for i, a in t.aircraft.items()}),
             link.t0, link.listed, {i: (vars(a) | {"flight_plan": a.flight_plan is not None})
                                    for i, a in link.aircraft.items()})
@@ -148,7 +148,7 @@ def configured(plan) -> Environment:
     e.start(0.0)
     e.handle("42_1 ground AIRCRAFTS 1,2,", 0.0)
     e.handle(format_answer("42_2", "ground", CONFIG, "1", plan.as_uri(), "x", "x", "x", "#f00", "a"), 0.0)
-    fp = e.link.aircraft[1].flight_plan
+    fp = e.links["paparazzi"].aircraft[1].flight_plan
     e.handle(FLIGHT_PARAM.format("1", 0, 0, 90, HOME[0], HOME[1], 14, 90, 225, 0, 0, 1e6 + 10, 0, 15), 10.0)
     e.handle(NAV_STATUS.format("1", fp.block_id("Standby"), 0, 1, 1, HOME[0], HOME[1], 0, 225, 0, 0), 10.0)
     return e
@@ -263,4 +263,4 @@ def test_a_refused_fix_of_an_unlisted_aircraft_leaves_no_trace(plan_folder, ac_i
     e = configured(plan_folder)
     before = env_snapshot(e)
     e.handle(f"ground FLIGHT_PARAM {ac_id} 1 1 1 1 1 1 1 1 1 1 1 1 1", 11.0)
-    assert env_snapshot(e) == before and 3 not in e.link.aircraft
+    assert env_snapshot(e) == before and 3 not in e.links["paparazzi"].aircraft

@@ -129,7 +129,7 @@ class Patrol:
         self.wall = 0.0
         self.vehicles = Vehicles(self.sim, clock=lambda: self.wall)
         self.env = Environment(self.mission, link="mavlink")
-        self.env.link.clock = lambda: self.wall
+        self.env.links["mavlink"].clock = lambda: self.wall
         self.events: list = []
         self.sent_to: list[int] = []
         self.seq = 0
@@ -185,7 +185,7 @@ def test_an_eight_is_flown_from_take_off_to_landing_and_no_mission_reaches_anoth
     assert p.saw(2, Event.LANDED)
     assert set(p.sent_to) == {2}  # every mission message addressed to the drone ordered
     assert [i.seq for i in p.vehicles.vehicles[1].mission] == [0]  # the others' missions untouched
-    assert p.env.link.failed == {} and p.env.link.rejected == {}
+    assert p.env.links["mavlink"].failed == {} and p.env.links["mavlink"].rejected == {}
 
 
 @pytest.mark.parametrize("order,target,shape", [(Order.TOFF, None, "take-off"), (Order.EIGHT, "T2", "eight"),
@@ -224,7 +224,7 @@ def test_bad_frames_unknown_systems_and_items_out_of_range_are_counted_not_raise
     assert p.vehicles.rejected["bad frame"] == 2001
     assert p.vehicles.rejected["truncated"] == 1 and p.vehicles.rejected["unknown system"] == 1
     assert p.vehicles.rejected["item out of range"] == 1
-    link: MavlinkLink = p.env.link  # type: ignore[assignment]
+    link: MavlinkLink = p.env.links["mavlink"]  # type: ignore[assignment]
     assert link.handle(f"{LINE} 1.2.3.4:5 {bytes(corrupt).hex()}") == ([], [])
     stranger = mavlink.MAVLink_heartbeat_message(1, 3, 0, 10, 4, 3).pack(mm.parser(99, 1))
     assert link.handle(f"{LINE} 1.2.3.4:5 {stranger.hex()}") == ([], [])

@@ -96,7 +96,7 @@ def vehicle_one(env: Environment) -> mm.mavlink.MAVLink:
 
 def test_the_adapter_counts_and_logs_each_bad_frame_and_a_flood_logs_few_lines(caplog):
     env = Environment(default_mission(), link="mavlink")
-    link: MavlinkLink = env.link  # type: ignore[assignment]
+    link: MavlinkLink = env.links["mavlink"]  # type: ignore[assignment]
     link.clock = Clock()
     vehicle_one(env)
     assert 1 in link.vehicles and link.rejected == {}
@@ -117,7 +117,7 @@ def test_the_adapter_counts_and_logs_each_bad_frame_and_a_flood_logs_few_lines(c
 
 def test_a_request_for_an_item_out_of_range_fails_the_upload_which_is_sent_again():
     env = Environment(default_mission(), link="mavlink")
-    link: MavlinkLink = env.link  # type: ignore[assignment]
+    link: MavlinkLink = env.links["mavlink"]  # type: ignore[assignment]
     link.clock = Clock()
     codec = vehicle_one(env)
     assert link.carries_out(1)

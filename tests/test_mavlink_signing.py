@@ -10,7 +10,7 @@ import pytest
 from patrol.agents import mavmission as mm
 from patrol.agents.auth import KeyFileError, load_key, mavlink_key
 from patrol.agents.environment.core import Environment
-from patrol.agents.environment.mavlink import LINE
+from patrol.agents.environment.mavlink import LINE, MavlinkLink
 from patrol.agents.flightplan import write_flight_plan
 from patrol.agents.mavmission import Count, Refusal, mavlink
 from patrol.agents.missionfile import default_mission
@@ -129,7 +129,9 @@ def test_a_signed_patrol_takes_off_and_the_strangers_frames_are_counted(tmp_path
     wall = [0.0]
     vehicles = Vehicles(sim, clock=lambda: wall[0], key=KEY)
     env = Environment(m, link="mavlink", mavlink_key=KEY)
-    env.link.clock = lambda: wall[0]
+    link = env.links["mavlink"]
+    assert isinstance(link, MavlinkLink)
+    link.clock = lambda: wall[0]
     events: list = []
 
     def exchange(lines: list[str], t: float) -> None:
@@ -152,15 +154,15 @@ def test_a_signed_patrol_takes_off_and_the_strangers_frames_are_counted(tmp_path
     exchange(env.start(0.0), 0.0)
     fly(lambda: any(e.event == Event.READY and e.ac_id == 2 for e in events), 5.0)
     exchange(env.handle(ORDER.format(1, 2, Order.TOFF, "-", 0, 0, 0, 0, 0, 0.0), 0.0), 0.0)
-    fly(lambda: env.link.vehicles[2].flying is not None, 10.0)
-    assert env.link.vehicles[2].flying.order is Order.TOFF and env.link.failed == {}
+    fly(lambda: link.vehicles[2].flying is not None, 10.0)
+    assert link.vehicles[2].flying.order is Order.TOFF and link.failed == {}
     # A stranger without the key: its count never reaches the vehicle, its heartbeat never the environment.
     stranger = mm.parser(255, 190)
     assert vehicles.receive(mm.to_wire(Count(2), (2, 1)).pack(stranger)) == []
     impostor = mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 8, 3).pack(mm.parser(2, 1, mavlink_key("x")))
-    assert env.link.handle(f"{LINE} 10.0.0.9:1 {impostor.hex()}") == ([], [])
+    assert link.handle(f"{LINE} 10.0.0.9:1 {impostor.hex()}") == ([], [])
     # A key over the air, even rightly signed: refused, the vehicles' key is their file's.
-    setup = mavlink.MAVLink_setup_signing_message(2, 1, list(mavlink_key("x")), 0).pack(env.link.codec)
+    setup = mavlink.MAVLink_setup_signing_message(2, 1, list(mavlink_key("x")), 0).pack(link.codec)
     assert vehicles.receive(setup) == []
-    assert vehicles.rejected == {"unsigned": 1, "setup signing": 1} and env.link.rejected == {"bad signature": 1}
-    assert env.link.vehicles[2].status != mavlink.MAV_STATE_FLIGHT_TERMINATION
+    assert vehicles.rejected == {"unsigned": 1, "setup signing": 1} and link.rejected == {"bad signature": 1}
+    assert link.vehicles[2].status != mavlink.MAV_STATE_FLIGHT_TERMINATION

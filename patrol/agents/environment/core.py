@@ -1,11 +1,13 @@
-"""The environment agent on the bus: a link (Paparazzi or MAVLink) and the link-neutral tracker, put together.
+"""The environment agent on the bus: the links (Paparazzi, MAVLink or both) and the link-neutral tracker, put together.
 
-Ground lines go to the link (:mod:`.paparazzi`, or :mod:`.mavlink` whose datagrams travel as lines
-of their own), which answers with the requests it sends and the
-aircraft states it reads; those go to the tracker (:mod:`.tracker`), with the payload's verdicts
-(``PATROL_TASK_RESULT``) and the reactive agent's orders (``PATROL_ORDER``). What the tracker says
-comes out as our messages (``PATROL_EVENT``, ``PATROL_STATE``, ``PATROL_WIND``) and, through the
-link, as ground commands.
+Each drone is on one link (the mission's ``link``, else the run's): a patrol may mix the two, and
+then both adapters sit side by side, each knowing only its own drones. Ground lines go to the
+Paparazzi link (:mod:`.paparazzi`), datagrams (lines of their own, ``MAVLINK ...``) to the MAVLink
+link (:mod:`.mavlink`); each answers with the requests it sends and the aircraft states it reads.
+Those go to the tracker (:mod:`.tracker`), with the payload's verdicts (``PATROL_TASK_RESULT``) and
+the reactive agent's orders (``PATROL_ORDER``). What the tracker says comes out as our messages
+(``PATROL_EVENT``, ``PATROL_STATE``, ``PATROL_WIND``) and, through the drone's link, as ground
+commands or missions.
 
 A plain object: lines in, lines out; the clock is the telemetry's (``unix_time``), so it runs at any
 simulation speed.
@@ -26,16 +28,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core import AgentCore, count_rejection
-from ..mission import Kind, Mission, MissionError, Point, Target, Wind
+from ..mission import LINKS, Kind, Mission, MissionError, Point, Target, Wind
 from ..protocol import EVENT, GROUND_STATION, ORDER, STATE, TASK_RESULT, WIND_CHANGE, BadMessage, Message
 from ..vocabulary import KIND_OF_ORDER, Event, Order, Phase, Verdict
 from .orders import PATROL_NAMES, OrderNames
-from .mavlink import MavlinkLink, TaskVerdict
+from .mavlink import LINE, MavlinkLink, TaskVerdict
 from .paparazzi import News, PaparazziLink, aircraft_id
 from .tracker import AircraftState, Command, EventReport, Output, PatrolState, Tracker, WindReport
 
 log = logging.getLogger("patrol.environment")
-LINKS = ("paparazzi", "mavlink")
+Link = PaparazziLink | MavlinkLink
 
 
 ANSWERS = {Order.TOFF: {Event.FLYING}, Order.EIGHT: {Event.SUCCESS, Event.FAIL},
@@ -123,17 +125,26 @@ class Environment(AgentCore):
                  journal: JournalView | None = None, clock: float | None = None, link: str = "paparazzi",
                  mavlink_key: bytes | None = None) -> None:
         """``journal``: resume the patrol it tells (a restarted agent), at mission time ``clock``
-        (default: the journal's latest). ``link``: ``paparazzi`` (ground messages on the Ivy bus) or
-        ``mavlink`` (docs/mavlink.md), signed with ``mavlink_key`` (None: unsigned)."""
+        (default: the journal's latest). ``link``: the link of the drones the mission does not
+        place, ``paparazzi`` (ground messages on the Ivy bus) or ``mavlink`` (docs/mavlink.md), signed
+        with ``mavlink_key`` (None: unsigned)."""
         self.mission = mission
-        if link not in LINKS:
-            raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
+        placed = mission.links(link)
         self.tracker = Tracker(mission, lost_after=lost_after, state_period=state_period,
                                outcome_grace=outcome_grace, repeat_after=repeat_after)
-        self.link: PaparazziLink | MavlinkLink = (
-            PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible)
-            if link == "paparazzi" else MavlinkLink(mission, key=mavlink_key))
-        self.subscriptions = self.link.subscriptions + (TASK_RESULT.pattern(), ORDER.pattern())
+        self.links: dict[str, Link] = {}
+        """The adapters of the links the patrol uses, by name (:data:`~..mission.LINKS`)."""
+        for name in LINKS:
+            drones = {ac for ac, on in placed.items() if on == name}
+            if drones:
+                self.links[name] = (
+                    PaparazziLink(mission, names, request_prefix, flight_plans, judge=self.tracker.implausible,
+                                  drones=drones)
+                    if name == "paparazzi" else MavlinkLink(mission, key=mavlink_key, drones=drones))
+        self._on = {ac: self.links[name] for ac, name in placed.items()}
+        """Each drone's adapter."""
+        self.subscriptions = tuple(p for a in self.links.values() for p in a.subscriptions) + (
+            TASK_RESULT.pattern(), ORDER.pattern())
         self.malformed: Counter[str] = Counter()
         """Lines that fit no message of theirs (``"malformed"``): logged and counted, nothing changed."""
         self.unfinished: dict[int, str] = {}
@@ -143,14 +154,14 @@ class Environment(AgentCore):
             self._resume(journal, journal.time if clock is None else clock)
 
     @property
-    def rejected(self) -> Counter[str]:  # type: ignore[override]  # read-only: the link's and the tracker's
-        """Rejected lines, per reason (the link's, the tracker's, and malformed ones)."""
-        return self.link.rejected + self.tracker.rejected + self.malformed
+    def rejected(self) -> Counter[str]:  # type: ignore[override]  # read-only: the links' and the tracker's
+        """Rejected lines, per reason (the links', the tracker's, and malformed ones)."""
+        return sum((a.rejected for a in self.links.values()), Counter()) + self.tracker.rejected + self.malformed
 
     @property
     def alarms(self) -> Counter[str]:
         """Strangers' doings seen (blocks, stages, waypoints), and lost aircraft heard again."""
-        return self.link.alarms + self.tracker.alarms
+        return sum((a.alarms for a in self.links.values()), Counter()) + self.tracker.alarms
 
     @property
     def clock(self) -> float:  # type: ignore[override]  # read-only: the tracker's
@@ -161,18 +172,17 @@ class Environment(AgentCore):
         self.tracker.warm()
 
     def start(self, now: float) -> list[str]:
-        return self.link.start(now)
+        return [line for a in self.links.values() for line in a.start(now)]
 
     def handle(self, line: str, now: float) -> list[str]:
         self.tracker.now = max(self.tracker.now, now)
-        if self.link.t0 is None:
-            self.link.first_fix_at = max(now, self.tracker.clock)
+        self._share_t0(now)
         try:
             parts = line.split()
             ours = self._ours.get(parts[1]) if len(parts) > 1 else None
             if ours is not None:
                 return ours(self, line)
-            requests, news = self.link.handle(line)
+            requests, news = self._link_of_line(parts).handle(line)
             out = list(requests)
             for item in news:
                 out += self._lines(self._told(item))
@@ -181,23 +191,50 @@ class Environment(AgentCore):
             count_rejection(self.malformed, "malformed", log, "%s", e)
             return []
 
+    def _share_t0(self, now: float) -> None:
+        """One mission clock for every link: the telemetry's Unix time less that of the first fix heard
+        on any link (both carry Unix time: a mixed patrol's simulators start in step). Until then, the
+        first fix is at the patrol's clock (a restarted agent's: the journal's)."""
+        t0 = next((a.t0 for a in self.links.values() if a.t0 is not None), None)
+        for a in self.links.values():
+            if a.t0 is None and t0 is not None:
+                a.t0 = t0
+            elif a.t0 is None:
+                a.first_fix_at = max(now, self.tracker.clock)
+
+    def _link_of_line(self, parts: list[str]) -> Link:
+        """Datagrams to the MAVLink link, the rest to the Paparazzi link (with one link, all to it:
+        it refuses what is not its own)."""
+        name = "mavlink" if parts[:1] == [LINE] else "paparazzi"
+        return self.links.get(name) or next(iter(self.links.values()))
+
     def tick(self, now: float) -> list[str]:
-        out = self.link.tick(now)
-        if isinstance(self.link, MavlinkLink):  # silence is news there: a heartbeat lost
-            for item in self.link.losses():
-                out += self._lines(self._told(item))
+        out: list[str] = []
+        for a in self.links.values():
+            out += a.tick(now)
+            if isinstance(a, MavlinkLink):  # silence is news there: a heartbeat lost
+                for item in a.losses():
+                    out += self._lines(self._told(item))
         return out + self._lines(self.tracker.tick(now))
 
     def joined(self, agent: str, now: float) -> list[str]:
         """The ground station (re)joined the bus: a server or simulator restarted mid-mission has lost
-        the waypoints and blocks we set, so the command of every order under way is sent again."""
-        if agent != GROUND_STATION:
+        the waypoints and blocks we set, so the command of every order under way on the Paparazzi link
+        is sent again."""
+        if agent != GROUND_STATION or "paparazzi" not in self.links:
             return []
+        paparazzi = self.links["paparazzi"]
         again = [ac.command for ac in self.tracker.aircraft.values()
-                 if ac.command is not None and ac.order is not None and self.link.carries_out(ac.id)]
+                 if ac.command is not None and ac.order is not None and self._on[ac.id] is paparazzi
+                 and paparazzi.carries_out(ac.id)]
         if again:
             log.warning("%s joined the bus: the commands of %d order(s) under way sent again", agent, len(again))
         return self._lines(list(again))
+
+    def carries_out(self, ac_id: int) -> bool:
+        """Whether orders can be carried out for the aircraft, by its link."""
+        a = self._on.get(ac_id)
+        return a is not None and a.carries_out(ac_id)
 
     # -- a restarted agent ------------------------------------------------------------------------
 
@@ -232,7 +269,7 @@ class Environment(AgentCore):
     def _carry_out_unfinished(self, now: float) -> list[str]:
         out: list[str] = []
         for ac_id, line in list(self.unfinished.items()):
-            if self.link.carries_out(ac_id) and self.tracker.aircraft[ac_id].seen is not None:
+            if self.carries_out(ac_id) and self.tracker.aircraft[ac_id].seen is not None:
                 del self.unfinished[ac_id]
                 log.info("aircraft %s: carrying out the order the old agent had not: %s", ac_id, line)
                 out += self._order(line)
@@ -253,7 +290,7 @@ class Environment(AgentCore):
 
     def _task_result(self, line: str) -> list[str]:
         m = TASK_RESULT.parse(line)
-        ac_id = aircraft_id(m.ac_id, self.link.known)
+        ac_id = aircraft_id(m.ac_id, set(self._on))
         if ac_id is None:
             return []
         try:
@@ -264,7 +301,7 @@ class Environment(AgentCore):
 
     def _order(self, line: str) -> list[str]:
         o = ORDER.parse(line)
-        if not self.link.carries_out(o.ac_id):
+        if not self.carries_out(o.ac_id):
             raise BadMessage(f"order {o.order} for aircraft {o.ac_id}, unknown or without a flight plan")
         try:
             order = Order(o.order)
@@ -310,7 +347,7 @@ class Environment(AgentCore):
                 lines.append(WIND_CHANGE.format(o.wind.east, o.wind.north, o.time))
             else:
                 try:
-                    lines += self.link.commands(o)
+                    lines += self._on[o.ac_id].commands(o)
                 except ValueError as e:
                     raise BadMessage(f"order {o.order} for aircraft {o.ac_id}: {e}") from None
         return lines

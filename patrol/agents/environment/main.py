@@ -20,11 +20,12 @@ log = logging.getLogger("patrol.environment")
 
 def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10.0,
           stop: threading.Event | None = None, flight_plans: Sequence[Path] | None = None,
-          journal: Path | None = None, key: bytes | None = None, endpoint: str | None = None,
-          mavlink_key: bytes | None = None) -> None:
-    """Run the environment agent until stopped; with ``key``, its lines of ours are signed and checked;
-    with a MAVLink ``endpoint``, the aircraft are reached there (ValueError if it is not one), their
-    frames signed and checked with ``mavlink_key`` (None: unsigned).
+          journal: Path | None = None, key: bytes | None = None, link: str = "paparazzi",
+          endpoint: str | None = None, mavlink_key: bytes | None = None) -> None:
+    """Run the environment agent until stopped; with ``key``, its lines of ours are signed and checked.
+    ``link``: that of the drones the mission does not place; the drones on MAVLink are reached on
+    ``endpoint`` (ValueError if it is none), their frames signed and checked with ``mavlink_key``
+    (None: unsigned).
 
     ``journal``: the reactive agent's, read once to resume the patrol (a restarted agent); its
     latest mission time moves on by the wall time since it was written, times ``speed``."""
@@ -33,9 +34,16 @@ def serve(mission: Mission, bus: str, speed: float = 1.0, lost_after: float = 10
     view = read_journal(journal) if journal is not None and journal.exists() else None
     clock = view.time + max(0.0, time.time() - view.wall) * speed if view is not None and view.wall else None
     core = Environment(mission, lost_after=lost_after, flight_plans=flight_plans, journal=view, clock=clock,
-                       link="paparazzi" if endpoint is None else "mavlink", mavlink_key=mavlink_key)
-    shell = IvyBus(ENVIRONMENT, bus, key=key) if endpoint is None else MavlinkBus(ENVIRONMENT, bus, endpoint, key=key)
-    log.info("environment agent on %s%s, %d drone(s) expected", bus, f", aircraft on MAVLink {endpoint}"
-             if endpoint else "", len(mission.drones))
+                       link=link, mavlink_key=mavlink_key)
+    shell: IvyBus
+    if "mavlink" not in core.links:
+        shell = IvyBus(ENVIRONMENT, bus, key=key)
+    elif endpoint is None:
+        raise ValueError("drones on MAVLink need an endpoint")
+    else:  # the MAVLink shell carries our Ivy lines too: a patrol on MAVLink alone or mixed
+        shell = MavlinkBus(ENVIRONMENT, bus, endpoint, key=key)
+    drones = ", ".join(f"{ac} on {on}" for ac, on in mission.links(link).items())
+    log.info("environment agent on %s, drones %s%s", bus, drones,
+             f", MAVLink on {endpoint}" if "mavlink" in core.links else "")
     # Events sent before the reactive agent is on the bus are lost (they are said again, later).
     run(core, shell, MissionClock(speed), stop, wait_for=(REACTIVE,))

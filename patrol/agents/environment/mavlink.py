@@ -38,7 +38,7 @@ import select
 import socket
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from ..bus import IvyBus
@@ -232,11 +232,13 @@ class MavlinkLink:
 
     def __init__(self, mission: Mission, clock: Callable[[], float] = time.monotonic,
                  lost_after: float = LOST_AFTER, key: bytes | None = None,
-                 wall: Callable[[], float] = time.time) -> None:
+                 wall: Callable[[], float] = time.time, drones: Iterable[int] | None = None) -> None:
         """With ``key``, frames are signed and checked against ``wall`` (Unix time, which the
-        vehicles' signing timestamps follow); None: unsigned (``--insecure``)."""
+        vehicles' signing timestamps follow); None: unsigned (``--insecure``). ``drones``: the system
+        ids of the drones on this link (None: every drone of the mission); any other is refused as an
+        unknown system."""
         self.mission = mission
-        self.known = {d.id for d in mission.drones}
+        self.known = {d.id for d in mission.drones} if drones is None else set(drones)
         self.clock, self.lost_after = clock, lost_after
         self.codec = parser(*GCS, key, wall)
         self.vehicles: dict[int, Vehicle] = {}

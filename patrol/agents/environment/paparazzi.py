@@ -23,7 +23,7 @@ import logging
 import math
 import os
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -115,7 +115,10 @@ class PaparazziLink:
     """Ground lines in: requests to send and news for the tracker; commands in: ground lines."""
 
     def __init__(self, mission: Mission, names: OrderNames = PATROL_NAMES, request_prefix: str | None = None,
-                 flight_plans: Sequence[Path] | None = None, judge: Judge | None = None) -> None:
+                 flight_plans: Sequence[Path] | None = None, judge: Judge | None = None,
+                 drones: Iterable[int] | None = None) -> None:
+        """``drones``: the ids of the drones on this link (None: every drone of the mission); any other
+        aircraft the server lists is left alone, its messages ignored."""
         self.mission, self.names = mission, names
         self.flight_plans = tuple(flight_plans) if flight_plans is not None else (patrol_plan_path().parent,)
         """The folders flight plans may be read from."""
@@ -127,7 +130,7 @@ class PaparazziLink:
         self.first_fix_at = 0.0
         """Mission time of the first fix (a restarted agent continues the patrol's clock)."""
         self.stages = stages(names)
-        self.known = {d.id for d in mission.drones}
+        self.known = {d.id for d in mission.drones} if drones is None else set(drones)
         self.aircraft: dict[int, LinkedAircraft] = {}
         self.echoes: set[str] = set()
         """WAYPOINT_MOVED lines that confirmed our moves since the last one: the server repeats each every
