@@ -14,8 +14,12 @@ from contextlib import contextmanager
 from datetime import datetime
 from pathlib import Path
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 from ..args import UsageError, add_signing, bus, key, load, seconds, speed, signing
+
+if TYPE_CHECKING:
+    from ..agents.mission import Mission
 
 
 SIM_ENDPOINT = "udpout:127.0.0.1:14550"
@@ -46,7 +50,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 (argpa
     p.add_argument("--nav", choices=NAVS, default="paparazzi", help=NAV_HELP)
     p.add_argument("--link", choices=("paparazzi", "mavlink"), default="paparazzi",
                    help="paparazzi: Paparazzi's server on the Ivy bus (default); mavlink: ArduPlane-like vehicles "
-                        "on --endpoint (docs/mavlink.md)")
+                        "on --endpoint (docs/mavlink.md). It flies the drones on this link: those the mission "
+                        "places there, and those it does not place")
+    p.add_argument("--start-at", type=float, metavar="UNIX",
+                   help="sim time 0 is this Unix time (waited for; one past is caught up, a resumed state's "
+                        "too): two simulators given the same fly in step, as a mixed patrol's (default: now)")
     p.add_argument("--endpoint", default=SIM_ENDPOINT,
                    help=f"with --link mavlink: udpout:HOST:PORT (send to a ground station listening there) or "
                         f"udpin:HOST:PORT (listen; the ground station speaks first) (default {SIM_ENDPOINT})")
@@ -81,6 +89,14 @@ def _scenario(name, mission):
         raise UsageError("\n".join(lines)) from None
 
 
+def _flies(mission: Mission, link: str) -> list[int]:
+    """The ids of the drones on ``link`` (the mission's, else ``link`` itself); a usage error if none is."""
+    flies = [ac for ac, on in mission.links(link).items() if on == link]
+    if not flies:
+        raise UsageError(f"no drone of the mission is on {link}: the mission places them all elsewhere")
+    return flies
+
+
 @contextmanager
 def _stopped_by_signals() -> Iterator[threading.Event]:
     """An event set by SIGTERM or SIGHUP, which then stop ``patrol sim`` as Ctrl-C does: it leaves the
@@ -107,11 +123,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     bus = _bus(args.bus)
     mission = load(args.mission)
     scenario = _scenario(args.scenario, mission)
+    flies = _flies(mission, args.link)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
         try:
             path = (Path(args.flight_plan) if args.flight_plan
                     else write_flight_plan(mission, Path(tmp) / "flight_plan.xml"))
-            sim = Simulator(mission, scenario, path, nav=args.nav)
+            sim = Simulator(mission, scenario, path, nav=args.nav, flies=flies)
         except FlightPlanError as e:
             raise UsageError(f"bad flight plan: {e}") from None
         if args.resume:
@@ -122,13 +139,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
             if kept is not None:
                 raise UsageError(f"{args.resume} is the state of MAVLink vehicles: resume it with --link mavlink")
             print(f"patrol sim: resumed from {args.resume} at t={sim.now:.1f} s", flush=True)
-        print(f"patrol sim: {len(mission.drones)} aircraft ({', '.join(str(d.id) for d in mission.drones)}) on {bus}, "
+        print(f"patrol sim: {len(flies)} aircraft ({', '.join(map(str, flies))}) on {bus}, "
               f"x{args.speed:g}, scenario {scenario.name}, flight plan {path}, task results "
               f"{'signed' if args.key else 'unsigned'}", flush=True)
         try:
             lag = run(sim, bus, args.speed, duration=args.duration, status_every=args.status or None,
                       say=lambda s: print(s, flush=True), should_stop=stopped.is_set, key=args.key,
-                      state=Path(args.state) if args.state else None)
+                      state=Path(args.state) if args.state else None, start=args.start_at)
         except KeyboardInterrupt:
             print("patrol sim: stopped", flush=True)
             return 0
@@ -154,11 +171,13 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
                          "shapes): leave --flight-plan out")
     from ..agents.flightplan import write_flight_plan
 
-    mavlink_key = signing(args)
+    mavlink_key = signing(args, True)
     mission = load(args.mission)
     scenario = _scenario(args.scenario, mission)
+    flies = _flies(mission, args.link)
     with _stopped_by_signals() as stopped, tempfile.TemporaryDirectory(prefix="patrol-sim-") as tmp:
-        sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"), nav=args.nav)
+        sim = Simulator(mission, scenario, write_flight_plan(mission, Path(tmp) / "flight_plan.xml"), nav=args.nav,
+                        flies=flies)
         vehicles = Vehicles(sim, key=mavlink_key)
         if args.resume:
             try:
@@ -166,8 +185,8 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
             except ValueError as e:
                 raise UsageError(str(e)) from None
             print(f"patrol sim: resumed from {args.resume} at t={sim.now:.1f} s", flush=True)
-        print(f"patrol sim: {len(mission.drones)} MAVLink vehicle(s) (system ids "
-              f"{', '.join(str(d.id) for d in mission.drones)}) on {args.endpoint}, x{args.speed:g}, "
+        print(f"patrol sim: {len(flies)} MAVLink vehicle(s) (system ids {', '.join(map(str, flies))}) on "
+              f"{args.endpoint}, x{args.speed:g}, "
               f"scenario {scenario.name}, {'signed' if mavlink_key else 'UNSIGNED (--insecure)'}", flush=True)
         every = args.status or None
         shown = [0.0]
@@ -179,7 +198,7 @@ def _sim_mavlink(args: argparse.Namespace) -> int:
 
         try:
             run(vehicles, args.endpoint, args.speed, duration=args.duration, should_stop=stopped.is_set,
-                status=status, state=Path(args.state) if args.state else None)
+                status=status, state=Path(args.state) if args.state else None, start=args.start_at)
         except ValueError as e:
             raise UsageError(str(e)) from None
         except KeyboardInterrupt:

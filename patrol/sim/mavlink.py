@@ -46,7 +46,7 @@ from ..agents.mavmission import (Ack, Count, Item, ItemMessage, Message, Peer, R
                                  datagram, from_wire, is_transfer, mavlink, parser, to_wire)
 from ..agents.mission import Kind, Point
 from ..agents.protocol import BadMessage
-from .shell import STATE_EVERY, load_state, save_state
+from .shell import STATE_EVERY, clock_start, load_state, save_state
 from .simulator import EPOCH, MATCH, Simulator
 
 log = logging.getLogger("patrol.sim")
@@ -606,18 +606,19 @@ PIECE = 10
 
 def run(vehicles: Vehicles, endpoint: str, speed: float = 1.0, *, duration: float | None = None,
         should_stop: Callable[[], bool] = lambda: False, status: Callable[[float], None] | None = None,
-        state: Path | None = None) -> Vehicles:
+        state: Path | None = None, start: float | None = None) -> Vehicles:
     """Fly the vehicles' simulator on ``endpoint`` until ``duration`` sim s have passed (None: until
     stopped), keeping its state and theirs in ``state`` (if given: after a vehicle's change or
     anything the core journals as soon as no datagram waits -- a burst of 20 uploads is saved once,
     at its end, not 40 times on its way -- and every ``STATE_EVERY`` wall s at least, as the Ivy
-    shell does); ``status`` is called about every wall second."""
+    shell does); ``status`` is called about every wall second. Sim time 0 is the Unix time ``start``
+    (None: its clock runs from now; :func:`~.shell.clock_start`)."""
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be a positive number, got {speed!r}")
     sim = vehicles.sim
     conn = connect(endpoint, (0, 0))
     try:
-        wall0, sim0 = time.monotonic(), sim.now
+        wall0, sim0 = clock_start(sim.now, start)
         end = math.inf if duration is None else sim0 + duration
         next_status = wall0 + 1.0
         saved, next_save = len(sim.journal), wall0

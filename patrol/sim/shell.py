@@ -115,12 +115,26 @@ def load_state(sim: Simulator, path: Path) -> dict | None:
     return state.get("shell")
 
 
+def clock_start(now: float, start: float | None) -> tuple[float, float]:
+    """The ``time.monotonic()`` and the sim time a simulator's clock runs from: the moment and ``now``
+    (the simulator's time), or sim time 0 at the Unix time ``start`` (waited for; one past, as a
+    restarted simulator's, is caught up). Two simulators given the same ``start`` fly in step: the
+    two of a patrol that mixes the links."""
+    if start is None:
+        return time.monotonic(), now
+    late = time.time() - start
+    if late < 0:
+        time.sleep(-late)
+    return time.monotonic() - max(0.0, late), 0.0
+
+
 def run(sim: Simulator, bus: str, speed: float = 1.0, *, duration: float | None = None,
         status_every: float | None = 10.0, say: Callable[[str], None] = print, lag: Lag | None = None,
         should_stop: Callable[[], bool] = lambda: False, key: bytes | None = None,
-        state: Path | None = None) -> Lag:
+        state: Path | None = None, start: float | None = None) -> Lag:
     """Run ``sim`` on ``bus`` until ``duration`` sim seconds have passed (None: until interrupted),
-    keeping its state in ``state`` (if given).
+    keeping its state in ``state`` (if given); sim time 0 is the Unix time ``start`` (None: its clock
+    runs from now, :func:`clock_start`).
 
     With ``key``, the task results it sends as the payload agent are signed (docs/messages.md)."""
     if not (math.isfinite(speed) and speed > 0):
@@ -131,7 +145,7 @@ def run(sim: Simulator, bus: str, speed: float = 1.0, *, duration: float | None 
         ivy.subscribe(pattern)
     ivy.start()
     try:
-        wall0, sim0 = time.monotonic(), sim.now
+        wall0, sim0 = clock_start(sim.now, start)
         next_status = time.monotonic() + (status_every or math.inf)
         end = math.inf if duration is None else sim0 + duration
         saved, next_save = len(sim.journal), time.monotonic()

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,7 +78,11 @@ class Simulator:
 
     def __init__(self, mission: Mission, scenario: Scenario | None = None,
                  flight_plan_path: str | Path | None = None, *, dt: float = DT, epoch: float = EPOCH,
-                 nav: str = "paparazzi", airframe: dict[str, float] | None = None):
+                 nav: str = "paparazzi", airframe: dict[str, float] | None = None,
+                 flies: Iterable[int] | None = None):
+        """``flies``: the ids of the drones it flies (None: every drone of the mission); in a patrol that
+        mixes the links, the others are another simulator's, and so are the scenario's troubles of
+        theirs."""
         if not (isinstance(dt, (int, float)) and 0 < dt <= 1.0):
             raise ValueError(f"dt must be in (0, 1] s, got {dt!r}")
         self.mission, self.scenario = mission, scenario or Scenario()
@@ -98,11 +103,12 @@ class Simulator:
         self.aircraft: dict[str, ServedAircraft] = {
             str(d.id): ServedAircraft(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt, nav,
                                                airframe))
-            for d in mission.drones}
+            for d in mission.drones if flies is None or d.id in flies}
         self._failures = {f.target: f.times for f in self.scenario.failures}
         timed: list[tuple[float, str, Trigger | WindChange]] = [
-            (c.at, "crash", c) for c in self.scenario.crashes if c.at is not None]
-        timed += [(c.at, "link_loss", c) for c in self.scenario.link_losses if c.at is not None]
+            (c.at, "crash", c) for c in self.scenario.crashes if c.at is not None and str(c.drone) in self.aircraft]
+        timed += [(c.at, "link_loss", c) for c in self.scenario.link_losses
+                  if c.at is not None and str(c.drone) in self.aircraft]
         timed += [(w.at, "wind", w) for w in self.scenario.winds]
         self._timed = sorted(timed, key=lambda e: e[0])
         self._next_tick = 0.0
