@@ -10,7 +10,11 @@ SIGTERM or SIGHUP, at any moment.
 
 With ``link="mavlink"`` (``patrol run --link mavlink``) the simulator's aircraft are MAVLink vehicles
 sending to the environment on a free loopback UDP port (:func:`mavlink_pair`): the simulator is then
-not on the bus, and starts once the agents are there (docs/mavlink.md, "End to end").
+not on the bus, and starts once the agents are there (docs/mavlink.md, "End to end"). ``link`` is the
+link of the drones the mission does not place: a mission that mixes the two gets both simulators,
+each flying the drones of its link, started together once the agents are there (the same
+``--start-at``: their clocks in step), and an environment that reaches both (docs/mavlink.md, "A
+mixed patrol").
 
 Exit codes of ``patrol run`` (:func:`exit_code`): 0 every target done (lost drones or not), 3 targets
 left, 4 targets left and every drone lost, 5 aborted (an agent kept failing or the patrol never came
@@ -47,8 +51,11 @@ from .sim.shell import AGENT_NAME as SERVER
 
 AGENTS = ("deliberative", "reactive", "environment", "sim")
 """Started in this order: the listeners first, the simulator (which starts the clock) last."""
-LINKS = ("paparazzi", "mavlink")
-"""How the environment reaches the simulated aircraft (docs/mavlink.md)."""
+MIXED_SIM = "sim-mavlink"
+"""The second simulator of a mixed patrol (the MAVLink vehicles; ``sim`` is then Paparazzi's server)."""
+SIM_START = 2.0
+"""Wall seconds from starting a mixed patrol's two simulators to their common clock start (both are
+up by then; one that is late catches up)."""
 PLANNER_NICENESS = 10
 IVY_NAMES = {"deliberative": DELIBERATIVE, "reactive": REACTIVE, "environment": ENVIRONMENT, "sim": SERVER}
 MONITOR = "patrol_run"
@@ -152,17 +159,23 @@ class Patrol:
     def __init__(self, mission: Mission, scenario: str, mode: str, speed: float, bus: str, run_dir: Path,
                  planning: str = "optimistic", link: str = "paparazzi", endpoints: tuple[str, str] | None = None,
                  nav: str = "paparazzi"):
-        """``link``: how the environment reaches the aircraft, ``paparazzi`` (the simulator is Paparazzi's
-        server on the bus) or ``mavlink`` (the simulator's vehicles on UDP, ``endpoints`` the simulator's
-        and the environment's: default a free loopback port, the vehicles sending to the environment)."""
-        if link not in LINKS:
-            raise ValueError(f"unknown link {link!r} (expected {' or '.join(LINKS)})")
-        self.mission, self.scenario, self.mode, self.speed = mission, scenario, mode, speed
-        self.bus, self.run_dir, self.link = bus, run_dir, link
+        """``link``: how the environment reaches the aircraft the mission does not place, ``paparazzi``
+        (the simulator is Paparazzi's server on the bus) or ``mavlink`` (the simulator's vehicles on UDP,
+        ``endpoints`` the simulator's and the environment's: default a free loopback port, the vehicles
+        sending to the environment). A mission that mixes them gets a simulator for each link
+        (:data:`MIXED_SIM` the MAVLink one)."""
+        links = mission.links(link)
+        used = sorted(set(links.values()), reverse=True)  # paparazzi first: "sim"
+        self.mission, self.scenario, self.mode, self.speed = mission.placed(link), scenario, mode, speed
+        """The mission as the run's processes read it: every drone's link written out."""
+        self.bus, self.run_dir = bus, run_dir
+        self.sims = dict(zip(("sim", MIXED_SIM), used))
+        """Each simulator process and the link of the drones it flies."""
+        self.mixed = len(self.sims) > 1
         self.journal = run_dir / "journal.sqlite"
         if self.journal.exists():
             raise ValueError(f"{run_dir} already holds a run (its journal would be resumed): choose another folder")
-        self.sim_state = run_dir / "sim-state.pickle"
+        self.states = {name: run_dir / f"{name}-state.pickle" for name in self.sims}
         mission_file, plan_file = run_dir / "mission.toml", run_dir / "flight_plan.xml"
         self.key, self.key_file = secrets.token_bytes(KEY_BYTES), run_dir / "patrol.key"
         """A key per run, written with the run folder: every process gets it."""
@@ -172,32 +185,44 @@ class Patrol:
             "reactive": _command("reactive", *common, "--mode", mode, "--journal", str(self.journal),
                                  "--speed", str(speed)),
             "environment": _command("environment", *common, "--speed", str(speed)),
-            "sim": _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status", "0",
-                            "--nav", nav),
         }
-        self.endpoints = (endpoints or mavlink_pair()) if link == "mavlink" else None
+        self.endpoints = (endpoints or mavlink_pair()) if "mavlink" in used else None
         self.mavlink_key_file = run_dir / "mavlink.key"
         """The run's MAVLink signing key (a random one, written with the run folder): the vehicles and
         the environment sign every frame with it."""
+        signing = ["--mavlink-key", str(self.mavlink_key_file)]
+        for name, on in self.sims.items():
+            self.commands[name] = _command("sim", *common, "--scenario", scenario, "--speed", str(speed), "--status",
+                                           "0", "--nav", nav, "--link", on)
+            if on == "paparazzi":  # the MAVLink vehicles fly the patrol's own plan
+                self.commands[name] += ["--flight-plan", str(plan_file)]
+            elif self.endpoints is not None:
+                self.commands[name] += ["--endpoint", self.endpoints[0], *signing]
+            self.commands[name] += ["--state", str(self.states[name])]
         if self.endpoints is not None:
-            signing = ["--mavlink-key", str(self.mavlink_key_file)]
-            self.commands["sim"] += ["--link", "mavlink", "--endpoint", self.endpoints[0], *signing]
-            self.commands["environment"] += ["--link", "mavlink", "--endpoint", self.endpoints[1], *signing]
-        else:  # the MAVLink vehicles fly the patrol's own plan
-            self.commands["sim"] += ["--flight-plan", str(plan_file)]
-        self.commands["sim"] += ["--state", str(self.sim_state)]
-        self.resume = {"sim": ("--resume", str(self.sim_state)), "environment": ("--journal", str(self.journal))}
-        """What a restarted process adds to its first command line (the simulator, on either link: when
+            self.commands["environment"] += ["--endpoint", self.endpoints[1], *signing]
+        self.resume = {**{name: ("--resume", str(state)) for name, state in self.states.items()},
+                       "environment": ("--journal", str(self.journal))}
+        """What a restarted process adds to its first command line (a simulator, on either link: when
         its state file exists). The environment rebuilds the patrol from telemetry and the reactive agent's journal;
         the reactive agent resumes from its journal with the same command line."""
+        self.start_at: tuple[str, ...] = ()
+        """A mixed patrol's simulators' ``--start-at`` (sim time 0), also given to one restarted."""
         self.procs: dict[str, subprocess.Popen] = {}
-        self.restarts = dict.fromkeys(AGENTS, 0)
+        self.restarts = dict.fromkeys((*AGENTS, *self.sims), 0)
         self.malformed = 0
         """Lines heard on the bus that do not fit their message: logged, counted, skipped."""
         self.watching = self.opened = False
         self.monitor = IvyBus(MONITOR, bus, key=self.key)
         self.monitor.subscribe(EVENT.pattern())
         self.monitor.subscribe(ORDER.pattern())
+
+    @property
+    def on_mavlink(self) -> str:
+        """Which aircraft fly over MAVLink, in words: all, or a mixed patrol's drones on it."""
+        if not self.mixed:
+            return "aircraft"
+        return "drone(s) " + ", ".join(str(d.id) for d in self.mission.drones if d.link == "mavlink")
 
     def _open(self) -> None:
         """Join the bus, refuse it if a patrol flies there, then write the run folder."""
@@ -222,7 +247,7 @@ class Patrol:
         finally:
             journal.close()
         self.opened = True
-        over = f", aircraft over MAVLink {' -> '.join(self.endpoints)}" if self.endpoints else ""
+        over = f", {self.on_mavlink} over MAVLink {' -> '.join(self.endpoints)}" if self.endpoints else ""
         self.note(f"patrol on {self.bus}: scenario {self.scenario}, mode {self.mode}, x{self.speed:g}{over}")
 
     def note(self, text: str) -> None:
@@ -233,19 +258,23 @@ class Patrol:
     def start(self, agents: tuple[str, ...] | list[str] = AGENTS, timeout: float = 60.0) -> None:
         """Start the agents and wait until each is on the bus. Over MAVLink the simulator is not on the
         bus: it starts once the agents are there (its clock starts at once, its vehicles' first
-        datagrams need the environment's socket)."""
+        datagrams need the environment's socket). A mixed patrol's two simulators both start then,
+        their clocks at the same moment (``--start-at``)."""
         if not self.watching:
             self._open()
-        later = [a for a in agents if a == "sim" and self.link == "mavlink"]
+        agents = [a for a in agents if a != "sim"] + ([*self.sims] if "sim" in agents else [])
+        later = [a for a in agents if a in self.sims and (self.mixed or self.sims[a] == "mavlink")]
         agents = [a for a in agents if a not in later]
         for name in agents:
             self._spawn(name)
         self._joined(agents, timeout)
+        if self.mixed and later:
+            self.start_at = ("--start-at", f"{time.time() + SIM_START:.3f}")
         for name in later:
-            self._spawn(name)
+            self._spawn(name, self.start_at)
 
     def _joined(self, agents: list[str], timeout: float) -> None:
-        names = [IVY_NAMES[a] for a in agents]
+        names = [IVY_NAMES[a] for a in agents if a != MIXED_SIM]
         if not self.monitor.wait_for(*names, timeout=timeout):
             missing = set(names) - self.monitor.peers
             raise LaunchError(f"agents did not join the bus: {', '.join(sorted(missing))} "
@@ -280,7 +309,9 @@ class Patrol:
                 self.note(text)
                 raise LaunchError(text)
             self.restarts[name] += 1
-            resume = self.resume.get(name, ()) if self.sim_state.exists() or name != "sim" else ()
+            resume: tuple[str, ...] = (
+                self.resume.get(name, ()) if name not in self.states or self.states[name].exists() else ())
+            resume += self.start_at if name in self.sims else ()  # a mixed patrol's: catches up with the other
             self._spawn(name, resume)
             said.append(f"the {name} process stopped (exit code {p.returncode}): started again "
                         f"({self.restarts[name]}/{MAX_RESTARTS})")
@@ -351,7 +382,7 @@ def launch(mission: Mission, scenario: str, mode: str, speed: float, bus: str, r
     with stopped_by_signals():
         try:
             patrol.start()
-            over = f", aircraft over MAVLink ({patrol.endpoints[1]})" if patrol.endpoints else ""
+            over = f", {patrol.on_mavlink} over MAVLink ({patrol.endpoints[1]})" if patrol.endpoints else ""
             print(f"patrol on {bus}: {len(mission.drones)} drones, {len(mission.targets)} targets, "
                   f"mode {mode}, scenario {scenario}, x{speed:g}{over}", file=out, flush=True)
             watch(patrol, out, timeout if timeout is not None else 7200.0 / speed + 60.0, observer)
