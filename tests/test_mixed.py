@@ -203,7 +203,6 @@ def test_a_mixed_patrol_does_every_target_in_the_in_process_runs_times(tmp_path)
     assert outcome.finished and outcome.left == [] and exit_code(outcome) == DONE, out.read_text()
     expected = {route: ivy.drone_times[ac] for ac, route in routes(ivy.events).items()}
     flown = routes(journal_events(run))
-    print("in-process", ivy.drone_times, routes(ivy.events), "mixed", outcome.drone_times, flown)
     assert sorted(flown.values()) == sorted(expected), (flown, expected)
     for ac, route in flown.items():
         t = expected[route]
