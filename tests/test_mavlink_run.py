@@ -36,6 +36,10 @@ from tests.test_launcher import Launcher, _agent_pid, _processes_of, _successes
 
 GCS = mm.parser(255, 190)
 TOLERANCE = 0.05
+TIMED_SPEED = 20.0
+"""The speed of runs whose times are compared with the in-process run's: each upload's round trips
+(tens of ms of wall time, more on a loaded machine) are that many times longer in mission time, and
+at x50 a busy machine moved the reactive agent's decisions (a drone 18 s late, another route)."""
 """Per-drone mission times over MAVLink within 5 % of the in-process (Ivy) run's."""
 
 
@@ -201,7 +205,8 @@ def test_scenario0_over_mavlink_does_every_target_in_the_in_process_runs_times(t
     ivy = run_mission(m, load_scenario("scenario0", m), "reactive")
     out = tmp_path / "out.txt"
     with open(out, "w") as shown:
-        outcome = launch(m, "scenario0", "reactive", 50.0, free_bus(), tmp_path / "run", out=shown, link="mavlink")
+        outcome = launch(m, "scenario0", "reactive", TIMED_SPEED, free_bus(), tmp_path / "run", out=shown,
+                         link="mavlink")
     assert outcome.finished and outcome.left == [] and exit_code(outcome) == DONE, out.read_text()
     for drone, t in ivy.drone_times.items():
         assert t is not None and outcome.drone_times[drone] == pytest.approx(t, rel=TOLERANCE), (drone, t)

@@ -21,12 +21,12 @@ from patrol.launch import DONE, MIXED_SIM, Patrol, exit_code, launch
 from patrol.runner import run_mission
 from patrol.sim.scenario import Crash, Scenario, load_scenario
 from patrol.sim.simulator import Simulator
+from tests.test_mavlink_run import TIMED_SPEED, TOLERANCE
 
 DEFAULT = default_mission()
 MIXED = replace(DEFAULT, drones=tuple(replace(d, link="mavlink") if d.id == 2 else d for d in DEFAULT.drones))
 """The default mission with drone 2 on MAVLink; 1 and 3 left to the run (Paparazzi by default)."""
 EPOCH = 1_700_000_000.0
-TOLERANCE = 0.05
 """Per-drone mission times of the mixed run within 5 % of the in-process (Ivy) run's."""
 
 
@@ -198,7 +198,7 @@ def test_a_mixed_patrol_does_every_target_in_the_in_process_runs_times(tmp_path)
     ivy = run_mission(DEFAULT, load_scenario("scenario0", DEFAULT), "reactive")
     out = tmp_path / "out.txt"
     with open(out, "w") as shown:
-        outcome = launch(MIXED, "scenario0", "reactive", 50.0, free_bus(), tmp_path / "run", out=shown)
+        outcome = launch(MIXED, "scenario0", "reactive", TIMED_SPEED, free_bus(), tmp_path / "run", out=shown)
     run = tmp_path / "run"
     assert outcome.finished and outcome.left == [] and exit_code(outcome) == DONE, out.read_text()
     expected = {route: ivy.drone_times[ac] for ac, route in routes(ivy.events).items()}
