@@ -363,3 +363,20 @@ def test_a_drone_without_a_carrot_is_planned_for_the_navigation_it_flies():
     assert [d.carrot for d in mission_for(bare, "paparazzi").drones] == [CARROT] + [d.carrot for d in
                                                                                    mission.drones[1:]]
     assert {d.carrot for d in mission_for(mission, "model").drones} == {0.0}
+
+
+def test_commands_to_a_crashed_aircraft_are_counted_and_their_log_stays_short(mission, plan_path, caplog):
+    """An agent that keeps commanding a lost aircraft (the environment repeats its commands) must not
+    fill the simulator's log: each is counted, the first ``LOGGED`` and then one in ``LOGGED`` logged."""
+    from patrol.agents.core import LOGGED
+
+    sim = Simulator(mission, scenario_from_dict({"crash": [{"drone": 2, "at": 1.0}]}), plan_path)
+    sim.advance(5.0)
+    assert sim.aircraft["2"].crashed
+    block = P.JUMP_TO_BLOCK.format("2", 1, sender="patrol")
+    with caplog.at_level(logging.WARNING, logger="patrol.sim"):
+        for _ in range(3 * LOGGED):
+            assert sim.handle(block) == []
+    assert sim.ignored == {"crashed": 3 * LOGGED}
+    logged = [r.getMessage() for r in caplog.records if "has crashed" in r.getMessage()]
+    assert len(logged) == LOGGED + 2 and f"{3 * LOGGED} so far" in logged[-1]

@@ -27,11 +27,13 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..agents import protocol as P
+from ..agents.core import count_rejection
 from ..agents.flightplan import FlightPlan, patrol_plan_path, read_flight_plan
 from ..agents.mission import Kind, Mission, MissionError, Point, Target, Wind
 from ..agents.protocol import BadMessage
@@ -99,6 +101,8 @@ class Simulator:
         self.wind = mission.wind
         self.now = 0.0
         self.journal: list[tuple[float, int, str, tuple]] = []
+        self.ignored: Counter[str] = Counter()
+        """Commands not carried out, per reason."""
         waypoints = {w.id: [*self._plan_xy(w.x, w.y), w.alt] for w in self.plan.waypoints}
         self.aircraft: dict[str, ServedAircraft] = {
             str(d.id): ServedAircraft(Aircraft(d, self.compiled, waypoints, self.wind, self.plan.ground_alt, nav,
@@ -151,9 +155,9 @@ class Simulator:
         if ac is None:
             return self._reject(line, f"unknown aircraft {msg.ac_id!r}")
         if ac.crashed:
-            return self._reject(line, f"aircraft {msg.ac_id} has crashed")
+            return self._reject(line, f"aircraft {msg.ac_id} has crashed", "crashed")
         if not ac.linked:
-            return self._reject(line, f"aircraft {msg.ac_id} has lost its link")
+            return self._reject(line, f"aircraft {msg.ac_id} has lost its link", "link lost")
         a = ac.aircraft
         if msg.name == "JUMP_TO_BLOCK":
             if not 0 <= msg.block_id < len(self.plan.blocks):
@@ -190,8 +194,11 @@ class Simulator:
         self._drain(ac, [])
         return []
 
-    def _reject(self, line: str, why: str) -> list[str]:
-        log.warning("ignored %r: %s", line[:120], why)
+    def _reject(self, line: str, why: str, reason: str = "bad command") -> list[str]:
+        """Count and log a command it does not carry out: the first of each reason, then one in
+        :data:`~..agents.core.LOGGED` (an agent that keeps commanding a crashed aircraft would fill
+        the log)."""
+        count_rejection(self.ignored, reason, log, "ignored %r: %s", line[:120], why)
         return []
 
     def _request(self, line: str, name: str) -> list[str]:
