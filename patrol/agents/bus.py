@@ -19,7 +19,7 @@ import socket
 import threading
 import time
 
-from ivy.ivy import IvyApplicationConnected, IvyApplicationDisconnected, IvyServer
+from ivy.ivy import IvyApplicationConnected, IvyApplicationDisconnected, IvyServer, is_multicast
 
 from .auth import Reason, Signer, Verifier
 
@@ -131,12 +131,12 @@ class IvyBus:
                 return False
             order, by_line = self._recent.setdefault(key, (deque(), {}))
             while order and now - order[0][0] > COPY_WINDOW:
-                heard = order.popleft()
-                waiting = by_line.get(heard[1], [])
-                if any(h is heard for h in waiting):  # (one whose copy came has left its list already)
-                    waiting[:] = [h for h in waiting if h is not heard]
-                    if not waiting:
-                        del by_line[heard[1]]
+                heard = order.popleft()  # (one whose copy came has left its line's list already)
+                left = [h for h in by_line.get(heard[1], ()) if h is not heard]
+                if left:
+                    by_line[heard[1]] = left
+                else:
+                    by_line.pop(heard[1], None)
             waiting = by_line.setdefault(line, [])
             for i, (_, _, other) in enumerate(waiting):
                 if other is not agent:  # the copy of a line the other connection brought: each has one
@@ -189,7 +189,7 @@ class IvyBus:
             if hasattr(socket, "SO_REUSEPORT"):
                 ear.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
             ear.bind(("", int(port)))
-            if 224 <= int(addr.split(".")[0]) <= 239:  # a multicast bus: its group's datagrams
+            if is_multicast(addr):  # as ivy-python tells one, which then joins the group
                 group = socket.inet_aton(addr) + socket.inet_aton("0.0.0.0")
                 ear.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, group)
             self._server.start(self.bus)

@@ -311,13 +311,12 @@ def route_many(drone: Drone, wind: Wind, px: np.ndarray, py: np.ndarray, course:
                ay: ArrayLike, wx: ArrayLike, wy: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`route_one` for arrays of starts (a NaN course is free), broadcasting; the segment a -> w
     may be one per task (arrays along the starts' last axis: every task's chain at once)."""
-    segment = np.broadcast_arrays(*(np.asarray(v, float) for v in (ax, ay, wx, wy)))
-    ends = [_route_end(drone, wind, *(float(c) for c in one)) for one in zip(*(v.ravel() for v in segment))]
-    d, ex, ey = (np.reshape([e[i] for e in ends], segment[0].shape) for i in range(3))
+    ax, ay, wx, wy = np.broadcast_arrays(*(np.asarray(v, float) for v in (ax, ay, wx, wy)))
+    ends = [_route_end(drone, wind, *map(float, one)) for one in zip(ax.ravel(), ay.ravel(), wx.ravel(), wy.ravel())]
+    d, ex, ey = (np.reshape([e[i] for e in ends], ax.shape) for i in range(3))
     px, py, course = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float), np.asarray(course, float))
     now = np.where(np.isnan(course), d, course)
-    near = (np.hypot(segment[2] - px, segment[3] - py)
-            < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now)))
+    near = np.hypot(wx - px, wy - py) < drone.carrot * ground_speed(drone.airspeed, wind, np.cos(now), np.sin(now))
     time, _ = dubins(drone.airspeed, wind, turn_radius(drone, wind), px, py, course, ex, ey, d)
     return (np.where(near, 0.0, time), np.where(near, px, ex), np.where(near, py, ey), np.where(near, now, d))
 
