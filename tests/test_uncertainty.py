@@ -309,6 +309,36 @@ def test_a_plan_is_clearly_better_only_beyond_the_noise():
     assert routes == good and value == start
 
 
+def test_the_descent_flies_each_candidate_once_and_searches_as_if_it_flew_them_all(monkeypatch):
+    """From a plan no move improves, the descent draws the same neighbours again and again: each is
+    flown once, and the budget still counts every draw (the search, and its answer, are unchanged)."""
+    rc, _ = _two_drone_recourse()
+    table = rc.table
+    good = solve(table, "auto", time_limit=5.0).plan.indices(table)
+    futures = Futures.sample([0.3] * table.n_targets, [0.0, 0.0], 8, seed=6)
+    real = robust.objective
+    flown: list[tuple] = []
+
+    def counted(rc_, routes, futures_, quantile=None):
+        flown.append(tuple(tuple(r) for r in routes))
+        return real(rc_, routes, futures_, quantile)
+
+    drawn: list[tuple] = []
+    draw = robust.neighbour
+
+    def drawing(routes, rc_, rng):
+        new = draw(routes, rc_, rng)
+        if new is not None:
+            drawn.append(tuple(tuple(r) for r in new))
+        return new
+
+    monkeypatch.setattr(robust, "objective", counted)
+    monkeypatch.setattr(robust, "neighbour", drawing)
+    routes, value, start = improve(rc, good, futures, futures, evaluations=120, seed=1)
+    assert len(drawn) == 119  # the start is the 120th evaluation
+    assert len(flown) == len(set(flown)) == len(set(drawn) | {tuple(tuple(r) for r in good)}) < len(drawn)
+
+
 def test_a_plan_that_ends_much_later_when_nothing_goes_wrong_is_never_clearly_better(monkeypatch):
     """Even when the held-out futures favour it, a plan more than NOMINAL_REGRET later than the
     optimistic one when nothing fails is not sent (on MAV4-16 such plans lost 9 % in every future

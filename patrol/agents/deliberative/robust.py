@@ -341,7 +341,7 @@ def objective(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, q
     return _at(costs(rc, routes, futures), quantile)
 
 
-def _neighbour(routes: list[list[int]], rc: Recourse, rng: np.random.Generator) -> list[list[int]] | None:
+def neighbour(routes: list[list[int]], rc: Recourse, rng: np.random.Generator) -> list[list[int]] | None:
     """A random relocation (to any place, in any route whose payload allows it) or swap of targets."""
     filled = [k for k, r in enumerate(routes) if r]
     if not filled:
@@ -419,9 +419,20 @@ def improve(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, che
     """(routes, their objective, the start's objective): the best of ``routes`` and ``candidates`` on
     ``futures``, then a descent from it, kept only if it is :func:`clearly_better` than ``routes`` on
     ``check`` (else ``routes`` and the start's objective)."""
+    judged: dict[tuple[tuple[int, ...], ...], float] = {}
+
+    def judge(candidate: Sequence[Sequence[int]]) -> float:
+        """The objective of ``candidate``; one judged before is not flown again (from a plan that
+        no move improves, the descent draws the same neighbours again and again: 3 in 4 on the
+        default mission). The budget counts it all the same, so the search is the same."""
+        key = tuple(tuple(r) for r in candidate)
+        if key not in judged:
+            judged[key] = objective(rc, candidate, futures, quantile)
+        return judged[key]
+
     start_routes = [list(r) for r in routes]
     best = start_routes
-    start = value = objective(rc, best, futures, quantile)
+    start = value = judge(best)
     if futures.certain:
         return best, value, start
     rng = np.random.default_rng(seed)
@@ -431,17 +442,17 @@ def improve(rc: Recourse, routes: Sequence[Sequence[int]], futures: Futures, che
         if used >= evaluations or time.perf_counter() >= ends or should_stop():
             break
         used += 1
-        v = objective(rc, given, futures, quantile)
+        v = judge(given)
         if v < value - 1e-9:
             best, value = [list(r) for r in given], v
     while used < evaluations and time.perf_counter() < ends and not should_stop():
         step_best, step_value = None, value
         for _ in range(BATCH):
-            candidate = _neighbour(best, rc, rng)
+            candidate = neighbour(best, rc, rng)
             if candidate is None:
                 continue
             used += 1
-            v = objective(rc, candidate, futures, quantile)
+            v = judge(candidate)
             if v < step_value - 1e-9:
                 step_best, step_value = candidate, v
             if used >= evaluations or time.perf_counter() >= ends:
