@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -189,7 +190,8 @@ def test_the_bench_runs_a_tiny_setting_and_prints_the_json_shape(capsys, monkeyp
     assert list(by) == ["reactive", "offline", "optimistic", "failure-aware"]
     for i, s in enumerate(by.values()):  # futures 3 and 4: 600 and 700, plus 10 per approach
         assert s == {"mean": 650.0 + 10 * i, "p90": 700.0 + 10 * i, "max": 700.0 + 10 * i, "undone": 0.5}
-    assert "2/2 futures" in err and (tmp_path / "uncertainty.png").stat().st_size > 0
+    assert "2/2 futures" in err and "about 0 s left)" in err and (tmp_path / "uncertainty.png").stat().st_size > 0
+    assert re.search(r"1/2 futures \(1/1 settings, \d+ s, about \d+ s left\)", err)
     assert {(f.mission, f.fail, f.loss_rate, f.planning_time, f.budget) for f in flown} == {
         ("default", 0.3, 1.0, 0.5, robust.Budget(4, 7))}
     assert sorted((f.seed, f.approach) for f in flown) == sorted(

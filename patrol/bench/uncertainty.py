@@ -161,8 +161,11 @@ def measure(futures: int = 200, missions: Sequence[str] = MISSIONS, jobs: int = 
             for n, (flight, result) in enumerate(zip(flights, run(fly, flights)), 1):
                 results[flight.approach].append(result)
                 if n % len(approaches) == 0:
+                    elapsed = time.perf_counter() - started
+                    done = (i - 1) * futures + n // len(approaches)
+                    left = elapsed / done * (len(settings) * futures - done)
                     print(f"\r{key}: {n // len(approaches)}/{futures} futures ({i}/{len(settings)} settings, "
-                          f"{time.perf_counter() - started:.0f} s)", end="", file=out, flush=True)
+                          f"{elapsed:.0f} s, about {left:.0f} s left)", end="", file=out, flush=True)
             print(file=out)
             figures[key] = {a: _summary(r) for a, r in results.items()}
             if flown is not None:
