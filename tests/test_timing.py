@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -281,6 +282,25 @@ def test_single_leg_agrees_with_the_vectorised_one(px, py, qx, qy, h0, h1, radiu
     assert one == pytest.approx(float(many[0]), rel=1e-9, abs=1e-9)
     assert geo == pytest.approx(tuple(float(g[k][0]) for k in ("r0", "r1", "gamma", "line", "sweep0", "sweep1")),
                                 rel=1e-9, abs=1e-9)
+
+
+@settings(max_examples=300, deadline=None)
+@given(px=st.floats(-800, 800), py=st.floats(-800, 800), course=course_or_free,
+       target=st.sampled_from([f"T{i}" for i in range(1, 8)]), we=st.floats(-6, 6), wn=st.floats(-6, 6))
+def test_a_single_approach_leg_agrees_with_the_vectorised_one(px, py, course, target, we, wn):
+    """The reactive agent's float version of the leg round an eight's approach circle (Paparazzi's
+    navigation) against the array version the time tables use."""
+    from patrol.agents.timing.paths import approach_leg_one, approach_legs, task_path
+
+    m = default_mission()
+    wind = Wind(we, wn)
+    path = task_path(m.target(target), wind).paparazzi
+    assert path is not None and path.approach is not None
+    drone = dataclasses.replace(m.drones[0], carrot=5.0)
+    one = approach_leg_one(drone, wind, px, py, None if math.isnan(course) else course, path)
+    many = approach_legs(drone, wind, np.array([px, 0.0]), np.array([py, 0.0]), np.array([course, 0.0]),
+                         (path, path))
+    assert one == pytest.approx(float(many[0]), rel=1e-9, abs=1e-9)
 
 
 @pytest.mark.parametrize("qx", [381.5510718359851, 100.0, 250.25])

@@ -619,7 +619,40 @@ def approach_legs(drone: Drone, wind: Wind, ox: ArrayLike, oy: ArrayLike, oh: Ar
     return np.where(found, np.minimum(full, to_h + across), full)
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
+def approach_leg_one(drone: Drone, wind: Wind, px: float, py: float, course: float | None, path: TaskPath) -> float:
+    """:func:`approach_legs` for one leg, in plain floats: the reactive agent times the task it orders
+    at every event, and the array version spent about 1 ms on numpy's overheads for it (a FLYING
+    burst of 20 drones on the bus waited behind 20 of them). The two agree to rounding."""
+    a = path.approach
+    assert a is not None and path.entry_course is not None
+    va, radius = drone.airspeed, turn_radius(drone, wind)
+    oh = dubins_course(course)
+    full, (r0, _, gamma, line, sweep0, _) = dubins_one(va, wind, radius, px, py, oh, a.point.x, a.point.y, a.course,
+                                                       a.turn)
+    full += _path_duration(a.segments, va, wind)
+    h0 = gamma if math.isnan(oh) else oh
+    if abs(_wrap(math.atan2(py - a.loop.y, px - a.loop.x) - a.window)) < CLOSE:
+        hx, hy, hh, to_h = px, py, h0, 0.0
+    else:
+        arc0 = arc_time_one(va, wind, abs(r0), h0, sweep0)
+        ax = px - r0 * math.sin(h0) + r0 * math.sin(h0 + sweep0)
+        ay = py + r0 * math.cos(h0) - r0 * math.cos(h0 + sweep0)
+        ux, uy = math.cos(gamma), math.sin(gamma)
+        gs = ground_speed_one(va, wind, ux, uy)
+        for i in range(1, APPROACH_SAMPLES + 1):
+            d = line * i / APPROACH_SAMPLES
+            x, y = ax + d * ux, ay + d * uy
+            if abs(_wrap(math.atan2(y - a.loop.y, x - a.loop.x) - a.window)) < CLOSE:
+                hx, hy, hh, to_h = x, y, gamma, arc0 + (d / gs if gs > 0 else math.inf)
+                break
+        else:
+            return full
+    across, _ = dubins_one(va, wind, radius, hx, hy, hh, path.entry.x, path.entry.y, path.entry_course)
+    return min(full, to_h + across)
+
+
+def _wrap(angle):
+    """The angle in [-pi, pi) (arrays or floats)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
@@ -642,7 +675,7 @@ def leg_into(drone: Drone, wind: Wind, p: Point, course: float | None, path: Tas
         time, _ = dubins_one(va, wind, radius, p.x, p.y, dubins_course(course), path.entry.x, path.entry.y,
                              dubins_course(path.entry_course))
     else:
-        time = float(approach_legs(drone, wind, p.x, p.y, dubins_course(course), (path,))[0])
+        time = approach_leg_one(drone, wind, p.x, p.y, course, path)
     return time
 
 
