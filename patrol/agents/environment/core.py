@@ -143,8 +143,6 @@ class Environment(AgentCore):
                     if name == "paparazzi" else MavlinkLink(mission, key=mavlink_key, drones=drones))
         self._on = {ac: self.links[name] for ac, name in placed.items()}
         """Each drone's adapter."""
-        self._unclocked = list(self.links.values())
-        """The links whose clock (``t0``) is not set yet (:meth:`_share_t0`)."""
         self.subscriptions = tuple(p for a in self.links.values() for p in a.subscriptions) + (
             TASK_RESULT.pattern(), ORDER.pattern())
         self.malformed: Counter[str] = Counter()
@@ -197,11 +195,11 @@ class Environment(AgentCore):
         """One mission clock for every link: the telemetry's Unix time less that of the first fix heard
         on any link (both carry Unix time: a mixed patrol's simulators start in step). Until then, the
         first fix is at the patrol's clock (a restarted agent's: the journal's)."""
-        self._unclocked = [a for a in self._unclocked if a.t0 is None]
-        if not self._unclocked:  # every line once the clock is set (it never changes then): nothing to do
+        unclocked = [a for a in self.links.values() if a.t0 is None]
+        if not unclocked:  # every line once the clock is set (it never changes then): nothing to do
             return
         t0 = next((a.t0 for a in self.links.values() if a.t0 is not None), None)
-        for a in self._unclocked:
+        for a in unclocked:
             if t0 is not None:
                 a.t0 = t0
             else:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import math
+from typing import TypeVar
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -651,7 +652,10 @@ def approach_leg_one(drone: Drone, wind: Wind, px: float, py: float, course: flo
     return min(full, to_h + across)
 
 
-def _wrap(angle):
+Angle = TypeVar("Angle", float, np.ndarray)
+
+
+def _wrap(angle: Angle) -> Angle:
     """The angle in [-pi, pi) (arrays or floats)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
